@@ -1,0 +1,404 @@
+"""The feedback law of Todorovski, Kim, Astolfi and Krstic, exactly as printed.
+
+Every function here is a pure function of floats or numpy arrays (it is
+vectorized: one call evaluates the law for many states) and uses only
+arithmetic and numpy ufuncs, with no branches, so the same source can be
+compiled by :mod:`bikepark.engine` with numba. Equation labels refer to the
+``\\label`` names of the paper's LaTeX source.
+
+Glossary (see also ``docs/glossary.md``)
+----------------------------------------
+rho : distance to the target [m]
+delta : polar angle, direction from the car to the target relative to theta* [rad];
+    a real number, carried continuously (it winds)
+gamma : line-of-sight angle ``delta - theta + theta*`` [rad]
+v : forward velocity [m/s]
+z : backstepping variable ``gamma + arctan(k2 delta)`` (eq. backstepping_z) [rad]
+hat_v : backstepping velocity ``v - k1 N(k2 delta) rho`` (eq. backstepping_v_hat) [m/s]
+bar_delta, bar_z, bar_v : range-normalized ``delta/rho``, ``z/rho``, ``hat_v/rho``
+    (eqs. bar_delta, bar_z, bar_v) [1/m], [1/m], [1/s]
+varphi : auxiliary steering input ``tan(phi)`` [-]
+phi : steering angle ``arctan(varphi)`` [rad]
+a : longitudinal acceleration [m/s^2]
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import ParameterError
+
+# ---------------------------------------------------------------------------
+# Gains and parameters
+# ---------------------------------------------------------------------------
+
+
+def _check_finite(name: str, value: float) -> float:
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(name, value, "must be a real number") from None
+    if not math.isfinite(value):
+        raise ParameterError(name, value, "must be finite")
+    return value
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Gains of the law (Theorem 1).
+
+    Parameters
+    ----------
+    k1 : float
+        Gain k1 > 0 of ``hat_v`` (eq. backstepping_v_hat) and the rho dynamics [1/s].
+    k2 : float
+        Gain k2 > 1 of ``z`` (eq. backstepping_z) [-].
+    k3 : float
+        Gain k3 > 0 of ``bar_z`` (eq. varphi_thm) [1/s].
+    k4 : float
+        Gain k4 > 0 of ``bar_v`` (eq. hat_a_thm) [1/s].
+
+    Raises
+    ------
+    ParameterError
+        If a gain violates Theorem 1's rule; the message names the gain, its
+        value and the rule.
+    """
+
+    k1: float
+    k2: float
+    k3: float
+    k4: float
+
+    def __post_init__(self) -> None:
+        for name in ("k1", "k2", "k3", "k4"):
+            value = _check_finite(name, getattr(self, name))
+            object.__setattr__(self, name, value)
+        for name in ("k1", "k3", "k4"):
+            if not getattr(self, name) > 0:
+                raise ParameterError(name, getattr(self, name), f"{name} > 0 (Theorem 1)")
+        if not self.k2 > 1:
+            raise ParameterError("k2", self.k2, "k2 > 1 (Theorem 1)")
+
+    @property
+    def rate(self) -> float:
+        """Theorem 1's guaranteed rate ``lambda = min(k1, k1 (k2-1), k3, k4)`` [1/s].
+
+        ``V(t) <= V(0) exp(-2 lambda t)`` (proof of Theorem 1).
+        """
+        return min(self.k1, self.k1 * (self.k2 - 1.0), self.k3, self.k4)
+
+    def as_tuple(self) -> tuple[float, float, float, float]:
+        return (self.k1, self.k2, self.k3, self.k4)
+
+
+def check_wheelbase(wheelbase: float) -> float:
+    """Validate the wheelbase ``L > 0`` [m] and return it as a float."""
+    wheelbase = _check_finite("wheelbase", wheelbase)
+    if not wheelbase > 0:
+        raise ParameterError("wheelbase", wheelbase, "wheelbase L > 0")
+    return wheelbase
+
+
+# ---------------------------------------------------------------------------
+# Auxiliary functions (eqs. psi_1_definition, psi_2_definition, N(s))
+# ---------------------------------------------------------------------------
+
+
+def N(s):
+    """``N(s) = sqrt(1 + s^2)`` (eq. N(s)); ``N(s) >= 1``."""
+    return np.sqrt(1.0 + s * s)
+
+
+def sinc(u):
+    """Unnormalized sinc ``sin(u)/u`` with ``sinc(0) = 1`` [-]."""
+    return np.sinc(u / np.pi)
+
+
+def psi(r, s):
+    """``(psi_1(r, s), psi_2(r, s))`` without cancellation (eqs. psi_1_definition, psi_2_definition).
+
+    Uses ``cos(r - s) - cos s = 2 sin(r/2) sin(s - r/2)`` and
+    ``sin(r - s) + sin s = 2 sin(r/2) cos(s - r/2)``, so
+    ``psi_1 = sinc(r/2) sin(s - r/2)`` and ``psi_2 = sinc(r/2) cos(s - r/2)``.
+    The rounding error ``e`` of ``w = fl(s - r/2)`` is recovered exactly
+    (Knuth's two-sum) and applied to first order, so the result stays accurate
+    to a few ulps of its own magnitude even near the zeros of ``sin(s - r/2)``.
+    The smooth extension at ``r = 0`` (``psi_1 = sin s``, ``psi_2 = cos s``)
+    comes out of the same formula.
+
+    Parameters
+    ----------
+    r : float or ndarray
+        First argument, evaluated at ``z = rho bar_z`` in the law [rad].
+    s : float or ndarray
+        Second argument, evaluated at ``gamma`` in the law [rad].
+
+    Returns
+    -------
+    psi_1, psi_2 : float or ndarray
+    """
+    half = 0.5 * r
+    b = -half
+    w = s + b
+    bb = w - s
+    e = (s - (w - bb)) + (b - bb)
+    sw = np.sin(w)
+    cw = np.cos(w)
+    sc = sinc(half)
+    return sc * (sw + e * cw), sc * (cw - e * sw)
+
+
+def psi_1(r, s):
+    """``psi_1(r, s) = (cos(r - s) - cos s) / r`` (eq. psi_1_definition), smooth at r = 0."""
+    return psi(r, s)[0]
+
+
+def psi_2(r, s):
+    """``psi_2(r, s) = (sin(r - s) + sin s) / r`` (eq. psi_2_definition), smooth at r = 0."""
+    return psi(r, s)[1]
+
+
+# ---------------------------------------------------------------------------
+# Coordinates (eqs. backstepping_z, backstepping_v_hat, bar_delta, bar_z, bar_v)
+# ---------------------------------------------------------------------------
+
+
+def polar_to_normalized(rho, delta, gamma, v, k1, k2):
+    """Polar state to range-normalized state.
+
+    Parameters
+    ----------
+    rho : float or ndarray
+        Distance to the target [m], > 0.
+    delta : float or ndarray
+        Polar angle [rad] (real, continuous).
+    gamma : float or ndarray
+        Line-of-sight angle [rad].
+    v : float or ndarray
+        Velocity [m/s].
+    k1, k2 : float or ndarray
+        Gains [1/s], [-].
+
+    Returns
+    -------
+    rho, bar_delta, bar_z, bar_v : float or ndarray
+        eqs. bar_delta, bar_z (``z = gamma + arctan(k2 delta)``, eq. backstepping_z),
+        bar_v (``hat_v = v - k1 N(k2 delta) rho``, eq. backstepping_v_hat).
+    """
+    z = gamma + np.arctan(k2 * delta)
+    hat_v = v - k1 * N(k2 * delta) * rho
+    return rho, delta / rho, z / rho, hat_v / rho
+
+
+def normalized_to_polar(rho, bar_delta, bar_z, bar_v, k1, k2):
+    """Range-normalized state to polar state (eqs. gamma_from_X, v_from_X).
+
+    Returns
+    -------
+    rho, delta, gamma, v : float or ndarray
+        ``delta = rho bar_delta``, ``gamma = rho bar_z - arctan(k2 rho bar_delta)``,
+        ``v = rho bar_v + k1 rho N(k2 rho bar_delta)``.
+    """
+    delta = rho * bar_delta
+    gamma = rho * bar_z - np.arctan(k2 * delta)
+    v = rho * bar_v + k1 * rho * N(k2 * delta)
+    return rho, delta, gamma, v
+
+
+# ---------------------------------------------------------------------------
+# The law
+# ---------------------------------------------------------------------------
+
+
+def feedback_normalized(rho, bar_delta, bar_z, bar_v, k1, k2, k3, k4, wheelbase):
+    """The law in range-normalized coordinates, in the paper's order of evaluation.
+
+    ``tilde_varphi`` (eq. varphi_thm), then ``varphi`` (eq. steering_1), then
+    ``hat_a`` (eq. hat_a_thm, which uses ``varphi``). ``psi_1, psi_2`` are
+    evaluated at ``(rho bar_z, gamma)`` with
+    ``gamma = rho bar_z - arctan(k2 rho bar_delta)`` (eq. gamma_from_X).
+
+    Parameters
+    ----------
+    rho : float or ndarray
+        Distance to the target [m], > 0.
+    bar_delta, bar_z : float or ndarray
+        Range-normalized angles [1/m].
+    bar_v : float or ndarray
+        Range-normalized velocity [1/s].
+    k1, k2, k3, k4 : float or ndarray
+        Gains (Theorem 1) [1/s], [-], [1/s], [1/s].
+    wheelbase : float or ndarray
+        Wheelbase L [m].
+
+    Returns
+    -------
+    tilde_varphi : float or ndarray
+        eq. varphi_thm [1/(m s)].
+    varphi : float or ndarray
+        eq. steering_1, ``tan(phi)`` [-].
+    hat_a : float or ndarray
+        eq. hat_a_thm [1/s^2].
+    """
+    L = wheelbase
+    z = rho * bar_z
+    n = N(k2 * rho * bar_delta)
+    gamma = z - np.arctan(k2 * rho * bar_delta)
+    p1, p2 = psi(z, gamma)
+    p2_m = p2 - rho * bar_delta * p1
+    # eq. varphi_thm
+    tilde_varphi = (
+        -k3 * bar_z
+        - k1 * n * p1 * rho**3
+        - k1 * n * p2_m * bar_delta
+    )
+    # eq. steering_1
+    varphi = (L / (k1 * n)) * (
+        -tilde_varphi
+        + k1 * bar_z
+        - k1 * rho * n * p1 * bar_z**2
+        + (k1 + k1 * k2 / n**2) * (n * p2 * bar_z - k2 * bar_delta)
+        + (
+            (1.0 / n - rho * bar_z * p1) * bar_z
+            + (1.0 + k2 / n**2) * (p2 * bar_z - k2 * bar_delta / n)
+        )
+        * bar_v
+    )
+    # eq. hat_a_thm
+    hat_a = (
+        -k4 * bar_v
+        - (p1 * rho**2 * bar_z - rho / n) * rho
+        - (p2_m * bar_z + (1.0 - k2) * bar_delta / n) * bar_delta
+        + (varphi / L) * bar_z
+    )
+    return tilde_varphi, varphi, hat_a
+
+
+def feedback_polar(rho, delta, gamma, v, k1, k2, k3, k4, wheelbase):
+    """The law as a function of the polar state: acceleration ``a`` and ``varphi``.
+
+    Order of evaluation (numerics notes): ``z, bar_delta, bar_z, bar_v`` ->
+    ``tilde_varphi`` (eq. varphi_thm) -> ``varphi`` (eq. steering_1) ->
+    ``hat_a`` (eq. hat_a_thm) -> ``tilde_a`` (eq. acceleration_second) ->
+    ``a`` (eq. acceleration_first).
+
+    Parameters
+    ----------
+    rho : float or ndarray
+        Distance to the target [m], > 0.
+    delta : float or ndarray
+        Polar angle [rad], real (continuous).
+    gamma : float or ndarray
+        Line-of-sight angle [rad].
+    v : float or ndarray
+        Velocity [m/s].
+    k1, k2, k3, k4 : float or ndarray
+        Gains [1/s], [-], [1/s], [1/s].
+    wheelbase : float or ndarray
+        Wheelbase L [m].
+
+    Returns
+    -------
+    a : float or ndarray
+        Longitudinal acceleration (eq. acceleration_first) [m/s^2].
+    varphi : float or ndarray
+        Auxiliary steering input ``tan(phi)`` (eq. steering_1) [-].
+    """
+    z = gamma + np.arctan(k2 * delta)
+    n = N(k2 * delta)
+    hat_v = v - k1 * n * rho
+    bar_delta = delta / rho
+    bar_z = z / rho
+    bar_v = hat_v / rho
+    _, varphi, hat_a = feedback_normalized(rho, bar_delta, bar_z, bar_v, k1, k2, k3, k4, wheelbase)
+    p1, p2 = psi(z, gamma)
+    # eq. acceleration_second
+    tilde_a = rho * (
+        hat_a
+        - k1 * bar_v
+        + k1 * n * p1 * rho * bar_z * bar_v
+        + (p1 * rho * bar_z - 1.0 / n) * bar_v**2
+    )
+    # eq. acceleration_first
+    a = tilde_a - k1 * (hat_v + k1 * n * rho) * (
+        1.0
+        + k2**3 * delta**2 / n**2
+        - n * (p1 + k2**2 * delta / n**2 * p2) * z
+    )
+    return a, varphi
+
+
+def steering_angle(varphi):
+    """Steering angle ``phi = arctan(varphi)`` [rad], in ``(-pi/2, pi/2)``."""
+    return np.arctan(varphi)
+
+
+# ---------------------------------------------------------------------------
+# Closed loop in range-normalized coordinates and the CLF
+# ---------------------------------------------------------------------------
+
+
+def closed_loop_normalized(log_rho, bar_delta, bar_z, bar_v, k1, k2, k3, k4, wheelbase):
+    """Right-hand side of the closed loop in ``(ln rho, bar_delta, bar_z, bar_v)``.
+
+    eq. polar_bicycle_singular with ``tilde_varphi`` (eq. varphi_thm), ``varphi``
+    (eq. steering_1) and ``hat_a`` (eq. hat_a_thm) substituted. The first
+    component is ``d(ln rho)/dt = (d rho/dt) / rho``, which is bounded, so error
+    control stays meaningful as ``rho -> 0`` (numerics notes, trap 4).
+
+    Parameters
+    ----------
+    log_rho : float or ndarray
+        ``ln rho`` [-] (rho in m).
+    bar_delta, bar_z : float or ndarray
+        Range-normalized angles [1/m].
+    bar_v : float or ndarray
+        Range-normalized velocity [1/s].
+    k1, k2, k3, k4, wheelbase : float or ndarray
+        Gains and wheelbase L [m].
+
+    Returns
+    -------
+    d_log_rho, d_bar_delta, d_bar_z, d_bar_v : float or ndarray
+        Time derivatives [1/s], [1/(m s)], [1/(m s)], [1/s^2].
+    """
+    rho = np.exp(log_rho)
+    z = rho * bar_z
+    n = N(k2 * rho * bar_delta)
+    gamma = z - np.arctan(k2 * rho * bar_delta)
+    p1, p2 = psi(z, gamma)
+    p2_m = p2 - rho * bar_delta * p1
+    tilde_varphi, varphi, hat_a = feedback_normalized(
+        rho, bar_delta, bar_z, bar_v, k1, k2, k3, k4, wheelbase
+    )
+    d_log_rho = -k1 + k1 * n * p1 * rho * bar_z + (p1 * rho * bar_z - 1.0 / n) * bar_v
+    d_bar_delta = (
+        -k1 * (k2 - 1.0) * bar_delta
+        + k1 * n * p2_m * bar_z
+        + (p2_m * bar_z + (1.0 - k2) * bar_delta / n) * bar_v
+    )
+    d_bar_z = tilde_varphi - (varphi / wheelbase) * bar_v
+    d_bar_v = hat_a
+    return d_log_rho, d_bar_delta, d_bar_z, d_bar_v
+
+
+def clf(rho, bar_delta, bar_z, bar_v):
+    """The CLF ``V = (rho^2 + bar_delta^2 + bar_z^2 + bar_v^2) / 2`` (eq. CLF_singular)."""
+    return 0.5 * (rho * rho + bar_delta * bar_delta + bar_z * bar_z + bar_v * bar_v)
+
+
+def clf_derivative(rho, bar_delta, bar_z, bar_v, k1, k2, k3, k4):
+    """Theorem 1's ``dV/dt = -k1 rho^2 - k1 (k2-1) bar_delta^2 - k3 bar_z^2 - k4 bar_v^2``.
+
+    eq. dot_V_exp_sing.
+    """
+    return (
+        -k1 * rho * rho
+        - k1 * (k2 - 1.0) * bar_delta * bar_delta
+        - k3 * bar_z * bar_z
+        - k4 * bar_v * bar_v
+    )

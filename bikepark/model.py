@@ -1,0 +1,129 @@
+"""The kinematic bicycle in Cartesian and polar coordinates (no I/O, no plotting).
+
+Models follow python-control's ``(t, x, u, params)`` convention. States and
+inputs are named in :data:`CARTESIAN_STATES`, :data:`POLAR_STATES` and
+:data:`INPUTS`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+CARTESIAN_STATES = ("x", "y", "theta", "v")
+POLAR_STATES = ("rho", "delta", "gamma", "v")
+NORMALIZED_STATES = ("rho", "bar_delta", "bar_z", "bar_v")
+INPUTS = ("accel", "steer")
+
+
+def wrap_angle(angle):
+    """Wrap an angle to ``(-pi, pi]`` [rad]."""
+    wrapped = np.mod(angle + np.pi, 2.0 * np.pi) - np.pi
+    return np.where(wrapped == -np.pi, np.pi, wrapped)
+
+
+def bicycle_cartesian(t, state, u, params):
+    """Cartesian kinematic bicycle (eq. bicycle_cartesian).
+
+    Parameters
+    ----------
+    t : float
+        Time [s] (unused: the model is time invariant).
+    state : array_like, shape (4, ...)
+        ``x, y`` position [m], heading ``theta`` [rad], velocity ``v`` [m/s].
+    u : array_like, shape (2, ...)
+        Acceleration ``a`` [m/s^2] and steering angle ``phi`` [rad] in ``(-pi/2, pi/2)``.
+    params : dict
+        ``wheelbase``: L [m].
+
+    Returns
+    -------
+    ndarray, shape (4, ...)
+        ``(x', y', theta', v') = (v cos theta, v sin theta, v tan(phi) / L, a)``.
+    """
+    x, y, theta, v = state
+    a, phi = u
+    wheelbase = params["wheelbase"]
+    return np.array([v * np.cos(theta), v * np.sin(theta), v / wheelbase * np.tan(phi), a])
+
+
+def bicycle_polar(t, state, u, params):
+    """Polar kinematic bicycle (eq. bicycle_polar) under ``phi = arctan(varphi)``.
+
+    Parameters
+    ----------
+    t : float
+        Time [s] (unused).
+    state : array_like, shape (4, ...)
+        ``rho`` [m] > 0, ``delta`` [rad], ``gamma`` [rad], ``v`` [m/s].
+    u : array_like, shape (2, ...)
+        Acceleration ``a`` [m/s^2] and auxiliary steering ``varphi = tan(phi)`` [-].
+    params : dict
+        ``wheelbase``: L [m].
+
+    Returns
+    -------
+    ndarray, shape (4, ...)
+        ``(-v cos gamma, v sin(gamma)/rho, v sin(gamma)/rho - v varphi / L, a)``.
+    """
+    rho, delta, gamma, v = state
+    a, varphi = u
+    wheelbase = params["wheelbase"]
+    los = v / rho * np.sin(gamma)
+    return np.array([-v * np.cos(gamma), los, los - v / wheelbase * varphi, a])
+
+
+def cartesian_to_polar(x, y, theta, target=(0.0, 0.0, 0.0)):
+    """Cartesian pose to polar coordinates for a target ``(x*, y*, theta*)`` (Table I).
+
+    ``delta`` is the direction from the car to the target, relative to the
+    target heading, ``atan2(-(y - y*), -(x - x*)) - theta*``, wrapped to
+    ``(-pi, pi]``; it equals Table I's ``atan2(y - y*, x - x*) - theta* + pi``
+    up to a multiple of 2 pi and makes mirror-image initial conditions give
+    mirror-image runs (numerics notes, trap 1). ``gamma = delta - theta + theta*``
+    is wrapped to ``(-pi, pi]`` as well: use this map for initial conditions
+    only; along a run delta and gamma are carried continuously.
+
+    Parameters
+    ----------
+    x, y : float or ndarray
+        Position [m].
+    theta : float or ndarray
+        Heading [rad].
+    target : tuple of float
+        ``(x*, y*, theta*)`` [m, m, rad].
+
+    Returns
+    -------
+    rho, delta, gamma : float or ndarray
+        [m], [rad], [rad].
+    """
+    xs, ys, ths = target
+    dx = x - xs
+    dy = y - ys
+    rho = np.hypot(dx, dy)
+    delta = wrap_angle(np.arctan2(-dy, -dx) - ths)
+    gamma = wrap_angle(delta - theta + ths)
+    return rho, delta, gamma
+
+
+def polar_to_cartesian(rho, delta, gamma, target=(0.0, 0.0, 0.0)):
+    """Polar coordinates back to a Cartesian pose (inverse of :func:`cartesian_to_polar`).
+
+    Parameters
+    ----------
+    rho : float or ndarray
+        Distance to the target [m].
+    delta, gamma : float or ndarray
+        Polar and line-of-sight angles [rad] (any real value).
+    target : tuple of float
+        ``(x*, y*, theta*)`` [m, m, rad].
+
+    Returns
+    -------
+    x, y, theta : float or ndarray
+        ``x = x* - rho cos(delta + theta*)``, ``y = y* - rho sin(delta + theta*)``,
+        ``theta = delta - gamma + theta*`` (not wrapped) [m, m, rad].
+    """
+    xs, ys, ths = target
+    direction = delta + ths
+    return xs - rho * np.cos(direction), ys - rho * np.sin(direction), delta - gamma + ths
