@@ -24,6 +24,8 @@ from .errors import BikeparkError, ExcludedSetError, ParameterError
 from .simulate import TRAJECTORY_COLUMNS, Case, simulate
 
 ENGINES = ("scipy",)
+#: Engine used when none is named (the runner, the CLI and make bench read this).
+DEFAULT_ENGINE = "scipy"
 
 STATUS_OK = "ok"
 STATUS_FAILED = "failed"

@@ -119,7 +119,7 @@ def sinc(u):
 
 
 def psi(r, s):
-    """``(psi_1(r, s), psi_2(r, s))`` without cancellation (eqs. psi_1_definition, psi_2_definition).
+    """``(psi_1, psi_2)`` without cancellation (eqs. psi_1_definition, psi_2_definition).
 
     Uses ``cos(r - s) - cos s = 2 sin(r/2) sin(s - r/2)`` and
     ``sin(r - s) + sin s = 2 sin(r/2) cos(s - r/2)``, so

@@ -85,9 +85,12 @@ class Case:
         object.__setattr__(self, "wheelbase", law.check_wheelbase(self.wheelbase))
         if len(self.target) != 3:
             raise ParameterError(
-                "target", self.target, f"expected 3 values (x, y, theta), received {len(self.target)}"
+                "target", self.target,
+                f"expected 3 values (x, y, theta), received {len(self.target)}",
             )
-        target = tuple(_finite(f"target.{k}", v) for k, v in zip("x y theta".split(), self.target))
+        target = tuple(
+            _finite(f"target.{k}", v) for k, v in zip(("x", "y", "theta"), self.target, strict=True)
+        )
         object.__setattr__(self, "target", target)
         horizon = _finite("horizon", self.horizon)
         dt = _finite("dt", self.dt)
