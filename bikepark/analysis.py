@@ -1,0 +1,693 @@
+"""python-control analyses of the closed loop: linearization, rates, controllability.
+
+This module sits above the numerical core: it builds python-control ``nlsys``
+objects from :mod:`bikepark.model` and :mod:`bikepark.law` (never retyping the
+law), and answers three questions a control researcher asks:
+
+1. What does the closed loop look like near the target? The range-normalized
+   closed loop (eq. polar_bicycle_singular with eqs. varphi_thm, steering_1 and
+   hat_a_thm substituted) is smooth at its origin; :func:`linearize_normalized`
+   linearizes it with :func:`control.linearize` and :func:`normalized_jacobian`
+   gives the hand-derived Jacobian (derivation in ``docs/linearization.md``).
+2. How fast does it really converge? :func:`rates` puts Theorem 1's
+   ``lambda = min(k1, k1 (k2-1), k3, k4)``, the slowest eigenvalue's decay
+   rate and the rate fitted from a simulated trajectory's tail side by side.
+3. Why does nothing smooth work in Cartesian coordinates? :func:`controllability`
+   linearizes the Cartesian plant (eq. bicycle_cartesian) at rest and along a
+   straight-line motion and reports the rank of the controllability matrix.
+
+:func:`cross_check` simulates the Cartesian plant and the law interconnected in
+python-control (:func:`closed_loop_cartesian`) with
+:func:`control.input_output_response` and compares with
+:func:`bikepark.simulate.simulate`.
+
+python-control (which imports matplotlib) is imported lazily, inside the
+functions that need it, so importing this module stays cheap.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import law, model, simulate
+from .errors import ParameterError
+
+#: Names of the range-normalized states (eqs. bar_delta, bar_z, bar_v).
+NORMALIZED_STATES = model.NORMALIZED_STATES
+
+#: Step of python-control's forward-difference linearization. At the origin the
+#: right-hand side vanishes, so the truncation error is ``eps |f''| / 2`` and
+#: rounding is negligible; 1e-8 keeps the error near 1e-8 (the default 1e-6
+#: gives errors near 1e-6, too close to the 1e-6 agreement we test).
+LINEARIZE_EPS = 1e-8
+
+#: Reference initial condition for the fitted rate: the paper's forward
+#: benchmark start ``(x0, y0, theta0, v0) = (0, 1, 0, 0)``, target at the origin.
+REFERENCE_INITIAL = (0.0, 1.0, 0.0, 0.0)
+
+#: The fit of ``ln |Theta|_S`` uses samples with ``|Theta|_S`` above this floor,
+#: far above the integrator's absolute tolerance :data:`FIT_ATOL`.
+FIT_FLOOR = 1e-10
+
+#: The fit uses the last ``FIT_FRACTION`` of the horizon (the tail).
+FIT_FRACTION = 0.5
+
+#: The horizon of the rate simulation is chosen so that the slowest linear mode
+#: decays by this factor: ``T = ln(FIT_DECAY_FACTOR) / sigma``.
+FIT_DECAY_FACTOR = 1e10
+
+#: Samples in the rate simulation.
+FIT_SAMPLES = 2000
+
+#: Tolerances of the rate simulation (normalized path, DOP853).
+FIT_RTOL, FIT_ATOL = 1e-11, 1e-15
+
+#: A fitted rate is flagged as below Theorem 1's guarantee when
+#: ``fitted < (1 - RATE_FLAG_RTOL) lambda``; the margin absorbs the fitting error
+#: (a few 1e-4 relative on the paper's gains) when the slowest mode *is* the
+#: guarantee (lambda = k1 or k4), so that only real violations are flagged.
+RATE_FLAG_RTOL = 1e-2
+
+#: Operating points of the Cartesian plant for the controllability analysis:
+#: name -> (state (x, y, theta, v), input (accel, steer)). "moving" is a
+#: straight-line motion at 1 m/s (a = 0, phi = 0): the trajectory ``x = t``
+#: is time-varying, but the plant's Jacobian does not depend on x and y, so the
+#: linearization along it is the constant pair (A, B) computed here.
+OPERATING_POINTS = {
+    "rest": ((0.0, 0.0, 0.0, 0.0), (0.0, 0.0)),
+    "moving": ((0.0, 0.0, 0.0, 1.0), (0.0, 0.0)),
+}
+
+#: Relative tolerance on singular values for the controllability rank.
+RANK_RTOL = 1e-9
+
+
+def _control():
+    import control
+
+    return control
+
+
+def _gain_params(gains: law.Gains, wheelbase: float) -> dict[str, float]:
+    k1, k2, k3, k4 = gains.as_tuple()
+    return {"k1": k1, "k2": k2, "k3": k3, "k4": k4, "wheelbase": wheelbase}
+
+
+# ---------------------------------------------------------------------------
+# Systems
+# ---------------------------------------------------------------------------
+
+
+def plant_system(wheelbase: float, name: str = "bicycle"):
+    """The Cartesian kinematic bicycle (eq. bicycle_cartesian) as an ``nlsys``.
+
+    Parameters
+    ----------
+    wheelbase : float
+        Wheelbase L [m] (the system parameter ``wheelbase``).
+    name : str
+        System name.
+
+    Returns
+    -------
+    control.NonlinearIOSystem
+        States and outputs ``x, y`` [m], ``theta`` [rad], ``v`` [m/s]; inputs
+        ``accel`` [m/s^2] and ``steer`` (steering angle phi) [rad].
+    """
+    ct = _control()
+    wheelbase = law.check_wheelbase(wheelbase)
+    return ct.nlsys(
+        model.bicycle_cartesian,
+        lambda t, x, u, params: x,
+        inputs=list(model.INPUTS), outputs=list(model.CARTESIAN_STATES),
+        states=list(model.CARTESIAN_STATES), params={"wheelbase": wheelbase}, name=name,
+    )
+
+
+def _controller_update(t, xc, u, params):
+    x, y, theta, v = u
+    rho = np.hypot(x - params["target_x"], y - params["target_y"])
+    gamma = xc[0] - theta + params["target_theta"]
+    # eq. dot_delta: the continuous polar angle, integrated (numerics notes, trap 2);
+    # frozen on the excluded set {rho = 0} (see _controller_output)
+    on_target = rho == 0.0
+    return np.array([np.where(on_target, 0.0, v * np.sin(gamma) / np.where(on_target, 1.0, rho))])
+
+
+def _controller_output(t, xc, u, params):
+    x, y, theta, v = u
+    rho = np.hypot(x - params["target_x"], y - params["target_y"])
+    on_target = rho == 0.0
+    # The law is undefined on the excluded set {rho = 0}; there the controller
+    # outputs zero (a parked car stays parked, as in simulate.parked_trajectory).
+    # This matters beyond parked cars: python-control's static I/O iteration
+    # starts from zero internal signals, so the controller's first evaluation
+    # sees the pose (0, 0), and a NaN there would poison every signal (NaN * 0).
+    rho = np.where(on_target, 1.0, rho)
+    delta = xc[0]
+    gamma = delta - theta + params["target_theta"]
+    a, varphi = law.feedback_polar(rho, delta, gamma, v, params["k1"], params["k2"],
+                                   params["k3"], params["k4"], params["wheelbase"])
+    return np.where(on_target, 0.0, np.array([a, law.steering_angle(varphi)]))
+
+
+def controller_system(gains: law.Gains, wheelbase: float,
+                      target: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                      name: str = "law"):
+    """The printed law (eqs. acceleration_first, steering_1) as an ``nlsys``.
+
+    The law needs the *continuous* polar angle delta, which the Cartesian pose
+    determines only up to a multiple of 2 pi (numerics notes, trap 2). The
+    controller therefore carries delta as its one state, integrating
+    ``delta' = v sin(gamma) / rho`` (eq. dot_delta) from the measured pose: a
+    winding counter, started at the wrapped delta of the initial pose. Its
+    outputs are ``accel = a`` (eq. acceleration_first) and
+    ``steer = arctan(varphi)`` (eq. steering_1).
+
+    Parameters
+    ----------
+    gains : Gains
+        k1..k4 (Theorem 1).
+    wheelbase : float
+        Wheelbase L [m].
+    target : tuple of float
+        ``(x*, y*, theta*)`` [m, m, rad].
+    name : str
+        System name.
+
+    Returns
+    -------
+    control.NonlinearIOSystem
+        Inputs ``x, y, theta, v``; state ``delta`` [rad]; outputs ``accel``
+        [m/s^2], ``steer`` [rad]. Parameters ``k1..k4, wheelbase, target_x,
+        target_y, target_theta``.
+    """
+    ct = _control()
+    params = _gain_params(gains, law.check_wheelbase(wheelbase))
+    params.update(target_x=float(target[0]), target_y=float(target[1]),
+                  target_theta=float(target[2]))
+    return ct.nlsys(
+        _controller_update, _controller_output,
+        inputs=list(model.CARTESIAN_STATES), outputs=list(model.INPUTS), states=["delta"],
+        params=params, name=name,
+    )
+
+
+def closed_loop_cartesian(gains: law.Gains, wheelbase: float,
+                          target: tuple[float, float, float] = (0.0, 0.0, 0.0)):
+    """Plant and law interconnected by signal name with :func:`control.interconnect`.
+
+    Returns
+    -------
+    control.InterconnectedSystem
+        No inputs; states ``bicycle_x, bicycle_y, bicycle_theta, bicycle_v,
+        law_delta`` (in that order); outputs ``x, y, theta, v, accel, steer``.
+    """
+    ct = _control()
+    plant = plant_system(wheelbase)
+    controller = controller_system(gains, wheelbase, target)
+    return ct.interconnect(
+        [plant, controller], inplist=[],
+        outlist=list(model.CARTESIAN_STATES) + list(model.INPUTS),
+        name="closed_loop_cartesian",
+    )
+
+
+def normalized_rhs(t, state, u, params):
+    """Closed loop in ``(rho, bar_delta, bar_z, bar_v)``, from the law's own RHS.
+
+    Wraps :func:`bikepark.law.closed_loop_normalized` (which integrates
+    ``ln rho``): ``rho' = rho d(ln rho)/dt``. The formula of
+    eq. polar_bicycle_singular is smooth on all of R^4, and it is equivariant
+    under ``S(rho, bar_delta, bar_z, bar_v) = (-rho, -bar_delta, -bar_z, bar_v)``
+    (``rho bar_delta``, ``rho bar_z`` and hence ``N``, ``gamma``, ``psi_1``,
+    ``psi_2`` are invariant; ``tilde_varphi`` and ``varphi`` are odd, ``hat_a``
+    is even): ``f(S x) = S f(x)``. For ``rho < 0`` the RHS is evaluated as
+    ``S f(S x)``, so the system is defined (and smooth) on all of R^4 without
+    retyping the law; at ``rho = 0``, ``ln rho = -inf`` and ``rho' = 0``.
+
+    Parameters
+    ----------
+    t : float
+        Time [s] (unused).
+    state : array_like, shape (4,)
+        ``rho`` [m], ``bar_delta, bar_z`` [1/m], ``bar_v`` [1/s].
+    u : array_like, shape (0,)
+        No inputs.
+    params : dict
+        ``k1, k2, k3, k4, wheelbase``.
+
+    Returns
+    -------
+    ndarray, shape (4,)
+        ``(rho', bar_delta', bar_z', bar_v')``.
+    """
+    rho, bd, bz, bv = (np.asarray(c, dtype=float) for c in state)
+    sign = np.where(rho < 0.0, -1.0, 1.0)
+    abs_rho = np.abs(rho)
+    with np.errstate(divide="ignore"):
+        log_rho = np.log(abs_rho)
+    d_log_rho, d_bd, d_bz, d_bv = law.closed_loop_normalized(
+        log_rho, sign * bd, sign * bz, bv, params["k1"], params["k2"], params["k3"],
+        params["k4"], params["wheelbase"],
+    )
+    return np.array([rho * d_log_rho, sign * d_bd, sign * d_bz, d_bv])
+
+
+def closed_loop_normalized(gains: law.Gains, wheelbase: float):
+    """The range-normalized closed loop as an ``nlsys`` (no inputs, outputs = states).
+
+    States ``rho, bar_delta, bar_z, bar_v`` (see :func:`normalized_rhs`).
+    """
+    ct = _control()
+    return ct.nlsys(
+        normalized_rhs, None, inputs=0, states=list(NORMALIZED_STATES),
+        outputs=list(NORMALIZED_STATES),
+        params=_gain_params(gains, law.check_wheelbase(wheelbase)),
+        name="closed_loop_normalized",
+    )
+
+
+# ---------------------------------------------------------------------------
+# Linearization at the origin
+# ---------------------------------------------------------------------------
+
+
+def linearize_normalized(gains: law.Gains, wheelbase: float, eps: float = LINEARIZE_EPS):
+    """:func:`control.linearize` of the range-normalized closed loop at its origin.
+
+    Returns
+    -------
+    control.StateSpace
+        ``A`` is 4x4 (states ``rho, bar_delta, bar_z, bar_v``); no inputs.
+    """
+    ct = _control()
+    sys = closed_loop_normalized(gains, wheelbase)
+    return ct.linearize(sys, np.zeros(4), np.zeros(0), eps=eps)
+
+
+def normalized_jacobian(gains: law.Gains, wheelbase: float) -> np.ndarray:
+    """Hand-derived Jacobian of the range-normalized closed loop at the origin.
+
+    Derivation in ``docs/linearization.md``: at the origin ``N = 1``,
+    ``psi_1 = 0``, ``psi_2 = 1``, ``gamma`` and ``z`` are of second order, so
+
+    ``rho' = -k1 rho``, ``bar_delta' = -k1 (k2-1) bar_delta + k1 bar_z``,
+    ``bar_z' = -k1 bar_delta - k3 bar_z``, ``bar_v' = -k4 bar_v``
+
+    to first order. The wheelbase drops out (``varphi / L`` multiplies
+    ``bar_v`` or ``bar_z``, so it enters only at second order); it is validated
+    and accepted for symmetry with :func:`linearize_normalized`.
+
+    Parameters
+    ----------
+    gains : Gains
+        k1..k4 [1/s], [-], [1/s], [1/s].
+    wheelbase : float
+        Wheelbase L [m] (validated; does not enter).
+
+    Returns
+    -------
+    ndarray, shape (4, 4)
+        ``A = d f / d(rho, bar_delta, bar_z, bar_v)`` at 0 [1/s].
+    """
+    law.check_wheelbase(wheelbase)
+    k1, k2, k3, k4 = gains.as_tuple()
+    return np.array([
+        [-k1, 0.0, 0.0, 0.0],
+        [0.0, -k1 * (k2 - 1.0), k1, 0.0],
+        [0.0, -k1, -k3, 0.0],
+        [0.0, 0.0, 0.0, -k4],
+    ])
+
+
+def sorted_eigenvalues(A: np.ndarray) -> np.ndarray:
+    """Eigenvalues of ``A`` sorted by (real part, imaginary part); tiny imaginary
+    parts (below ``1e-12 * max |eig|``, from rounding) are set to zero."""
+    eig = np.linalg.eigvals(np.asarray(A, dtype=float)).astype(complex)
+    scale = max(1.0, float(np.max(np.abs(eig)))) if eig.size else 1.0
+    eig = np.where(np.abs(eig.imag) < 1e-12 * scale, eig.real + 0j, eig)
+    return eig[np.lexsort((eig.imag, eig.real))]
+
+
+def damp(A: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Natural frequencies [rad/s], damping ratios [-] and poles of ``x' = A x``.
+
+    Uses :func:`control.damp` on ``ss(A, 0, I, 0)``; sorted as
+    :func:`sorted_eigenvalues`.
+    """
+    ct = _control()
+    n = A.shape[0]
+    wn, zeta, poles = ct.damp(ct.ss(A, np.zeros((n, 1)), np.eye(n), np.zeros((n, 1))),
+                              doprint=False)
+    order = np.lexsort((np.imag(poles), np.real(poles)))
+    return np.asarray(wn)[order], np.asarray(zeta)[order], np.asarray(poles)[order]
+
+
+# ---------------------------------------------------------------------------
+# Rates
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Rates:
+    """Three decay rates of one gain set [1/s].
+
+    Attributes
+    ----------
+    guarantee : float
+        Theorem 1's ``lambda = min(k1, k1 (k2-1), k3, k4)``.
+    slowest_eigenvalue : float
+        ``-max Re(eig A)`` of the linearization at the origin.
+    fitted : float
+        Slope of ``-ln |Theta|_S`` against time over the tail of a simulated
+        trajectory, ``|Theta|_S = rho + |bar_delta| + |bar_z| + |bar_v|``
+        (eq. metric_S).
+    fit_t0, fit_t1 : float
+        Time window of the fit [s].
+    fit_points : int
+        Number of samples in the fit.
+    fit_rms : float
+        RMS residual of the fit of ``ln |Theta|_S`` [-].
+    below_guarantee : bool
+        ``fitted < (1 - RATE_FLAG_RTOL) guarantee``.
+    """
+
+    guarantee: float
+    slowest_eigenvalue: float
+    fitted: float
+    fit_t0: float
+    fit_t1: float
+    fit_points: int
+    fit_rms: float
+    below_guarantee: bool
+
+
+def theta_norm(traj: simulate.Trajectory, gains: law.Gains) -> np.ndarray:
+    """``|Theta|_S = rho + |bar_delta| + |bar_z| + |bar_v|`` (eq. metric_S) along ``traj``."""
+    rho, bd, bz, bv = law.polar_to_normalized(traj["rho"], traj["delta"], traj["gamma"],
+                                              traj["v"], gains.k1, gains.k2)
+    return rho + np.abs(bd) + np.abs(bz) + np.abs(bv)
+
+
+def fit_decay_rate(t: np.ndarray, norm: np.ndarray, fraction: float = FIT_FRACTION,
+                   floor: float = FIT_FLOOR) -> tuple[float, float, float, int, float]:
+    """Least-squares slope of ``-ln norm`` against ``t`` over the tail.
+
+    Parameters
+    ----------
+    t : ndarray
+        Times [s].
+    norm : ndarray
+        A positive norm along the trajectory.
+    fraction : float
+        Fraction of the horizon (the last part) to fit.
+    floor : float
+        Samples with ``norm <= floor`` are left out (rounding level).
+
+    Returns
+    -------
+    rate, t0, t1, points, rms : float, float, float, int, float
+        Rate [1/s], fit window [s], number of samples, RMS residual of the log.
+
+    Raises
+    ------
+    ParameterError
+        If fewer than 10 samples are usable.
+    """
+    t = np.asarray(t, dtype=float)
+    norm = np.asarray(norm, dtype=float)
+    mask = (t >= t[-1] - fraction * (t[-1] - t[0])) & (norm > floor) & np.isfinite(norm)
+    if np.count_nonzero(mask) < 10:
+        raise ParameterError("fit window", int(np.count_nonzero(mask)),
+                             f"at least 10 samples with |Theta|_S > {floor}")
+    tt, yy = t[mask], np.log(norm[mask])
+    slope, intercept = np.polyfit(tt, yy, 1)
+    rms = float(np.sqrt(np.mean((yy - (slope * tt + intercept)) ** 2)))
+    return float(-slope), float(tt[0]), float(tt[-1]), int(tt.size), rms
+
+
+def rate_case(gains: law.Gains, wheelbase: float,
+              initial: tuple[float, float, float, float] = REFERENCE_INITIAL,
+              slowest: float | None = None) -> simulate.Case:
+    """The case simulated for the fitted rate.
+
+    Horizon ``T = ln(FIT_DECAY_FACTOR) / sigma`` (rounded up to 0.1 s), with
+    ``sigma`` the slowest eigenvalue's decay rate, and ``FIT_SAMPLES`` samples.
+    """
+    if slowest is None:
+        slowest = -float(np.max(sorted_eigenvalues(normalized_jacobian(gains, wheelbase)).real))
+    horizon = math.ceil(10.0 * math.log(FIT_DECAY_FACTOR) / slowest) / 10.0
+    x0, y0, theta0, v0 = initial
+    return simulate.Case(x0, y0, theta0, v0, gains, wheelbase, (0.0, 0.0, 0.0), horizon,
+                         horizon / FIT_SAMPLES)
+
+
+def rates(gains: law.Gains, wheelbase: float,
+          initial: tuple[float, float, float, float] = REFERENCE_INITIAL) -> Rates:
+    """Theorem 1's rate, the slowest eigenvalue's decay rate, and the fitted rate.
+
+    The fitted rate comes from :func:`bikepark.simulate.simulate` (normalized
+    path, tolerances :data:`FIT_RTOL`, :data:`FIT_ATOL`) from ``initial``
+    (default :data:`REFERENCE_INITIAL`) over :func:`rate_case`'s horizon.
+
+    Raises
+    ------
+    SimulationError, ExcludedSetError
+        From the simulation.
+    """
+    A = normalized_jacobian(gains, wheelbase)
+    sigma = -float(np.max(sorted_eigenvalues(A).real))
+    case = rate_case(gains, wheelbase, initial, sigma)
+    traj = simulate.simulate(case, rtol=FIT_RTOL, atol=FIT_ATOL)
+    fitted, t0, t1, points, rms = fit_decay_rate(traj["t"], theta_norm(traj, gains))
+    lam = gains.rate
+    return Rates(lam, sigma, fitted, t0, t1, points, rms,
+                 bool(fitted < (1.0 - RATE_FLAG_RTOL) * lam))
+
+
+# ---------------------------------------------------------------------------
+# Controllability of the Cartesian plant (Brockett)
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Controllability:
+    """Controllability of the plant's linearization at an operating point.
+
+    Attributes
+    ----------
+    operating_point : str
+        Name (key of :data:`OPERATING_POINTS`).
+    state : tuple of float
+        ``(x, y, theta, v)`` [m, m, rad, m/s].
+    inputs : tuple of float
+        ``(accel, steer)`` [m/s^2, rad].
+    A, B : ndarray
+        :func:`control.linearize` of the plant, shapes (4, 4) and (4, 2).
+    rank : int
+        Rank of ``control.ctrb(A, B)`` (singular values above
+        ``RANK_RTOL * max``).
+    singular_values : ndarray
+        Singular values of the controllability matrix, descending.
+    """
+
+    operating_point: str
+    state: tuple[float, float, float, float]
+    inputs: tuple[float, float]
+    A: np.ndarray
+    B: np.ndarray
+    rank: int
+    singular_values: np.ndarray
+
+    @property
+    def controllable(self) -> bool:
+        return self.rank == self.A.shape[0]
+
+
+def controllability(wheelbase: float, operating_point: str) -> Controllability:
+    """Linearize the Cartesian plant at an operating point and rank its ``ctrb``.
+
+    At rest (``v = 0``) the linearization has ``B = [e_v, 0]`` (steering does
+    nothing when the car stands still) and ``A e_v = (cos theta, sin theta, 0, 0)``,
+    so the rank is 2 < 4: the linearization is not controllable, and no smooth
+    feedback stabilizes the pose through it (Brockett's condition rules out any
+    continuous static feedback). Along a straight-line motion (``v != 0``) the
+    rank is 4.
+
+    Parameters
+    ----------
+    wheelbase : float
+        Wheelbase L [m].
+    operating_point : str
+        A key of :data:`OPERATING_POINTS`.
+    """
+    ct = _control()
+    if operating_point not in OPERATING_POINTS:
+        raise ParameterError("operating_point", operating_point,
+                             f"one of {sorted(OPERATING_POINTS)}")
+    state, inputs = OPERATING_POINTS[operating_point]
+    lin = ct.linearize(plant_system(wheelbase), np.array(state), np.array(inputs),
+                       eps=LINEARIZE_EPS)
+    A, B = np.asarray(lin.A), np.asarray(lin.B)
+    sv = np.linalg.svd(ct.ctrb(A, B), compute_uv=False)
+    rank = int(np.count_nonzero(sv > RANK_RTOL * sv[0])) if sv[0] > 0 else 0
+    return Controllability(operating_point, state, inputs, A, B, rank, sv)
+
+
+# ---------------------------------------------------------------------------
+# Cross-check of the python-control closed loop against simulate.simulate
+# ---------------------------------------------------------------------------
+
+#: Tolerances of the cross-check's ``input_output_response`` (DOP853).
+CROSS_CHECK_RTOL, CROSS_CHECK_ATOL = 1e-10, 1e-12
+
+
+@dataclass(frozen=True)
+class CrossCheck:
+    """Largest state difference between the python-control loop and bikepark's.
+
+    Attributes
+    ----------
+    max_error : dict
+        ``x, y, theta, v`` -> max over the samples of the absolute difference
+        [m, m, rad, m/s].
+    """
+
+    label: str
+    max_error: dict[str, float]
+
+    @property
+    def worst(self) -> float:
+        return max(self.max_error.values())
+
+
+def cross_check(case: simulate.Case, label: str = "", rtol: float = CROSS_CHECK_RTOL,
+                atol: float = CROSS_CHECK_ATOL) -> CrossCheck:
+    """Simulate ``case`` with :func:`control.input_output_response` and compare.
+
+    The reference is :func:`bikepark.simulate.simulate` (normalized path).
+    python-control integrates :func:`closed_loop_cartesian` from the pose of
+    the case and the controller state ``delta(0)`` of
+    :func:`bikepark.simulate.initial_state`, with DOP853 at ``rtol, atol``.
+
+    Returns
+    -------
+    CrossCheck
+    """
+    ct = _control()
+    init = simulate.initial_state(case)
+    sys = closed_loop_cartesian(case.gains, case.wheelbase, case.target)
+    theta_state0 = init.delta - init.gamma + case.target[2]
+    x0 = [case.x0, case.y0, theta_state0, case.v0, init.delta]
+    t = case.times
+    resp = ct.input_output_response(
+        sys, t, 0.0, x0, t_eval=t, solve_ivp_method="DOP853",
+        solve_ivp_kwargs={"rtol": rtol, "atol": atol},
+    )
+    ref = simulate.simulate(case)
+    states = np.asarray(resp.states)
+    errors = {}
+    for i, name in enumerate(model.CARTESIAN_STATES):
+        mine = states[i] - (init.theta_shift if name == "theta" else 0.0)
+        errors[name] = float(np.max(np.abs(mine - ref[name])))
+    return CrossCheck(label, errors)
+
+
+def cross_check_paper_cases() -> list[CrossCheck]:
+    """:func:`cross_check` on the paper's four cases (:func:`simulate.paper_cases`)."""
+    return [cross_check(case, label) for label, case in simulate.paper_cases().items()]
+
+
+# ---------------------------------------------------------------------------
+# One gain set, and a batch
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class GainSetAnalysis:
+    """Every analysis of one (group, gains, wheelbase).
+
+    Attributes
+    ----------
+    A_linearize, A_analytic : ndarray
+        The Jacobian at the origin from :func:`control.linearize` and by hand.
+    eig_linearize, eig_analytic : ndarray
+        Their eigenvalues, sorted.
+    wn, zeta : ndarray
+        ``control.damp`` of ``A_linearize`` (same order as ``eig_linearize``).
+    rates : Rates
+    """
+
+    group: str
+    gains: law.Gains
+    wheelbase: float
+    A_linearize: np.ndarray
+    A_analytic: np.ndarray
+    eig_linearize: np.ndarray
+    eig_analytic: np.ndarray
+    wn: np.ndarray
+    zeta: np.ndarray
+    rates: Rates
+
+    @property
+    def jacobian_error(self) -> float:
+        """``max |A_linearize - A_analytic|`` [1/s]."""
+        return float(np.max(np.abs(self.A_linearize - self.A_analytic)))
+
+
+def analyze_gain_set(group: str, gains: law.Gains, wheelbase: float) -> GainSetAnalysis:
+    """Linearization, eigenvalues, damping and rates of one gain set."""
+    wheelbase = law.check_wheelbase(wheelbase)
+    A_lin = np.asarray(linearize_normalized(gains, wheelbase).A)
+    A_ana = normalized_jacobian(gains, wheelbase)
+    wn, zeta, poles = damp(A_lin)
+    return GainSetAnalysis(
+        group, gains, wheelbase, A_lin, A_ana, poles.astype(complex),
+        sorted_eigenvalues(A_ana), wn, zeta, rates(gains, wheelbase),
+    )
+
+
+@dataclass(frozen=True)
+class Analysis:
+    """The result of :func:`analyze`.
+
+    Attributes
+    ----------
+    name : str
+        Spec name.
+    gain_sets : list of GainSetAnalysis
+    controllability : list of (group, wheelbase, Controllability)
+    """
+
+    name: str
+    gain_sets: list[GainSetAnalysis]
+    controllability: list[tuple[str, float, Controllability]]
+
+
+def analyze(name: str, items) -> Analysis:
+    """Analyze ``items``, an iterable of ``(group, gains, wheelbase)``.
+
+    Repeated ``(group, gains, wheelbase)`` are analyzed once; the controllability
+    analysis runs once per ``(group, wheelbase)`` at each of
+    :data:`OPERATING_POINTS`.
+    """
+    seen = set()
+    gain_sets = []
+    ctrb_rows = []
+    ctrb_seen = set()
+    for group, gains, wheelbase in items:
+        wheelbase = law.check_wheelbase(wheelbase)
+        key = (group, gains.as_tuple(), wheelbase)
+        if key in seen:
+            continue
+        seen.add(key)
+        gain_sets.append(analyze_gain_set(group, gains, wheelbase))
+        if (group, wheelbase) not in ctrb_seen:
+            ctrb_seen.add((group, wheelbase))
+            for op in OPERATING_POINTS:
+                ctrb_rows.append((group, wheelbase, controllability(wheelbase, op)))
+    return Analysis(name, gain_sets, ctrb_rows)
