@@ -14,3 +14,69 @@ from . import __version__
 def main() -> None:
     """Batch experiments and reports for the polar-coordinate parking law of the
     kinematic bicycle (Todorovski, Kim, Astolfi, Krstic)."""
+
+
+from . import engines as _engines  # noqa: E402 (light: numpy only; for --engine choices)
+
+
+class _BadInput(click.ClickException):
+    """One line ``Error: ...`` on stderr, exit code 2 (bad input), no usage block."""
+
+    exit_code = 2
+
+
+@main.command("validate")
+@click.argument("spec_file", metavar="SPEC", type=click.Path(dir_okay=True))
+def validate_cmd(spec_file: str) -> None:
+    """Check the experiment spec SPEC and print how many cases it expands to."""
+    from . import spec as spec_mod
+    from .errors import BikeparkError
+
+    try:
+        s = spec_mod.load_spec(spec_file)
+    except BikeparkError as exc:
+        raise _BadInput(str(exc)) from None
+    per_group = ", ".join(f"{g.name}: {len(g)}" for g in s.groups)
+    click.echo(f"{spec_file}: ok, spec '{s.name}' expands to {s.n_cases} cases ({per_group}); "
+               f"engine {s.options.engine}, chunk size {s.options.chunk_size}, "
+               f"hash {s.hash[:12]}")
+
+
+@main.command("run")
+@click.argument("spec_file", metavar="SPEC", type=click.Path(dir_okay=True))
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
+              help="Run directory [default: runs/<name>].")
+@click.option("--workers", type=click.IntRange(min=1), default=2, show_default=True,
+              help="Worker processes; 1 runs in-process.")
+@click.option("--engine", type=click.Choice(_engines.ENGINES),
+              default=None, help="Simulation engine (overrides the spec's options.engine).")
+@click.option("--force", is_flag=True, help="Overwrite a run of a different spec in --out.")
+@click.option("--no-trajectories", is_flag=True, help="Store per-case summaries only.")
+@click.option("--quiet", "-q", is_flag=True, help="No progress and no summary.")
+@click.option("--start-method", type=click.Choice(["fork", "spawn", "forkserver"]),
+              envvar="BIKEPARK_START_METHOD", default=None,
+              help="Multiprocessing start method [default: the platform's; "
+                   "env BIKEPARK_START_METHOD].")
+def run_cmd(spec_file, out_dir, workers, engine, force, no_trajectories, quiet, start_method):
+    """Simulate every case of the experiment spec SPEC into a run directory (resumable)."""
+    import sys
+
+    from . import runner
+    from . import spec as spec_mod
+    from .errors import BikeparkError
+
+    try:
+        s = spec_mod.load_spec(spec_file)
+        if engine is not None:
+            s = s.with_options(engine=engine)
+        mode = "quiet" if quiet else ("bar" if sys.stderr.isatty() else "lines")
+        result = runner.run(s, out_dir or f"runs/{s.name}", workers, force=force,
+                            write_trajectories=not no_trajectories, progress=mode,
+                            start_method=start_method)
+    except runner.RunInterrupted as exc:
+        click.echo(str(exc), err=True)
+        sys.exit(130)
+    except BikeparkError as exc:
+        raise _BadInput(str(exc)) from None
+    if not quiet:
+        click.echo(result.summary())

@@ -1,0 +1,216 @@
+"""Run-directory storage: Parquet tables and the manifest, every file written atomically.
+
+Layout of a run directory ``RUN/`` (documented column by column in ``docs/data.md``)::
+
+    RUN/manifest.json                      normalized spec, hash, versions, counts, timing
+    RUN/cases.parquet                      one row per case, sorted by case_id
+    RUN/trajectories.parquet/part-NNNNNN.parquet   one part per chunk (long format)
+    RUN/.chunks/summary-NNNNNN.parquet     per-chunk rows of cases.parquet (resume state)
+
+Atomicity: every file is written to a hidden temporary file in the same directory
+(``.<name>.<pid>.tmp``, ignored by pyarrow datasets and by ``*.parquet`` globs),
+flushed to disk and renamed over its final name with :func:`os.replace`, so a
+reader sees either no file or the whole file, and a killed run leaves only
+complete parts (and perhaps temporaries, removed by :func:`remove_temporaries`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from .metrics import SUMMARY_COLUMNS
+from .simulate import TRAJECTORY_COLUMNS
+
+MANIFEST = "manifest.json"
+CASES = "cases.parquet"
+TRAJECTORIES = "trajectories.parquet"
+CHUNKS = ".chunks"
+COMPRESSION = "zstd"
+TMP_SUFFIX = ".tmp"
+
+#: Case-parameter columns of cases.parquet, after ``case_id`` and ``group``.
+PARAMETER_COLUMNS = (
+    "x0", "y0", "theta0", "v0", "k1", "k2", "k3", "k4", "wheelbase",
+    "target_x", "target_y", "target_theta", "horizon", "dt", "rate",
+)
+
+CASES_SCHEMA = pa.schema(
+    [pa.field("case_id", pa.string(), nullable=False), pa.field("group", pa.string())]
+    + [pa.field(c, pa.float64()) for c in PARAMETER_COLUMNS]
+    + [pa.field("status", pa.string()), pa.field("message", pa.string())]
+    + [pa.field(c, pa.int64() if c == "cusps" else pa.float64()) for c in SUMMARY_COLUMNS]
+)
+
+TRAJECTORY_SCHEMA = pa.schema(
+    [pa.field("case_id", pa.string(), nullable=False)]
+    + [pa.field(c, pa.float64()) for c in TRAJECTORY_COLUMNS]
+)
+
+
+def part_name(index: int) -> str:
+    """File name of chunk ``index``'s trajectory part."""
+    return f"part-{index:06d}.parquet"
+
+
+def summary_name(index: int) -> str:
+    """File name of chunk ``index``'s summary part (under ``.chunks``)."""
+    return f"summary-{index:06d}.parquet"
+
+
+def part_path(run_dir, index: int) -> Path:
+    return Path(run_dir) / TRAJECTORIES / part_name(index)
+
+
+def summary_path(run_dir, index: int) -> Path:
+    return Path(run_dir) / CHUNKS / summary_name(index)
+
+
+def _tmp_path(path: Path) -> Path:
+    return path.with_name(f".{path.name}.{os.getpid()}{TMP_SUFFIX}")
+
+
+def _fsync_dir(directory: Path) -> None:
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:  # pragma: no cover (platforms without directory fds)
+        return
+    try:
+        os.fsync(fd)
+    except OSError:  # pragma: no cover
+        pass
+    finally:
+        os.close(fd)
+
+
+def atomic_write(path, write) -> Path:
+    """Create ``path`` atomically: ``write(tmp_path)`` then fsync and rename.
+
+    Parameters
+    ----------
+    path : path-like
+        Final file name; its directory is created if missing.
+    write : callable
+        Called with the temporary path (same directory); must create that file.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = _tmp_path(path)
+    try:
+        write(tmp)
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    _fsync_dir(path.parent)
+    return path
+
+
+def write_table(table: pa.Table, path) -> Path:
+    """Write a pyarrow table to Parquet (zstd) atomically, as a single row group."""
+    return atomic_write(
+        path, lambda tmp: pq.write_table(table, tmp, compression=COMPRESSION,
+                                         row_group_size=max(table.num_rows, 1))
+    )
+
+
+def write_json(obj, path) -> Path:
+    """Write ``obj`` as indented JSON (strict: no NaN) atomically."""
+    text = json.dumps(obj, indent=2, sort_keys=False, allow_nan=False) + "\n"
+    return atomic_write(path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
+
+
+def read_manifest(run_dir) -> dict | None:
+    """The run's manifest, or ``None`` if there is none."""
+    path = Path(run_dir) / MANIFEST
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        return None
+
+
+def remove_temporaries(run_dir) -> int:
+    """Delete temporaries left by a killed run; return how many were removed."""
+    n = 0
+    run_dir = Path(run_dir)
+    for d in (run_dir, run_dir / TRAJECTORIES, run_dir / CHUNKS):
+        if d.is_dir():
+            for p in d.glob(f".*{TMP_SUFFIX}"):
+                p.unlink(missing_ok=True)
+                n += 1
+    return n
+
+
+def clear_run(run_dir) -> None:
+    """Remove bikepark's own files from ``run_dir`` (for ``--force``); keep anything else."""
+    run_dir = Path(run_dir)
+    for name in (MANIFEST, CASES):
+        (run_dir / name).unlink(missing_ok=True)
+    for name in (TRAJECTORIES, CHUNKS):
+        if (run_dir / name).is_dir():
+            shutil.rmtree(run_dir / name)
+    remove_temporaries(run_dir)
+
+
+def trajectory_table(case_ids, t: np.ndarray, columns: dict[str, np.ndarray]) -> pa.Table:
+    """Long-format trajectory table of some cases sharing one time grid.
+
+    Parameters
+    ----------
+    case_ids : sequence of str
+        Ids of the rows of ``columns``, in the order they are written.
+    t : ndarray, shape (n_samples,)
+        Times [s].
+    columns : dict of str to ndarray, shape (n_cases, n_samples)
+        Trajectory columns except ``t``.
+    """
+    n_cases, n_samples = len(case_ids), len(t)
+    data = {
+        "case_id": pa.array(np.repeat(np.asarray(case_ids, dtype=object), n_samples),
+                            pa.string()),
+        "t": pa.array(np.tile(np.asarray(t, dtype=np.float64), n_cases)),
+    }
+    for c in TRAJECTORY_COLUMNS[1:]:
+        data[c] = pa.array(np.asarray(columns[c], dtype=np.float64).reshape(-1))
+    return pa.table(data, schema=TRAJECTORY_SCHEMA)
+
+
+def empty_trajectory_table() -> pa.Table:
+    return TRAJECTORY_SCHEMA.empty_table()
+
+
+def cases_table(rows: dict) -> pa.Table:
+    """cases.parquet rows from a dict of columns (keys: :data:`CASES_SCHEMA` names)."""
+    arrays = []
+    for f in CASES_SCHEMA:
+        values = rows[f.name]
+        if pa.types.is_int64(f.type):
+            values = [None if v is None else int(v) for v in values]
+        arrays.append(pa.array(values, f.type))
+    return pa.Table.from_arrays(arrays, schema=CASES_SCHEMA)
+
+
+def read_summaries(run_dir, n_chunks: int) -> pa.Table:
+    """Concatenate the per-chunk summary parts ``0 .. n_chunks-1`` in order."""
+    tables = [pq.read_table(summary_path(run_dir, i), schema=CASES_SCHEMA)
+              for i in range(n_chunks)]
+    return pa.concat_tables(tables) if tables else CASES_SCHEMA.empty_table()
+
+
+def chunk_done(run_dir, index: int, trajectories: bool) -> bool:
+    """Whether chunk ``index`` is complete (summary part, and trajectory part if wanted).
+
+    The trajectory part is written before the summary part, so a summary part
+    implies the chunk's trajectories were written if they were requested then.
+    """
+    if not summary_path(run_dir, index).exists():
+        return False
+    return not trajectories or part_path(run_dir, index).exists()

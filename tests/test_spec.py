@@ -1,0 +1,269 @@
+"""Spec parsing and validation: every bad-input class of issue 3, expansion counts, hashing."""
+
+from __future__ import annotations
+
+import math
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from bikepark import engines, spec
+from bikepark.law import Gains
+from bikepark.spec import SpecError, expand, load_spec, loads_spec
+
+ROOT = Path(__file__).resolve().parents[1]
+
+BASE = """\
+name: t
+wheelbase: 4.5
+target: {x: 0.0, y: 0.0, theta: 0.0}
+horizon: 2.0
+dt: 0.1
+cases:
+  forward:
+    gains: {k1: 0.6, k2: 1.4, k3: 1.0, k4: 2.0}
+    initial: {x: 0.0, y: [1.0, -1.0], theta: 0.0, v: 0.0}
+"""
+
+
+X = "initial: {x: "
+X0 = X + "0.0"
+I = "cases.forward.initial."  # noqa: E741
+
+
+def with_line(old: str, new: str, text: str = BASE) -> str:
+    assert old in text, old
+    return text.replace(old, new, 1)
+
+
+def error_of(text: str, source: str = "s.yaml") -> str:
+    with pytest.raises(SpecError) as info:
+        loads_spec(text, source)
+    msg = str(info.value)
+    assert "\n" not in msg
+    assert msg.startswith(source)
+    return msg
+
+
+# ---------------------------------------------------------------------------
+# Good specs
+# ---------------------------------------------------------------------------
+
+
+def test_paper_spec_is_the_papers_benchmark():
+    s = load_spec(ROOT / "experiments" / "paper.yaml")
+    cases = expand(s)
+    assert len(cases) == 4
+    got = {(c.group, c.case.y0): c.case for c in cases}
+    # Sec. V of the paper: the four benchmark cases (independent hand transcription)
+    fwd, rev = Gains(0.6, 1.4, 1.0, 2.0), Gains(1.2, 1.5, 0.4, 0.8)
+    for (group, _y0), case in got.items():
+        assert case.gains == (fwd if group == "forward" else rev)
+        assert case.v0 == (0.0 if group == "forward" else -1.6)
+        assert (case.x0, case.theta0, case.wheelbase) == (0.0, 0.0, 4.5)
+        assert (case.horizon, case.dt, case.target) == (20.0, 0.01, (0.0, 0.0, 0.0))
+    assert sorted(got) == [("forward", -1.0), ("forward", 1.0), ("reverse", -1.0),
+                           ("reverse", 1.0)]
+
+
+def test_grid_spec_has_at_least_2000_cases():
+    s = load_spec(ROOT / "experiments" / "grid.yaml")
+    assert s.n_cases == len(expand(s)) == 13 * 13 * 8 * 2
+    assert s.n_cases >= 2000
+    assert {g.name for g in s.groups} == {"forward", "reverse"}
+
+
+def test_cartesian_product_over_gains_and_initial():
+    text = with_line("k1: 0.6", "k1: [0.6, 0.8]", with_line(
+        X0, X + "{linspace: [-1.0, 1.0, 3]}"))
+    s = loads_spec(text)
+    cases = expand(s)
+    assert len(cases) == 2 * 3 * 2 == len(s.groups[0])
+    combos = {(c.case.gains.k1, c.case.x0, c.case.y0) for c in cases}
+    assert combos == {(k, x, y) for k in (0.6, 0.8) for x in (-1.0, 0.0, 1.0)
+                      for y in (1.0, -1.0)}
+    assert [g.k1 for g in s.groups[0].gain_sets()] == [0.6, 0.8]
+
+
+def test_linspace_matches_numpy_and_num_one():
+    import numpy as np
+
+    s = loads_spec(with_line(X0, X + "{linspace: [-3.0, 7.0, 11]}"))
+    np.testing.assert_allclose(dict(s.groups[0].initial)["x"], np.linspace(-3, 7, 11),
+                               rtol=0, atol=1e-15)
+    s = loads_spec(with_line(X0, X + "{linspace: [2.5, 9.0, 1]}"))
+    assert dict(s.groups[0].initial)["x"] == (2.5,)
+
+
+def test_degrees_and_yaml12_floats():
+    text = with_line("theta: 0.0, v", "theta: {degrees: [-90, 180]}, v")
+    text = with_line("dt: 0.1", "dt: 1e-1", text)
+    s = loads_spec(text)
+    assert dict(s.groups[0].initial)["theta"] == (-math.pi / 2, math.pi)
+    assert s.groups[0].dt == 0.1
+
+
+def test_group_overrides():
+    text = BASE + textwrap.indent(textwrap.dedent("""\
+        other:
+          wheelbase: 2.5
+          horizon: 4.0
+          dt: 0.2
+          target: {x: 1.0, y: 2.0, theta: {degrees: 90}}
+          gains: {k1: 1.0, k2: 2.0, k3: 1.0, k4: 1.0}
+          initial: {x: 3.0, y: 0.0, theta: 0.0, v: 0.0}
+    """), "  ")
+    s = loads_spec(text)
+    other = s.groups[1]
+    assert (other.wheelbase, other.horizon, other.dt) == (2.5, 4.0, 0.2)
+    assert other.target == (1.0, 2.0, math.pi / 2)
+    assert s.groups[0].wheelbase == 4.5
+
+
+def test_options_defaults_and_values():
+    s = loads_spec(BASE)
+    assert s.options.engine == engines.DEFAULT_ENGINE
+    assert (s.options.rtol, s.options.atol) == (None, None)
+    assert s.options.chunk_size == spec.DEFAULT_CHUNK_SIZE
+    s = loads_spec(BASE + "options: {engine: scipy, rtol: 1e-8, atol: 1.0e-9, chunk_size: 3}\n")
+    assert (s.options.engine, s.options.rtol, s.options.atol, s.options.chunk_size) == (
+        "scipy", 1e-8, 1e-9, 3)
+
+
+def test_case_ids_deterministic_and_notation_independent():
+    a = loads_spec(with_line(X0, X + "[0.0, 1.0]"))
+    b = loads_spec(with_line(X0, X + "{linspace: [0, 1, 2]}"))
+    assert [c.case_id for c in expand(a)] == [c.case_id for c in expand(b)]
+    assert a.hash == b.hash
+    ids = [c.case_id for c in expand(a)]
+    assert ids == sorted(ids) and len(set(ids)) == len(ids)
+    c = loads_spec(with_line(X0, X + "[0.0, 1.5]"))
+    assert c.hash != a.hash
+    assert set(ids) & {x.case_id for x in expand(c)}  # the shared x0 = 0 cases keep their id
+    d = loads_spec(with_line("name: t", "name: t\ndescription: reworded", a_text := with_line(
+        X0, X + "[0.0, 1.0]")))
+    assert d.hash == loads_spec(a_text).hash
+
+
+def test_with_options_engine_override():
+    s = loads_spec(BASE)
+    assert s.with_options(engine="scipy").options.engine == "scipy"
+    with pytest.raises(SpecError, match="options.engine"):
+        s.with_options(engine="nope")
+
+
+# ---------------------------------------------------------------------------
+# Bad specs: one line, file, key path, value, rule
+# ---------------------------------------------------------------------------
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(SpecError, match=r"nope\.yaml: no such file"):
+        load_spec(tmp_path / "nope.yaml")
+
+
+def test_yaml_syntax_error_names_file_and_line():
+    text = BASE.replace("  forward:\n", "  forward:\n   bad: [1, 2\n", 1)
+    msg = error_of(text)
+    assert "YAML syntax error" in msg
+    assert msg.startswith("s.yaml:")
+    line = int(msg.split(":")[1])
+    assert 8 <= line <= 11
+
+
+def test_yaml_syntax_error_line_exact():
+    text = "name: t\ncases: {a: 1}\nhorizon: [1, 2\n"
+    msg = error_of(text)
+    assert msg.startswith("s.yaml:4:") or msg.startswith("s.yaml:3:"), msg
+
+
+def test_duplicate_key_rejected():
+    text = with_line("horizon: 2.0", "horizon: 2.0\nhorizon: 3.0")
+    msg = error_of(text)
+    assert "duplicate key 'horizon'" in msg and "s.yaml:5:" in msg
+
+
+@pytest.mark.parametrize("old,new,path,hint", [
+    ("gains:", "gians:", "cases.forward.gians", "did you mean 'gains'"),
+    ("k2: 1.4", "kk2: 1.4", "cases.forward.gains.kk2", "did you mean 'k2'"),
+    ("horizon: 2.0", "horizn: 2.0", "horizn", "did you mean 'horizon'"),
+    ("theta: 0.0, v", "theta: 0.0, vv: 0.0, v", I + "vv", "did you mean 'v'"),
+    (X0, X + "{linspce: [0, 1, 2]}", I + "x.linspce",
+     "did you mean 'linspace'"),
+])
+def test_unknown_key_did_you_mean(old, new, path, hint):
+    msg = error_of(with_line(old, new))
+    assert f": {path}: unknown key" in msg and hint in msg
+
+
+@pytest.mark.parametrize("old,new,path,rule", [
+    ("k2: 1.4", "k2: 1.0", "cases.forward.gains.k2", "k2 > 1"),
+    ("k2: 1.4", "k2: [1.4, 0.9]", "cases.forward.gains.k2", "k2 > 1"),
+    ("k1: 0.6", "k1: 0.0", "cases.forward.gains.k1", "k1 > 0"),
+    ("k3: 1.0", "k3: -1.0", "cases.forward.gains.k3", "k3 > 0"),
+    ("k4: 2.0", "k4: {linspace: [-1, 1, 3]}", "cases.forward.gains.k4", "k4 > 0"),
+    ("wheelbase: 4.5", "wheelbase: 0", "wheelbase", "wheelbase L > 0"),
+    ("horizon: 2.0", "horizon: -1.0", "horizon", "horizon T > 0"),
+    ("dt: 0.1", "dt: 0", "dt", "dt > 0"),
+    ("dt: 0.1", "dt: 3.0", "dt", "dt <= horizon"),
+    ("dt: 0.1", "dt: 0.3", "dt", "multiple of dt"),
+    ("y: [1.0, -1.0]", "y: []", I + "y", "empty grid"),
+    (X0, X + "{linspace: [0, 1, 0]}", I + "x.linspace[2]", "num >= 1"),
+    (X0, X + "{linspace: [0, 1, 2.5]}", I + "x.linspace[2]",
+     "integer"),
+    (X0, X + "{linspace: [0, 1]}", I + "x.linspace", "[start, stop, num]"),
+    (X0, X + ".nan", I + "x", "finite"),
+    (X0, X + "[0.0, .inf]", I + "x[1]", "finite"),
+    ("k1: 0.6", "k1: -.inf", "cases.forward.gains.k1", "finite"),
+    ("wheelbase: 4.5", "wheelbase: .nan", "wheelbase", "finite"),
+    (X0, X + "abc", I + "x", "must be a number"),
+    (X0, X + "true", I + "x", "must be a number"),
+    ("y: [1.0, -1.0]", "y: [1.0, 1.0]", I + "y", "distinct"),
+    ("wheelbase: 4.5", "wheelbase: [4.5]", "wheelbase", "must be a number"),
+    ("name: t", "name: 'a b/c'", "name", "letters"),
+    (X0, X + "{degrees: 1}", I + "x.degrees", "unknown key"),
+])
+def test_bad_values(old, new, path, rule):
+    msg = error_of(with_line(old, new))
+    assert f": {path}" in msg, msg
+    assert rule in msg, msg
+
+
+def test_value_is_shown():
+    msg = error_of(with_line("k2: 1.4", "k2: 0.75"))
+    assert msg == "s.yaml: cases.forward.gains.k2 = 0.75: must satisfy k2 > 1 (Theorem 1)"
+
+
+def test_group_override_path_is_reported():
+    text = with_line("gains:", "dt: 5.0\n    gains:")
+    msg = error_of(text)
+    assert ": cases.forward.dt = 5.0: dt <= horizon" in msg
+
+
+def test_missing_keys():
+    assert "cases: missing" in error_of("name: t\n")
+    assert ": cases.forward.initial.v: missing" in error_of(
+        with_line("theta: 0.0, v: 0.0", "theta: 0.0"))
+    assert ": cases.forward.gains.k4: missing" in error_of(with_line(", k4: 2.0", ""))
+    msg = error_of(with_line("horizon: 2.0\n", ""))
+    assert ": cases.forward.horizon: missing" in msg and "top level or in the group" in msg
+
+
+def test_wrong_types_of_sections():
+    assert ": cases = [1, 2]" in error_of("name: t\ncases: [1, 2]\n")
+    assert ": cases = {}" in error_of("name: t\ncases: {}\n")
+    assert "must be a mapping" in error_of(with_line("target: {x: 0.0, y: 0.0, theta: 0.0}",
+                                                     "target: 0.0"))
+    assert "empty" in error_of("")
+    assert "options.engine" in error_of(BASE + "options: {engine: scipyy}\n")
+    assert "did you mean 'scipy'" in error_of(BASE + "options: {engine: scipyy}\n")
+    assert "options.chunk_size" in error_of(BASE + "options: {chunk_size: 0}\n")
+    assert "options.rtol" in error_of(BASE + "options: {rtol: -1.0}\n")
+    assert "did you mean 'chunk_size'" in error_of(BASE + "options: {chunksize: 4}\n")
+
+
+def test_excluded_set_is_not_a_spec_error():
+    # a grid through the target: validation passes, the runner records 'skipped'
+    s = loads_spec(with_line("y: [1.0, -1.0]", "y: [0.0, 1.0]").replace("v: 0.0", "v: 1.0"))
+    assert len(expand(s)) == 2
