@@ -386,6 +386,11 @@ class Rates:
     below_guarantee: bool
 
 
+def below_guarantee(fitted: float, guarantee: float, rtol: float = RATE_FLAG_RTOL) -> bool:
+    """Whether a fitted rate is below Theorem 1's guarantee: ``fitted < (1 - rtol) lambda``."""
+    return bool(fitted < (1.0 - rtol) * guarantee)
+
+
 def theta_norm(traj: simulate.Trajectory, gains: law.Gains) -> np.ndarray:
     """``|Theta|_S = rho + |bar_delta| + |bar_z| + |bar_v|`` (eq. metric_S) along ``traj``."""
     rho, bd, bz, bv = law.polar_to_normalized(traj["rho"], traj["delta"], traj["gamma"],
@@ -465,8 +470,7 @@ def rates(gains: law.Gains, wheelbase: float,
     traj = simulate.simulate(case, rtol=FIT_RTOL, atol=FIT_ATOL)
     fitted, t0, t1, points, rms = fit_decay_rate(traj["t"], theta_norm(traj, gains))
     lam = gains.rate
-    return Rates(lam, sigma, fitted, t0, t1, points, rms,
-                 bool(fitted < (1.0 - RATE_FLAG_RTOL) * lam))
+    return Rates(lam, sigma, fitted, t0, t1, points, rms, below_guarantee(fitted, lam))
 
 
 # ---------------------------------------------------------------------------
