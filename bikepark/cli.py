@@ -80,3 +80,20 @@ def run_cmd(spec_file, out_dir, workers, engine, force, no_trajectories, quiet, 
         raise _BadInput(str(exc)) from None
     if not quiet:
         click.echo(result.summary())
+
+
+@main.command("analyze")
+@click.argument("spec_file", metavar="SPEC", type=click.Path(dir_okay=True))
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
+              help="Output directory [default: runs/<name>/analysis].")
+def analyze_cmd(spec_file, out_dir):
+    """Linearization, eigenvalues, rates and controllability (python-control) of the gain
+    sets of the run spec SPEC (only gains and wheelbase matter)."""
+    from . import analysis_io
+    from .errors import BikeparkError
+
+    try:
+        output = analysis_io.analyze_spec(spec_file, out_dir)
+    except BikeparkError as exc:
+        raise _BadInput(str(exc)) from None
+    click.echo(output.summary())
