@@ -59,6 +59,12 @@ FIT_FRACTION = 0.5
 #: decays by this factor: ``T = ln(FIT_DECAY_FACTOR) / sigma``.
 FIT_DECAY_FACTOR = 1e10
 
+#: Cap on ``k1 T`` of the rate simulation: rho decays like ``exp(-k1 t)``, and
+#: the trajectory's polar columns (from which the normalized states are
+#: recovered, ``bar_delta = delta / rho``) lose their digits once
+#: ``rho`` nears the bottom of the float range (``exp(-708)``).
+FIT_MAX_K1_T = 450.0
+
 #: Samples in the rate simulation.
 FIT_SAMPLES = 2000
 
@@ -393,8 +399,9 @@ def below_guarantee(fitted: float, guarantee: float, rtol: float = RATE_FLAG_RTO
 
 def theta_norm(traj: simulate.Trajectory, gains: law.Gains) -> np.ndarray:
     """``|Theta|_S = rho + |bar_delta| + |bar_z| + |bar_v|`` (eq. metric_S) along ``traj``."""
-    rho, bd, bz, bv = law.polar_to_normalized(traj["rho"], traj["delta"], traj["gamma"],
-                                              traj["v"], gains.k1, gains.k2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rho, bd, bz, bv = law.polar_to_normalized(traj["rho"], traj["delta"], traj["gamma"],
+                                                  traj["v"], gains.k1, gains.k2)
     return rho + np.abs(bd) + np.abs(bz) + np.abs(bv)
 
 
@@ -440,12 +447,14 @@ def rate_case(gains: law.Gains, wheelbase: float,
               slowest: float | None = None) -> simulate.Case:
     """The case simulated for the fitted rate.
 
-    Horizon ``T = ln(FIT_DECAY_FACTOR) / sigma`` (rounded up to 0.1 s), with
-    ``sigma`` the slowest eigenvalue's decay rate, and ``FIT_SAMPLES`` samples.
+    Horizon ``T = min(ln(FIT_DECAY_FACTOR) / sigma, FIT_MAX_K1_T / k1)`` (rounded
+    up to 0.1 s), with ``sigma`` the slowest eigenvalue's decay rate, and
+    ``FIT_SAMPLES`` samples.
     """
     if slowest is None:
         slowest = -float(np.max(sorted_eigenvalues(normalized_jacobian(gains, wheelbase)).real))
-    horizon = math.ceil(10.0 * math.log(FIT_DECAY_FACTOR) / slowest) / 10.0
+    horizon = min(math.log(FIT_DECAY_FACTOR) / slowest, FIT_MAX_K1_T / gains.k1)
+    horizon = math.ceil(10.0 * horizon) / 10.0
     x0, y0, theta0, v0 = initial
     return simulate.Case(x0, y0, theta0, v0, gains, wheelbase, (0.0, 0.0, 0.0), horizon,
                          horizon / FIT_SAMPLES)

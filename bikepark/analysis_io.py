@@ -153,7 +153,8 @@ def markdown(result: analysis.Analysis, checks: list[analysis.CrossCheck]) -> st
         "`sigma = -max Re(eig A)`; the rate fitted to `ln |Theta|_S` (eq. metric_S) over the "
         "tail of a simulated trajectory from (x, y, theta, v) = "
         f"{analysis.REFERENCE_INITIAL} to the origin, over a horizon "
-        f"`T = ln({analysis.FIT_DECAY_FACTOR:g}) / sigma`, using the last "
+        f"`T = min(ln({analysis.FIT_DECAY_FACTOR:g}) / sigma, {analysis.FIT_MAX_K1_T:g} / k1)`, "
+        "using the last "
         f"{analysis.FIT_FRACTION:g} of it where `|Theta|_S > {analysis.FIT_FLOOR:g}`. "
         f"A fitted rate below `(1 - {analysis.RATE_FLAG_RTOL:g}) lambda` is flagged.",
         "",
