@@ -97,3 +97,32 @@ def analyze_cmd(spec_file, out_dir):
     except BikeparkError as exc:
         raise _BadInput(str(exc)) from None
     click.echo(output.summary())
+
+
+@main.command("report")
+@click.argument("run_dir", metavar="RUN", type=click.Path())
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
+              help="Output directory [default: RUN/report].")
+@click.option("--format", "fmt", type=click.Choice(["pdf", "png", "both"]), default="both",
+              show_default=True, help="report.pdf, one PNG per figure, or both.")
+@click.option("--check", "check_file", type=click.Path(dir_okay=False), default=None,
+              help="Compare the new metrics.json with this committed one; exit 1 if they "
+                   "differ beyond the stated tolerance.")
+def report_cmd(run_dir, out_dir, fmt, check_file):
+    """Render the paper's figures and the run report of the run directory RUN (PDF, PNG,
+    metrics.json)."""
+    import sys
+
+    from . import report
+    from .errors import BikeparkError
+
+    try:
+        result = report.render_report(run_dir, out_dir, fmt)
+        problems = report.check_metrics(result.out / "metrics.json", check_file) \
+            if check_file else []
+    except BikeparkError as exc:
+        raise _BadInput(str(exc)) from None
+    click.echo(f"{result.out}: {len(result.pages)} pages, {len(result.files)} files")
+    if problems:
+        click.echo(f"metrics differ from {check_file}:\n  " + "\n  ".join(problems), err=True)
+        sys.exit(1)

@@ -1,0 +1,763 @@
+"""``bikepark report RUN``: the paper's figures and a run report, to PDF and PNG.
+
+Reads a run directory (data contract: ``cases.parquet``, the part files of
+``trajectories.parquet/``, ``manifest.json``, optionally ``analysis/``), renders
+
+* ``fig2_trajectories``, ``fig3_theta_v``, ``fig4_inputs``: the paper's Figs. 2-4,
+  drawn for every case when the run has at most :data:`PAPER_MAX_CASES` cases;
+  for larger runs ``run_extremes`` draws the trajectories of the extreme cases;
+* ``run_clf`` (V(t) against Theorem 1's bound ``V(0) exp(-2 lambda t)``) and
+  ``run_rho`` (rho(t)): per case for small runs, quantile bands over cases otherwise;
+* ``run_maps_<metric>``: maps over (x0, y0) of the summary metrics (grid runs);
+* ``summary``: the spec, counts by status, a table of the cases (or the extremes);
+* ``analysis_<table>`` and ``pole_map`` pages from ``RUN/analysis/`` if present;
+
+into one multi-page ``report.pdf`` and one PNG per page, and writes ``metrics.json``
+(the headline numbers, compared in CI by :func:`check_metrics`).
+
+Memory: trajectories are read one part file at a time with only the needed
+columns (:func:`iter_parts`); the bands keep, per case, only a thinned time grid
+of at most :data:`BAND_TIMES` samples; maps use ``cases.parquet`` only.
+
+Byte reproducibility: figures are :class:`matplotlib.figure.Figure` objects saved
+with the Agg/PDF backends inside :func:`matplotlib.rc_context` (:data:`STYLE`,
+fonts shipped with matplotlib), with PDF metadata ``CreationDate``/``ModDate`` set
+to ``None`` and a fixed ``Producer``, and PNG metadata ``Software`` removed.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import BikeparkError
+
+#: Runs with at most this many cases get the paper's figures with every case drawn.
+PAPER_MAX_CASES = 8
+#: Cases shown in the summary table before it switches to the extremes.
+TABLE_MAX_CASES = 20
+#: Maximum number of thinned sample times per case kept for the bands.
+BAND_TIMES = 400
+#: Band sets: one per gain set when there are at most this many gain sets.
+BAND_MAX_SETS = 4
+#: Quantile levels of the bands, and their column names.
+QUANTILES = {"q0": 0.0, "q05": 0.05, "q25": 0.25, "q50": 0.5, "q75": 0.75, "q95": 0.95,
+             "q100": 1.0}
+#: Output resolution of PNGs [dpi].
+DPI = 200
+FORMATS = ("pdf", "png", "both")
+PDF_METADATA = {"Creator": "bikepark report", "Producer": "bikepark (matplotlib)",
+                "CreationDate": None, "ModDate": None}
+PNG_METADATA = {"Software": None}
+
+#: cases.parquet columns copied into metrics.json per case.
+HEADLINE_COLUMNS = ("x_final", "y_final", "theta_final", "v_final", "rho_final",
+                    "peak_abs_steer", "peak_abs_accel", "t_park", "path_length", "cusps")
+#: Trajectory extrema added per case (computed while streaming the parts).
+EXTREMA_COLUMNS = ("x_min", "x_max", "y_min", "y_max")
+#: Default tolerances of :func:`check_metrics` (see there).
+METRICS_RTOL = 1e-6
+METRICS_ATOL = 1e-6
+METRICS_SCHEMA = 1
+
+REQUIRED_CASE_COLUMNS = (
+    "case_id", "group", "x0", "y0", "theta0", "v0", "k1", "k2", "k3", "k4", "wheelbase",
+    "target_x", "target_y", "target_theta", "horizon", "dt", "rate", "status", "message",
+    "x_final", "y_final", "theta_final", "v_final", "rho_final", "t_park", "t_rho_1cm",
+    "peak_abs_steer", "peak_abs_accel", "path_length", "cusps", "V0", "bound_ratio",
+)
+
+
+class ReportError(BikeparkError):
+    """The run directory cannot be reported (missing or malformed files)."""
+
+
+@dataclass
+class Run:
+    """A run directory, read lazily: ``cases`` and ``manifest`` in memory,
+    trajectories as a sorted list of part files."""
+
+    path: Path
+    cases: object  # pandas.DataFrame
+    manifest: dict
+    parts: list[Path] = field(default_factory=list)
+
+    @property
+    def name(self) -> str:
+        spec = self.manifest.get("spec") if isinstance(self.manifest, dict) else None
+        if isinstance(spec, dict) and spec.get("name"):
+            return str(spec["name"])
+        return self.manifest.get("name") or self.path.name
+
+
+def load_run(run_dir) -> Run:
+    """Open a run directory.
+
+    Parameters
+    ----------
+    run_dir : str or Path
+
+    Returns
+    -------
+    Run
+
+    Raises
+    ------
+    ReportError
+        If the directory, ``cases.parquet`` or one of its columns is missing, or
+        ``manifest.json`` is not valid JSON.
+    """
+    import pandas as pd
+
+    path = Path(run_dir)
+    if not path.is_dir():
+        raise ReportError(f"run directory {str(path)!r} does not exist or is not a directory")
+    cases_path = path / "cases.parquet"
+    if not cases_path.is_file():
+        raise ReportError(f"{str(cases_path)!r} is missing: not a bikepark run directory "
+                          "(run `bikepark run SPEC` first)")
+    try:
+        cases = pd.read_parquet(cases_path)
+    except Exception as exc:  # pyarrow raises several types for a corrupt file
+        raise ReportError(f"{str(cases_path)!r} is not a readable Parquet file: {exc}") from None
+    missing = [c for c in REQUIRED_CASE_COLUMNS if c not in cases.columns]
+    if missing:
+        raise ReportError(f"{str(cases_path)!r} lacks columns {missing} required by the "
+                          "data contract (docs/data.md)")
+    if len(cases) == 0:
+        raise ReportError(f"{str(cases_path)!r} has no cases")
+    cases = cases.sort_values("case_id", kind="stable").reset_index(drop=True)
+    manifest = {}
+    mpath = path / "manifest.json"
+    if mpath.is_file():
+        try:
+            manifest = json.loads(mpath.read_text(encoding="utf-8"))
+        except json.JSONDecodeError as exc:
+            raise ReportError(f"{str(mpath)!r} is not valid JSON: {exc}") from None
+    tdir = path / "trajectories.parquet"
+    parts = sorted(tdir.glob("part-*.parquet")) if tdir.is_dir() else []
+    return Run(path, cases, manifest, parts)
+
+
+def iter_parts(run: Run, columns):
+    """Yield the trajectory parts one at a time, as dicts of numpy arrays.
+
+    Parameters
+    ----------
+    run : Run
+    columns : sequence of str
+        Trajectory columns to read besides ``case_id``.
+
+    Yields
+    ------
+    case_ids : list of str
+        Ids of the cases in the part, in stored order.
+    bounds : ndarray of int, shape (n_cases + 1,)
+        Row offsets of each case's samples.
+    data : dict of str to ndarray
+        The requested columns (float64), for the part's rows.
+    """
+    import pyarrow.compute as pc
+    import pyarrow.parquet as pq
+
+    for part in run.parts:
+        try:
+            table = pq.read_table(part, columns=["case_id", *columns])
+        except Exception as exc:
+            raise ReportError(f"trajectory part {str(part)!r} is unreadable: {exc}") from None
+        if table.num_rows == 0:
+            continue
+        ids = pc.dictionary_encode(table.column("case_id").combine_chunks())
+        codes = ids.indices.to_numpy(zero_copy_only=False)
+        change = np.flatnonzero(np.diff(codes)) + 1
+        bounds = np.concatenate([[0], change, [len(codes)]])
+        names = ids.dictionary.to_pylist()
+        case_ids = [names[codes[b]] for b in bounds[:-1]]
+        data = {c: table.column(c).to_numpy() for c in columns}
+        yield case_ids, bounds, data
+
+
+def band_times(cases) -> np.ndarray:
+    """Thinned common time grid of the bands [s].
+
+    Every ``stride``-th sample time of the run when all cases share ``dt``
+    (``stride`` chosen so that at most :data:`BAND_TIMES` remain, the last sample of
+    the longest horizon always included), else a uniform grid of
+    :data:`BAND_TIMES` points on ``[0, max horizon]``.
+    """
+    horizon = float(cases["horizon"].max())
+    dts = np.unique(cases["dt"].to_numpy(dtype=float))
+    if len(dts) == 1:
+        n = int(round(horizon / dts[0])) + 1
+        stride = max(1, math.ceil((n - 1) / (BAND_TIMES - 1)))
+        idx = np.arange(0, n, stride)
+        if idx[-1] != n - 1:
+            idx = np.append(idx, n - 1)
+        return idx * dts[0]
+    return np.linspace(0.0, horizon, BAND_TIMES)
+
+
+def _sample(t, f, tp):
+    """``f`` sampled at ``tp``: exact values at sample times, linear in between,
+    NaN outside ``[t[0], t[-1]]``."""
+    idx = np.clip(np.searchsorted(t, tp), 0, len(t) - 1)
+    exact = np.abs(t[idx] - tp) <= 1e-9 * max(1.0, abs(t[-1]))
+    with np.errstate(invalid="ignore"):
+        out = np.where(exact, f[idx], np.interp(tp, t, f))
+    out[(tp < t[0] - 1e-12) | (tp > t[-1] * (1 + 1e-12) + 1e-12)] = np.nan
+    return out
+
+
+@dataclass
+class Scan:
+    """What one pass over the trajectory parts collects.
+
+    Attributes
+    ----------
+    t : ndarray, shape (n_times,)
+        Band time grid [s] (:func:`band_times`).
+    case_ids : list of str
+        Cases seen, in stored order.
+    log_v_ratio, log_rho : ndarray, shape (n_cases, n_times)
+        ``log10(V(t)/V(0))`` and ``log10 rho(t)`` on ``t`` (NaN where undefined).
+    extrema : DataFrame
+        ``case_id, x_min, x_max, y_min, y_max`` per case seen.
+    kept : DataFrame
+        Full trajectories (all columns) of the cases asked for.
+    """
+
+    t: np.ndarray
+    case_ids: list
+    log_v_ratio: np.ndarray
+    log_rho: np.ndarray
+    extrema: object
+    kept: object
+
+
+def scan_trajectories(run: Run, keep_ids=()) -> Scan:
+    """One streaming pass over the trajectory parts (one part in memory at a time).
+
+    Parameters
+    ----------
+    run : Run
+    keep_ids : iterable of str
+        Cases whose full trajectories are kept (for the trajectory figures).
+
+    Returns
+    -------
+    Scan
+    """
+    import pandas as pd
+    import pyarrow.parquet as pq
+
+    from .simulate import TRAJECTORY_COLUMNS
+
+    tp = band_times(run.cases)
+    keep = set(keep_ids)
+    ids, lv, lr, ext, kept = [], [], [], [], []
+    cols = ["t", "x", "y", "rho", "V"]
+    for part_index, (case_ids, bounds, d) in enumerate(iter_parts(run, cols)):
+        for cid, lo, hi in zip(case_ids, bounds[:-1], bounds[1:], strict=True):
+            t = d["t"][lo:hi]
+            V = d["V"][lo:hi]
+            rho = d["rho"][lo:hi]
+            x, y = d["x"][lo:hi], d["y"][lo:hi]
+            ids.append(cid)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                if np.isfinite(V[0]) and V[0] > 0:
+                    lv.append(_sample(t, np.log10(V / V[0]), tp))
+                else:
+                    lv.append(np.full(len(tp), np.nan))
+                if np.isfinite(rho[0]) and rho[0] > 0:
+                    lr.append(_sample(t, np.log10(rho), tp))
+                else:
+                    lr.append(np.full(len(tp), np.nan))
+            finite = np.isfinite(x) & np.isfinite(y)
+            if finite.any():
+                ext.append((cid, float(x[finite].min()), float(x[finite].max()),
+                            float(y[finite].min()), float(y[finite].max())))
+            else:
+                ext.append((cid, math.nan, math.nan, math.nan, math.nan))
+        wanted = keep.intersection(case_ids)
+        if wanted:
+            table = pq.read_table(run.parts[part_index],
+                                  columns=["case_id", *TRAJECTORY_COLUMNS]).to_pandas()
+            kept.append(table[table["case_id"].isin(wanted)])
+    n = len(tp)
+    extrema = pd.DataFrame(ext, columns=["case_id", *EXTREMA_COLUMNS])
+    kept_df = (pd.concat(kept, ignore_index=True) if kept
+               else pd.DataFrame(columns=["case_id", *TRAJECTORY_COLUMNS]))
+    return Scan(tp, ids, np.array(lv).reshape(-1, n), np.array(lr).reshape(-1, n),
+                extrema, kept_df)
+
+
+def band_sets(cases):
+    """Label of each case's band set: its gain set when the run has at most
+    :data:`BAND_MAX_SETS` of them, else ``"all cases"``.
+
+    Returns
+    -------
+    dict of str to str
+        ``case_id -> set label``.
+    """
+    from .figures import gains_label
+
+    keys = cases[["k1", "k2", "k3", "k4"]].drop_duplicates()
+    if len(keys) > BAND_MAX_SETS:
+        return dict.fromkeys(cases["case_id"], "all cases")
+    return {r.case_id: gains_label(r) for r in cases.itertuples()}
+
+
+def trajectory_band(run: Run, scan: Scan | None = None):
+    """Quantile bands over cases of ``log10(V/V0)``, ``log10(V e^{2 lambda t}/V0)``
+    and ``log10 rho`` on the thinned grid, per band set (:func:`band_sets`).
+
+    Only ``ok`` cases with ``V(0) > 0`` enter. Computed from a streaming
+    :func:`scan_trajectories` pass.
+
+    Returns
+    -------
+    DataFrame
+        Columns ``quantity`` (``"V_ratio"``, ``"bound_ratio"``, ``"rho"``), ``set``,
+        ``rate`` and ``rate_max`` (smallest and largest lambda of the set [1/s]), ``n``
+        (cases), ``t`` [s] and the log10 quantiles over cases named in :data:`QUANTILES`.
+    """
+    import pandas as pd
+
+    if scan is None:
+        scan = scan_trajectories(run)
+    cases = run.cases.set_index("case_id")
+    sets = band_sets(run.cases)
+    ids = np.array(scan.case_ids, dtype=object)
+    status = cases.loc[ids, "status"].to_numpy() if len(ids) else np.array([])
+    rate = cases.loc[ids, "rate"].to_numpy(dtype=float) if len(ids) else np.array([])
+    set_of = np.array([sets[c] for c in ids], dtype=object)
+    frames = []
+    tp = scan.t
+    order = list(dict.fromkeys(sets[c] for c in run.cases["case_id"]))
+    for name in order:
+        sel = (set_of == name) & (status == "ok")
+        if not sel.any():
+            continue
+        lv = scan.log_v_ratio[sel]
+        lb = lv + 2.0 * rate[sel, None] * tp[None, :] / math.log(10.0)
+        lr = scan.log_rho[sel]
+        for quantity, arr in (("V_ratio", lv), ("bound_ratio", lb), ("rho", lr)):
+            valid = np.isfinite(arr).any(axis=1)
+            sub = arr[valid]
+            frame = {"quantity": quantity, "set": name,
+                     "rate": float(rate[sel].min()), "rate_max": float(rate[sel].max()),
+                     "n": int(valid.sum()), "t": tp}
+            with np.errstate(all="ignore"):
+                import warnings
+
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", RuntimeWarning)
+                    q = (np.nanquantile(sub, list(QUANTILES.values()), axis=0)
+                         if len(sub) else np.full((len(QUANTILES), len(tp)), np.nan))
+            for k, row in zip(QUANTILES, q, strict=True):
+                frame[k] = row
+            frames.append(pd.DataFrame(frame))
+    if not frames:
+        return pd.DataFrame(columns=["quantity", "set", "rate", "rate_max", "n", "t",
+                                     *QUANTILES])
+    return pd.concat(frames, ignore_index=True)
+
+
+def extreme_cases(cases, per_metric: int = 1) -> list[str]:
+    """Ids of the extreme ``ok`` cases: the largest of each map metric, the longest
+    parking time, unparked cases first; in a stable order."""
+    from .figures import MAP_METRICS
+
+    ok = cases[cases["status"] == "ok"]
+    chosen: list[str] = []
+    unparked = ok[ok["t_park"].isna()]
+    chosen += unparked["case_id"].head(per_metric).tolist()
+    for metric in MAP_METRICS:
+        top = ok.sort_values([metric, "case_id"], ascending=[False, True],
+                             na_position="last", kind="stable")
+        chosen += top["case_id"].head(per_metric).tolist()
+    return list(dict.fromkeys(chosen))
+
+
+# ---------------------------------------------------------------------------
+# metrics.json
+# ---------------------------------------------------------------------------
+
+
+def _json_float(v):
+    if v is None:
+        return None
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def headline_metrics(run: Run, extrema=None) -> dict:
+    """The run's headline numbers (``metrics.json``).
+
+    Per case (keyed by ``case_id``): a label, the initial condition and gains,
+    status, :data:`HEADLINE_COLUMNS` from ``cases.parquet`` and the trajectory
+    extrema :data:`EXTREMA_COLUMNS` [m] (``null`` when the run stored no
+    trajectories). NaN (e.g. ``t_park`` of a car not parked) is written as ``null``.
+
+    Parameters
+    ----------
+    run : Run
+    extrema : DataFrame, optional
+        From :func:`scan_trajectories`; computed if omitted.
+
+    Returns
+    -------
+    dict
+    """
+    from .figures import case_label
+
+    if extrema is None:
+        extrema = scan_trajectories(run).extrema
+    ext = extrema.set_index("case_id") if len(extrema) else None
+    out = {}
+    for row in run.cases.itertuples():
+        entry = {"label": case_label(row), "group": row.group, "status": row.status}
+        for c in ("x0", "y0", "theta0", "v0", "k1", "k2", "k3", "k4", "wheelbase", "dt"):
+            entry[c] = _json_float(getattr(row, c))
+        for c in HEADLINE_COLUMNS:
+            v = getattr(row, c)
+            entry[c] = (None if v is None or (isinstance(v, float) and math.isnan(v))
+                        else int(v)) if c == "cusps" else _json_float(v)
+        for c in EXTREMA_COLUMNS:
+            entry[c] = (_json_float(ext.at[row.case_id, c])
+                        if ext is not None and row.case_id in ext.index else None)
+        out[row.case_id] = entry
+    counts = run.cases["status"].value_counts()
+    return {
+        "schema": METRICS_SCHEMA,
+        "run": run.name,
+        "spec_hash": run.manifest.get("spec_hash") if isinstance(run.manifest, dict) else None,
+        "n_cases": len(run.cases),
+        "status": {s: int(counts.get(s, 0)) for s in ("ok", "failed", "skipped")},
+        "tolerance": {"rtol": METRICS_RTOL, "atol": METRICS_ATOL,
+                      "t_park": "atol + one sample (dt)", "cusps": "exact"},
+        "cases": out,
+    }
+
+
+def write_metrics(run: Run, path, extrema=None) -> Path:
+    """Write :func:`headline_metrics` to ``path`` (sorted keys, 2-space indent)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(headline_metrics(run, extrema), indent=2, sort_keys=True,
+                      allow_nan=False)
+    path.write_text(text + "\n", encoding="utf-8")
+    return path
+
+
+def _load_metrics(obj, what):
+    if isinstance(obj, dict):
+        return obj
+    path = Path(obj)
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ReportError(f"{what} metrics file {str(path)!r} does not exist") from None
+    except json.JSONDecodeError as exc:
+        raise ReportError(f"{what} metrics file {str(path)!r} is not valid JSON: {exc}") from None
+
+
+def check_metrics(new, committed, rtol: float = METRICS_RTOL, atol: float = METRICS_ATOL):
+    """Compare headline metrics against the committed ones.
+
+    A number passes if ``|new - old| <= atol + rtol |old|``; sample times
+    (``t_park``) get one sample ``dt`` more; ``cusps`` and ``status`` must be
+    equal; ``null`` must match ``null``. Cases are matched by ``case_id``.
+
+    Parameters
+    ----------
+    new, committed : dict or path
+        :func:`headline_metrics` dicts or ``metrics.json`` paths.
+    rtol, atol : float
+        Relative [-] and absolute [unit of the quantity] tolerances.
+
+    Returns
+    -------
+    list of str
+        One line per difference; empty if the metrics agree.
+    """
+    new = _load_metrics(new, "new")
+    old = _load_metrics(committed, "committed")
+    problems = []
+    if new.get("schema") != old.get("schema"):
+        problems.append(f"schema: {new.get('schema')!r} != committed {old.get('schema')!r}")
+    nc, oc = new.get("cases", {}), old.get("cases", {})
+    for cid in sorted(set(oc) - set(nc)):
+        problems.append(f"case {cid} ({oc[cid].get('label')}): missing from the new metrics")
+    for cid in sorted(set(nc) - set(oc)):
+        problems.append(f"case {cid} ({nc[cid].get('label')}): not in the committed metrics")
+    for cid in sorted(set(nc) & set(oc)):
+        a, b = nc[cid], oc[cid]
+        label = b.get("label", cid)
+        if a.get("status") != b.get("status"):
+            problems.append(f"case {cid} ({label}): status {a.get('status')!r} != "
+                            f"committed {b.get('status')!r}")
+        for key in (*HEADLINE_COLUMNS, *EXTREMA_COLUMNS):
+            va, vb = a.get(key), b.get(key)
+            if va is None or vb is None:
+                if (va is None) != (vb is None):
+                    problems.append(f"case {cid} ({label}): {key} = {va!r}, committed {vb!r}")
+                continue
+            if key == "cusps":
+                ok = va == vb
+                tol = 0.0
+            else:
+                tol = atol + rtol * abs(vb)
+                if key == "t_park":
+                    tol += float(b.get("dt") or 0.0)
+                ok = abs(va - vb) <= tol
+            if not ok:
+                problems.append(f"case {cid} ({label}): {key} = {va!r}, committed {vb!r} "
+                                f"(|diff| = {abs(va - vb):.3g} > tolerance {tol:.3g})")
+    return problems
+
+
+# ---------------------------------------------------------------------------
+# Rendering
+# ---------------------------------------------------------------------------
+
+
+def _fmt(v, digits=4):
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "–"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    return f"{v:.{digits}g}"
+
+
+def case_table(cases):
+    """The cases formatted for the summary table (strings, units in headers)."""
+    import pandas as pd
+
+    from .figures import case_label
+
+    rows = []
+    for r in cases.itertuples():
+        rows.append({
+            "case": case_label(r, with_gains=False)[:44],
+            "k1, k2, k3, k4": f"{r.k1:g}, {r.k2:g}, {r.k3:g}, {r.k4:g}",
+            "status": r.status,
+            "t_park [s]": _fmt(r.t_park),
+            "|φ| max [°]": _fmt(math.degrees(r.peak_abs_steer)
+                                if math.isfinite(r.peak_abs_steer) else math.nan, 3),
+            "|a| max [m/s²]": _fmt(r.peak_abs_accel, 3),
+            "path [m]": _fmt(r.path_length, 3),
+            "cusps": _fmt(r.cusps if r.cusps == r.cusps else math.nan),
+            "max V/bound − 1": ("–" if not math.isfinite(r.bound_ratio)
+                                else f"{r.bound_ratio - 1.0:.1e}"),
+        })
+    return pd.DataFrame(rows)
+
+
+def _spec_text(manifest, max_lines=34):
+    spec = manifest.get("spec") if isinstance(manifest, dict) else None
+    if spec is None:
+        return "(no manifest.json spec)"
+    try:
+        import yaml
+
+        text = yaml.safe_dump(spec, sort_keys=False, default_flow_style=None, width=95)
+    except Exception:
+        text = json.dumps(spec, indent=1)
+    lines = text.rstrip().splitlines()
+    if len(lines) > max_lines:
+        lines = lines[:max_lines] + [f"... ({len(lines) - max_lines} more lines)"]
+    return "\n".join(line[:110] for line in lines)
+
+
+def summary_figure(run: Run):
+    """The summary page: spec, counts by status, cases or extremes."""
+    import pandas as pd
+
+    from .figures import plot_text_page
+
+    cases = run.cases
+    counts = cases["status"].value_counts()
+    m = run.manifest if isinstance(run.manifest, dict) else {}
+    info = [f"run directory : {run.path.name}", f"cases         : {len(cases)}"]
+    # no wall times or dates: re-running the same spec must give the same report
+    for key in ("source", "format", "spec_hash", "status", "versions"):
+        if key in m:
+            v = m[key]
+            v = ", ".join(f"{a}={b}" for a, b in v.items()) if isinstance(v, dict) else v
+            info.append(f"{key:<14}: {str(v)[:92]}")
+    status = pd.DataFrame({
+        "status": ["ok", "failed", "skipped"],
+        "cases": [int(counts.get(s, 0)) for s in ("ok", "failed", "skipped")],
+    })
+    bad = cases[cases["status"] != "ok"]
+    viol = cases[cases["bound_ratio"] > 1 + 1e-6]
+    worst = cases["bound_ratio"].max()
+    info.append("Theorem 1     : V(t) <= V(0) exp(-2 λ t); max over cases and t of "
+                "V / bound − 1 = " + ("–" if not np.isfinite(worst) else f"{worst - 1:.2e}"))
+    info.append(f"                {len(viol)} case(s) exceed the bound by more than 1e-6")
+    blocks = [("Run", "\n".join(info)), ("Cases by status", status)]
+    if len(cases) <= TABLE_MAX_CASES:
+        blocks.append(("Cases", case_table(ordered_cases(cases))))
+    else:
+        ids = extreme_cases(cases)
+        ext = cases.set_index("case_id").loc[ids].reset_index()
+        blocks.append(("Extreme cases (largest of each metric; unparked first)",
+                       case_table(ext)))
+    if len(bad):
+        lines = [f"{r.case_id[:12]} {r.status:<8} {str(r.message)[:74]}"
+                 for r in bad.head(8).itertuples()]
+        if len(bad) > 8:
+            lines.append(f"... and {len(bad) - 8} more")
+        blocks.append(("Failed and skipped cases", "\n".join(lines)))
+    blocks.append(("Spec (normalized, from manifest.json)", _spec_text(m)))
+    return plot_text_page(f"bikepark run report: {run.name}", blocks)
+
+
+def _analysis_pages(run: Run):
+    """``(name, Figure)`` pages for the CSV tables and pole map in ``RUN/analysis``."""
+    import matplotlib.image as mpimg
+    import pandas as pd
+
+    from .figures import plot_image, plot_text_page
+
+    adir = run.path / "analysis"
+    if not adir.is_dir():
+        return []
+    pages = []
+    for csv in sorted(adir.glob("*.csv")):
+        try:
+            df = pd.read_csv(csv)
+        except Exception as exc:
+            raise ReportError(f"analysis table {str(csv)!r} is unreadable: {exc}") from None
+        shown = df.head(40)
+        fmt = shown.map(lambda v: _fmt(v, 5) if isinstance(v, (float, np.floating)) else
+                        str(v)[:28])
+        more = f" (first 40 of {len(df)} rows)" if len(df) > 40 else ""
+        pages.append((f"analysis_{csv.stem}",
+                      plot_text_page(f"Analysis: {csv.name}{more}",
+                                     [(f"{csv.name}", fmt)], figsize=(11.69, 8.27))))
+    for png in sorted(adir.glob("*.png")):
+        pages.append((png.stem if png.stem == "pole_map" else f"analysis_{png.stem}",
+                      plot_image(mpimg.imread(png), f"Analysis: {png.name}")))
+    return pages
+
+
+def ordered_cases(cases):
+    """The cases in display order: the paper's (forward y0 = +1, -1, reverse y0 = +1,
+    -1) for the paper's benchmark, else by case_id."""
+    from .figures import is_paper_run
+
+    if not is_paper_run(cases):
+        return cases
+    key = [(r.v0 != 0, -r.y0) for r in cases.itertuples()]
+    order = sorted(range(len(cases)), key=lambda i: key[i])
+    return cases.iloc[order].reset_index(drop=True)
+
+
+def build_figures(run: Run):
+    """All report pages, in PDF order, as ``(name, Figure)`` pairs.
+
+    Returns
+    -------
+    pages : list of (str, Figure)
+    scan : Scan
+        The streaming pass (its extrema feed ``metrics.json``).
+    """
+    from . import figures as F
+
+    cases = run.cases
+    small = len(cases) <= PAPER_MAX_CASES
+    keep = cases["case_id"].tolist() if small else extreme_cases(cases)
+    scan = scan_trajectories(run, keep_ids=keep)
+    pages = [("summary", summary_figure(run))]
+    have_traj = len(scan.case_ids) > 0
+    if have_traj and small:
+        sel = ordered_cases(cases)
+        traj = scan.kept
+        pages.append(("fig2_trajectories", F.plot_trajectories(sel, traj)))
+        pages.append(("fig3_theta_v", F.plot_theta_v(sel, traj)))
+        pages.append(("fig4_inputs", F.plot_inputs(sel, traj)))
+        pages.append(("run_clf", F.plot_clf(sel, traj)))
+        pages.append(("run_rho", F.plot_rho(sel, traj)))
+    elif have_traj:
+        ext = cases.set_index("case_id").loc[keep].reset_index()
+        pages.append(("run_extremes", F.plot_trajectories(
+            ext, scan.kept, outline_instants=2,
+            title=f"Trajectories of the extreme cases ({len(ext)} of {len(cases)})")))
+        band = trajectory_band(run, scan)
+        pages.append(("run_clf", F.plot_clf_band(band)))
+        pages.append(("run_rho", F.plot_rho_band(band)))
+    panels = F.map_panels(cases)
+    if any(len(sub) >= 4 for _, sub in panels):
+        for metric in F.MAP_METRICS:
+            pages.append((f"run_maps_{metric}", F.plot_map(cases, metric)))
+    pages.extend(_analysis_pages(run))
+    return pages, scan
+
+
+@dataclass
+class ReportResult:
+    """Files written by :func:`render_report`."""
+
+    out: Path
+    files: list[Path]
+    pages: list[str]
+
+
+def render_report(run_dir, out=None, fmt: str = "both", dpi: int = DPI) -> ReportResult:
+    """Render a run's report and write ``metrics.json``.
+
+    Parameters
+    ----------
+    run_dir : str or Path
+        The run directory.
+    out : str or Path, optional
+        Output directory; ``RUN/report`` by default.
+    fmt : {"pdf", "png", "both"}
+        ``report.pdf``, one PNG per page, or both.
+    dpi : int
+        PNG resolution [dpi], at least 200.
+
+    Returns
+    -------
+    ReportResult
+
+    Raises
+    ------
+    ReportError
+        If the run directory is unusable or ``fmt``/``dpi`` is invalid.
+    """
+    import matplotlib as mpl
+    from matplotlib.backends.backend_pdf import PdfPages
+
+    from .figures import STYLE
+
+    if fmt not in FORMATS:
+        raise ReportError(f"format {fmt!r} is not one of {list(FORMATS)}")
+    if not dpi >= 200:
+        raise ReportError(f"dpi = {dpi!r} violates dpi >= 200")
+    run = load_run(run_dir)
+    out = Path(out) if out is not None else run.path / "report"
+    out.mkdir(parents=True, exist_ok=True)
+    files = []
+    with mpl.rc_context(STYLE):
+        pages, scan = build_figures(run)
+        if fmt in ("png", "both"):
+            for name, fig in pages:
+                path = out / f"{name}.png"
+                fig.savefig(path, dpi=dpi, metadata=PNG_METADATA)
+                files.append(path)
+        if fmt in ("pdf", "both"):
+            path = out / "report.pdf"
+            with PdfPages(path, metadata=PDF_METADATA) as pdf:
+                for _, fig in pages:
+                    pdf.savefig(fig)
+            files.append(path)
+    files.append(write_metrics(run, out / "metrics.json", scan.extrema))
+    return ReportResult(out, files, [name for name, _ in pages])
