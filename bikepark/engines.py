@@ -11,6 +11,11 @@ Engines
 ``scipy``
     The reference: :func:`bikepark.simulate.simulate` (scipy DOP853 on the
     range-normalized closed loop) case by case.
+``numba``
+    :func:`bikepark.engine_numba.simulate_chunk_numba`: the same closed loop,
+    compiled from the same law source, with an adaptive Dormand-Prince pair
+    looping over the chunk in compiled code (about 100 times faster per core;
+    see ``benchmarks/RESULTS.md``). numba is imported only when this engine runs.
 """
 
 from __future__ import annotations
@@ -23,9 +28,9 @@ import numpy as np
 from .errors import BikeparkError, ExcludedSetError, ParameterError
 from .simulate import TRAJECTORY_COLUMNS, Case, simulate
 
-ENGINES = ("scipy",)
+ENGINES = ("scipy", "numba")
 #: Engine used when none is named (the runner, the CLI and make bench read this).
-DEFAULT_ENGINE = "scipy"
+DEFAULT_ENGINE = "numba"
 
 STATUS_OK = "ok"
 STATUS_FAILED = "failed"
@@ -98,8 +103,8 @@ def simulate_chunk_scipy(cases: Sequence[Case], rtol: float | None = None,
     return out
 
 
-def simulate_chunk(cases: Sequence[Case], engine: str = "scipy", rtol: float | None = None,
-                   atol: float | None = None) -> ChunkResult:
+def simulate_chunk(cases: Sequence[Case], engine: str = DEFAULT_ENGINE,
+                   rtol: float | None = None, atol: float | None = None) -> ChunkResult:
     """Simulate a chunk of cases sharing ``horizon`` and ``dt`` with the named engine.
 
     Parameters
@@ -117,4 +122,8 @@ def simulate_chunk(cases: Sequence[Case], engine: str = "scipy", rtol: float | N
     """
     if engine == "scipy":
         return simulate_chunk_scipy(cases, rtol, atol)
+    if engine == "numba":
+        from .engine_numba import simulate_chunk_numba
+
+        return simulate_chunk_numba(cases, rtol, atol)
     raise ParameterError("engine", engine, f"one of {', '.join(ENGINES)}")

@@ -1,0 +1,776 @@
+"""The ``numba`` engine: an adaptive explicit Runge-Kutta pair compiled with numba.
+
+The closed loop is integrated in ``(ln rho, bar_delta, bar_z, bar_v)``, like
+:func:`bikepark.simulate.simulate` (eq. polar_bicycle_singular with the law
+substituted, numerics notes trap 4), with Dormand-Prince 8(5,3) (``"DOP853"``,
+the default, 7th-order dense output) or Dormand-Prince 5(4) (``"RK45"``, 4th-order
+dense output), looping over the cases of a chunk in compiled code. Outputs on
+the case grid ``t = 0, dt, ..., T`` come from the dense output, not from stopping
+at each sample. The step-size controller, the error norms, the initial step and
+the dense output are scipy's (:mod:`scipy.integrate._ivp.rk`), and the Butcher
+tableaus are read from scipy at import time, not retyped.
+
+Single source of truth for the law
+----------------------------------
+The law is not re-typed here. :func:`jit_law` recreates each function of
+:mod:`bikepark.law` (and :func:`bikepark.model.polar_to_cartesian`) from its own
+code object with :class:`types.FunctionType`, in a namespace that maps the
+law's global names (``np``, ``N``, ``psi``, ``sinc``, ...) to their jitted
+versions, and compiles it with :func:`numba.njit`, in dependency order. What
+numba compiles is therefore the very bytecode numpy runs.
+
+Compile cache
+-------------
+numba's ``cache=True`` keys a function's cache on the content of *its own*
+source file and its own bytecode; it does not notice a change in the source of
+a function it calls. The kernels here call the law, so with plain
+``cache=True`` an edit of ``law.py`` would leave a stale compiled law inside the
+cached kernels. Every dispatcher here therefore gets a :class:`_BikeparkCache`:
+numba's own :class:`numba.core.caching.FunctionCache`, with a locator whose
+source stamp is the SHA-256 of ``law.py``, ``model.py`` and this file together
+(any edit of any of them recompiles everything), stored in a ``numba``
+subdirectory of ``bikepark/__pycache__`` (or of ``$NUMBA_CACHE_DIR`` when set,
+or of the user cache directory when the package directory is read-only). The
+cost of compiling (about 10 s per process) is thus paid once per machine and
+source version; a warm process loads the kernels from disk (see
+``benchmarks/RESULTS.md``).
+
+Statuses follow :func:`bikepark.engines.simulate_chunk_scipy`: excluded set ->
+``skipped`` with :func:`bikepark.simulate.initial_state`'s message; a parked
+start -> constant trajectory; non-finite state or right-hand side, step-size
+underflow, or too many steps -> ``failed`` with the reason; rows of non-``ok``
+cases are NaN.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import types
+from collections.abc import Sequence
+from pathlib import Path
+
+import numba
+import numpy as np
+from numba.core import caching
+
+from . import law, model
+from .engines import (
+    STATUS_FAILED,
+    STATUS_OK,
+    STATUS_SKIPPED,
+    ChunkResult,
+    check_chunk,
+    empty_chunk,
+)
+from .errors import ExcludedSetError, ParameterError
+from .simulate import TRAJECTORY_COLUMNS, Case, initial_state, parked_trajectory
+
+#: Default tolerances per method; they meet the 1e-6 bar on x, y, theta, v of
+#: issue 6's workload against DOP853 at rtol 1e-12, atol 1e-14 (see tests and
+#: ``benchmarks/RESULTS.md``).
+DEFAULT_TOLERANCES = {"RK45": (2e-9, 2e-9), "DOP853": (1e-11, 1e-11)}
+DEFAULT_METHOD = "RK45"
+#: Default cap on the number of steps (accepted and rejected) per case.
+DEFAULT_MAX_STEPS = 200_000
+
+# ---------------------------------------------------------------------------
+# Butcher tableaus (read from scipy, not retyped)
+# ---------------------------------------------------------------------------
+
+METHOD_CODES = {"RK45": 0, "DOP853": 1}
+
+
+def _tableau(method: str):
+    """Arrays of ``method`` in the layout of :func:`_solve_one`.
+
+    Returns ``(code, order, n_stages, A, B, C, E, E3, D)``: ``A`` holds the
+    stages and, for DOP853, the three extra stages of the dense output,
+    ``E`` (RK45) or ``E5``, ``E3`` (DOP853) the error weights, ``D`` the dense
+    output matrix (RK45: ``P``).
+    """
+    from scipy.integrate._ivp import dop853_coefficients as dc
+    from scipy.integrate._ivp import rk
+
+    if method == "DOP853":
+        s = dc.N_STAGES
+        A = np.ascontiguousarray(dc.A, dtype=float)
+        C = np.ascontiguousarray(dc.C, dtype=float)
+        return (1, rk.DOP853.error_estimator_order, s, A, np.array(dc.B, float), C,
+                np.array(dc.E5, float), np.array(dc.E3, float),
+                np.ascontiguousarray(dc.D, dtype=float))
+    if method == "RK45":
+        cls = rk.RK45
+        s = cls.n_stages
+        A = np.zeros((s + 1, s + 1))
+        A[:s, :s - 1] = cls.A
+        C = np.zeros(s + 1)
+        C[:s] = cls.C
+        return (0, cls.error_estimator_order, s, A, np.array(cls.B, float), C,
+                np.array(cls.E, float), np.zeros(s + 1), np.ascontiguousarray(cls.P, float))
+    raise ParameterError("method", method, f"one of {', '.join(METHOD_CODES)}")
+
+
+_TABLEAUS = {m: _tableau(m) for m in METHOD_CODES}
+
+# ---------------------------------------------------------------------------
+# Compile cache keyed on every source file the kernels compile
+# ---------------------------------------------------------------------------
+
+_SOURCES = (Path(law.__file__), Path(model.__file__), Path(__file__))
+
+
+def _source_stamp() -> str:
+    h = hashlib.sha256()
+    for path in _SOURCES:
+        h.update(path.read_bytes())
+    for method in sorted(_TABLEAUS):  # the tableaus are compiled in as constants
+        for item in _TABLEAUS[method]:
+            h.update(np.asarray(item, dtype=float).tobytes())
+    return h.hexdigest()
+
+
+_SOURCE_STAMP = _source_stamp()
+
+
+class _StampMixin:
+    def get_source_stamp(self):
+        return _SOURCE_STAMP
+
+
+class _UserProvidedLocator(_StampMixin, caching.UserProvidedCacheLocator):
+    def __init__(self, py_func, py_file):
+        super().__init__(py_func, py_file)
+        self._cache_path = os.path.join(self._cache_path, "bikepark")
+
+
+class _InTreeLocator(_StampMixin, caching.InTreeCacheLocator):
+    def __init__(self, py_func, py_file):
+        super().__init__(py_func, py_file)
+        self._cache_path = os.path.join(self._cache_path, "numba")
+
+
+class _UserWideLocator(_StampMixin, caching.UserWideCacheLocator):
+    def __init__(self, py_func, py_file):
+        super().__init__(py_func, py_file)
+        self._cache_path = os.path.join(self._cache_path, "bikepark")
+
+
+class _CacheImpl(caching.CompileResultCacheImpl):
+    _locator_classes = [_UserProvidedLocator, _InTreeLocator, _UserWideLocator]
+
+
+class _BikeparkCache(caching.FunctionCache):
+    """numba's function cache with a source stamp covering law, model and engine."""
+
+    _impl_class = _CacheImpl
+
+
+def _jit(func, **options):
+    """``numba.njit(**options)(func)`` with the :class:`_BikeparkCache` attached.
+
+    ``error_model="numpy"``: a division by zero gives inf/NaN, which the kernels
+    detect and report as a failed case, instead of raising out of the chunk.
+    """
+    options.setdefault("error_model", "numpy")
+    dispatcher = numba.njit(**options)(func)
+    dispatcher._cache = _BikeparkCache(func)
+    return dispatcher
+
+
+# ---------------------------------------------------------------------------
+# The law, compiled from its own bytecode
+# ---------------------------------------------------------------------------
+
+#: Functions of :mod:`bikepark.law` compiled, in dependency order.
+LAW_FUNCTIONS = (
+    "N", "sinc", "psi", "polar_to_normalized", "normalized_to_polar",
+    "feedback_normalized", "feedback_polar", "steering_angle",
+    "closed_loop_normalized", "clf", "clf_derivative",
+)
+
+
+def jit_law() -> types.SimpleNamespace:
+    """Compile :mod:`bikepark.law` (and ``model.polar_to_cartesian``) with numba.
+
+    Each function is rebuilt from its own code object in a namespace where
+    ``np`` is numpy and every other global name is the jitted version of the
+    law function of that name, then wrapped in :func:`numba.njit`. A global
+    name that is neither is an error (the law would no longer be compiled from
+    one source).
+
+    Returns
+    -------
+    types.SimpleNamespace
+        Attribute per compiled function (numba dispatchers, lazily compiled).
+    """
+    namespace: dict[str, object] = {"np": np}
+    compiled = {}
+    sources = [(law, name) for name in LAW_FUNCTIONS] + [(model, "polar_to_cartesian")]
+    for module, name in sources:
+        func = getattr(module, name)
+        code = func.__code__
+        missing = [g for g in code.co_names if g not in namespace and not _is_attribute(code, g)]
+        if missing:
+            raise RuntimeError(f"{module.__name__}.{name} uses globals {missing} that are not "
+                               "compiled before it; update LAW_FUNCTIONS")
+        clone = types.FunctionType(code, namespace, func.__name__, func.__defaults__,
+                                   func.__closure__)
+        clone.__qualname__ = func.__qualname__
+        clone.__module__ = func.__module__
+        clone.__doc__ = func.__doc__
+        # inline="always" inlines the law into its callers at numba-IR level, so
+        # LLVM can share the subexpressions that closed_loop_normalized and
+        # feedback_normalized both compute (about 1.5x faster right-hand side).
+        dispatcher = _jit(clone, cache=True, inline="always")
+        namespace[name] = dispatcher
+        compiled[name] = dispatcher
+    return types.SimpleNamespace(**compiled)
+
+
+def _is_attribute(code, name: str) -> bool:
+    """True if ``name`` is only ever used as an attribute (``np.sin``) in ``code``."""
+    import dis
+
+    for ins in dis.get_instructions(code):
+        if ins.argval == name and ins.opname in ("LOAD_GLOBAL", "LOAD_NAME"):
+            return False
+    return True
+
+
+JIT = jit_law()
+_closed_loop = JIT.closed_loop_normalized
+_normalized_to_polar = JIT.normalized_to_polar
+_polar_to_cartesian = JIT.polar_to_cartesian
+_feedback_polar = JIT.feedback_polar
+_steering_angle = JIT.steering_angle
+_clf = JIT.clf
+
+
+# ---------------------------------------------------------------------------
+# Integrator kernels
+# ---------------------------------------------------------------------------
+
+#: Per-case integration status codes of the kernels.
+CODE_OK, CODE_NONFINITE, CODE_STEP_SMALL, CODE_MAX_STEPS, CODE_SKIP = 0, 1, 2, 3, 4
+_FAIL_REASONS = {
+    CODE_NONFINITE: "non-finite state or right-hand side",
+    CODE_STEP_SMALL: "required step size is less than spacing between numbers",
+    CODE_MAX_STEPS: "maximum number of steps ({max_steps}) exceeded",
+}
+
+
+def _rhs_py(y, p, out):
+    a, b, c, d = _closed_loop(y[0], y[1], y[2], y[3], p[0], p[1], p[2], p[3], p[4])
+    out[0] = a
+    out[1] = b
+    out[2] = c
+    out[3] = d
+    return (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)
+            and math.isfinite(d))
+
+
+_rhs = _jit(_rhs_py, cache=True, inline="always")
+
+
+def _rms_py(v, n):
+    acc = 0.0
+    for i in range(n):
+        acc += v[i] * v[i]
+    return math.sqrt(acc / n)
+
+
+_rms = _jit(_rms_py, cache=True)
+
+
+# Placeholders: _build_kernels binds the tableau of each method (and the matching
+# _solve_one) in a copy of this module's namespace, as compile-time constants.
+DENSE = ORDER = N_STAGES = N_EXT = N_DENSE = None
+A = B = E = E3 = D = None
+_solve_one = None
+
+
+def _solve_one_py(i, y0, params, t_samples, rtol, atol, max_steps, first_step, out, nfev):
+    """Integrate case ``i`` and write its states at ``t_samples`` into ``out[:, i, :]``.
+
+    The tableau (``A``, ``B``, ``E``, ``E3``, ``D``, ``N_STAGES``, ``N_EXT``,
+    ``ORDER``, ``DENSE``) is a set of globals bound per method by
+    :func:`_build_kernels`, so numba compiles it as constants (unrolled stages).
+
+    Returns ``(status_code, t_reached)``.
+    """
+    n = 4
+    m = t_samples.shape[0]
+    p = params[i]
+    n_stages = N_STAGES
+    n_ext = N_EXT
+    order = ORDER
+    K = np.empty((n_ext, n))
+    y = np.empty(n)
+    y_new = np.empty(n)
+    y_old = np.empty(n)
+    ytmp = np.empty(n)
+    f = np.empty(n)
+    scale = np.empty(n)
+    err = np.empty(n)
+    err3 = np.empty(n)
+    F = np.empty((7, n))
+    for k in range(n):
+        y[k] = y0[i, k]
+        out[k, i, 0] = y[k]
+    t = 0.0
+    t_bound = t_samples[m - 1]
+    evals = 1
+    if not _rhs(y, p, f):
+        nfev[i] = evals
+        return CODE_NONFINITE, t
+    error_exponent = -1.0 / (order + 1)
+    # scipy.integrate._ivp.common.select_initial_step
+    for k in range(n):
+        scale[k] = atol + abs(y[k]) * rtol
+        err[k] = y[k] / scale[k]
+        err3[k] = f[k] / scale[k]
+    d0 = _rms(err, n)
+    d1 = _rms(err3, n)
+    if d0 < 1e-5 or d1 < 1e-5:
+        h0 = 1e-6
+    else:
+        h0 = 0.01 * d0 / d1
+    h0 = min(h0, t_bound)
+    for k in range(n):
+        ytmp[k] = y[k] + h0 * f[k]
+    evals += 1
+    if not _rhs(ytmp, p, K[1]):
+        nfev[i] = evals
+        return CODE_NONFINITE, t
+    for k in range(n):
+        err[k] = (K[1, k] - f[k]) / scale[k]
+    d2 = _rms(err, n) / h0
+    if d1 <= 1e-15 and d2 <= 1e-15:
+        h1 = max(1e-6, h0 * 1e-3)
+    else:
+        h1 = (0.01 / max(d1, d2)) ** (1.0 / (order + 1))
+    h_abs = min(100.0 * h0, h1, t_bound)
+    if first_step > 0.0:
+        h_abs = min(first_step, t_bound)
+
+    j = 1
+    steps = 0
+    while j < m:
+        # one accepted step (scipy RungeKutta._step_impl)
+        min_step = 10.0 * abs(np.nextafter(t, np.inf) - t)
+        if h_abs < min_step:
+            h_abs = min_step
+        rejected = False
+        while True:
+            steps += 1
+            if steps > max_steps:
+                nfev[i] = evals
+                return CODE_MAX_STEPS, t
+            if h_abs < min_step:
+                nfev[i] = evals
+                return CODE_STEP_SMALL, t
+            t_new = t + h_abs
+            if t_new > t_bound:
+                t_new = t_bound
+            h = t_new - t
+            h_abs = abs(h)
+            for k in range(n):
+                K[0, k] = f[k]
+            for s in range(1, n_stages):
+                for k in range(n):
+                    acc = 0.0
+                    for q in range(s):
+                        acc += A[s, q] * K[q, k]
+                    ytmp[k] = y[k] + h * acc
+                evals += 1
+                if not _rhs(ytmp, p, K[s]):
+                    nfev[i] = evals
+                    return CODE_NONFINITE, t
+            for k in range(n):
+                acc = 0.0
+                for q in range(n_stages):
+                    acc += B[q] * K[q, k]
+                y_new[k] = y[k] + h * acc
+            evals += 1
+            if not _rhs(y_new, p, K[n_stages]):
+                nfev[i] = evals
+                return CODE_NONFINITE, t
+            for k in range(n):
+                scale[k] = atol + max(abs(y[k]), abs(y_new[k])) * rtol
+                acc = 0.0
+                acc3 = 0.0
+                for q in range(n_stages + 1):
+                    acc += E[q] * K[q, k]
+                    acc3 += E3[q] * K[q, k]
+                err[k] = acc / scale[k]
+                err3[k] = acc3 / scale[k]
+            if DENSE == 0:
+                error_norm = _rms(err, n) * h_abs
+            else:
+                e5 = 0.0
+                e3 = 0.0
+                for k in range(n):
+                    e5 += err[k] * err[k]
+                    e3 += err3[k] * err3[k]
+                if e5 == 0.0 and e3 == 0.0:
+                    error_norm = 0.0
+                else:
+                    error_norm = h_abs * e5 / math.sqrt((e5 + 0.01 * e3) * n)
+            if error_norm < 1.0:
+                if error_norm == 0.0:
+                    factor = 10.0
+                else:
+                    factor = min(10.0, 0.9 * error_norm ** error_exponent)
+                if rejected:
+                    factor = min(1.0, factor)
+                h_abs *= factor
+                break
+            h_abs *= max(0.2, 0.9 * error_norm ** error_exponent)
+            rejected = True
+        # accept
+        t_old = t
+        t = t_new
+        for k in range(n):
+            y_old[k] = y[k]
+            y[k] = y_new[k]
+            f[k] = K[n_stages, k]
+        if t_samples[j] > t:
+            continue
+        # dense output on (t_old, t]
+        if t_samples[j] == t and (j + 1 == m or t_samples[j + 1] > t):
+            for k in range(n):
+                out[k, i, j] = y[k]
+            j += 1
+            continue
+        if DENSE == 0:
+            # RK45: Q = K^T P, y = y_old + h Q (x, x^2, x^3, x^4)
+            for k in range(n):
+                for r in range(N_DENSE):
+                    acc = 0.0
+                    for q in range(n_stages + 1):
+                        acc += K[q, k] * D[q, r]
+                    F[r, k] = acc
+            while j < m and t_samples[j] <= t:
+                x = (t_samples[j] - t_old) / h
+                for k in range(n):
+                    acc = 0.0
+                    xp = 1.0
+                    for r in range(N_DENSE):
+                        xp *= x
+                        acc += F[r, k] * xp
+                    out[k, i, j] = y_old[k] + h * acc
+                j += 1
+        else:
+            # DOP853: three extra stages, then the 7th-order interpolant
+            for s in range(n_stages + 1, n_ext):
+                for k in range(n):
+                    acc = 0.0
+                    for q in range(s):
+                        acc += A[s, q] * K[q, k]
+                    ytmp[k] = y_old[k] + h * acc
+                evals += 1
+                if not _rhs(ytmp, p, K[s]):
+                    nfev[i] = evals
+                    return CODE_NONFINITE, t
+            for k in range(n):
+                dy = y[k] - y_old[k]
+                F[0, k] = dy
+                F[1, k] = h * K[0, k] - dy
+                F[2, k] = 2.0 * dy - h * (f[k] + K[0, k])
+                for r in range(N_DENSE):
+                    acc = 0.0
+                    for q in range(n_ext):
+                        acc += D[r, q] * K[q, k]
+                    F[3 + r, k] = h * acc
+            while j < m and t_samples[j] <= t:
+                x = (t_samples[j] - t_old) / h
+                for k in range(n):
+                    acc = 0.0
+                    for r in range(6, -1, -1):
+                        acc += F[r, k]
+                        if (6 - r) % 2 == 0:
+                            acc *= x
+                        else:
+                            acc *= 1.0 - x
+                    out[k, i, j] = acc + y_old[k]
+                j += 1
+    for k in range(n):
+        for jj in range(m):
+            if not math.isfinite(out[k, i, jj]):
+                nfev[i] = evals
+                return CODE_NONFINITE, t
+    nfev[i] = evals
+    return CODE_OK, t
+
+
+def _solve_chunk_py(y0, params, active, t_samples, rtol, atol, max_steps, first_step, out,
+                    status, t_reached, nfev):
+    for i in range(y0.shape[0]):
+        if active[i]:
+            status[i], t_reached[i] = _solve_one(i, y0, params, t_samples, rtol, atol,
+                                                 max_steps, first_step, out, nfev)
+        else:
+            status[i] = CODE_SKIP
+
+
+def _solve_chunk_parallel_py(y0, params, active, t_samples, rtol, atol, max_steps, first_step,
+                             out, status, t_reached, nfev):
+    for i in numba.prange(y0.shape[0]):
+        if active[i]:
+            status[i], t_reached[i] = _solve_one(i, y0, params, t_samples, rtol, atol,
+                                                 max_steps, first_step, out, nfev)
+        else:
+            status[i] = CODE_SKIP
+
+
+def _specialize(func, namespace, suffix, **options):
+    """Jit a copy of ``func`` whose globals are ``namespace`` (cached under its own name)."""
+    clone = types.FunctionType(func.__code__, namespace, func.__name__, func.__defaults__)
+    clone.__qualname__ = f"{func.__qualname__}_{suffix}"
+    clone.__module__ = func.__module__
+    return _jit(clone, **options)
+
+
+def _build_kernels(method: str) -> dict:
+    """Kernels of ``method``: its tableau bound as globals (compile-time constants)."""
+    dense, order, n_stages, A, B, C, E, E3, D = _TABLEAUS[method]
+    namespace = dict(globals())
+    namespace.update(
+        DENSE=dense, ORDER=order, N_STAGES=n_stages, N_EXT=A.shape[0],
+        N_DENSE=D.shape[0] if dense == 1 else D.shape[1], A=A, B=B, C=C, E=E, E3=E3, D=D,
+    )
+    namespace["_solve_one"] = _specialize(_solve_one_py, namespace, method, cache=True)
+    return {
+        "serial": _specialize(_solve_chunk_py, namespace, method, cache=True),
+        "parallel": _specialize(_solve_chunk_parallel_py, namespace, method, cache=True,
+                                parallel=True),
+    }
+
+
+_KERNELS = {method: _build_kernels(method) for method in METHOD_CODES}
+
+
+def _outputs_py(states, params, target, theta_shift, ok, cols):
+    """All output columns from normalized states (jitted ``outputs_from_normalized``).
+
+    ``cols`` rows: x, y, theta, v, accel, steer, rho, delta, gamma, V.
+    """
+    n_cases = states.shape[1]
+    m = states.shape[2]
+    for i in range(n_cases):
+        if not ok[i]:
+            continue
+        k1, k2, k3, k4, L = params[i, 0], params[i, 1], params[i, 2], params[i, 3], params[i, 4]
+        tgt = (target[i, 0], target[i, 1], target[i, 2])
+        for j in range(m):
+            bd = states[1, i, j]
+            bz = states[2, i, j]
+            bv = states[3, i, j]
+            rho = np.exp(states[0, i, j])
+            rho, delta, gamma, v = _normalized_to_polar(rho, bd, bz, bv, k1, k2)
+            x, y, theta = _polar_to_cartesian(rho, delta, gamma, tgt)
+            accel, varphi = _feedback_polar(rho, delta, gamma, v, k1, k2, k3, k4, L)
+            cols[0, i, j] = x
+            cols[1, i, j] = y
+            cols[2, i, j] = theta - theta_shift[i]
+            cols[3, i, j] = v
+            cols[4, i, j] = accel
+            cols[5, i, j] = _steering_angle(varphi)
+            cols[6, i, j] = rho
+            cols[7, i, j] = delta
+            cols[8, i, j] = gamma
+            cols[9, i, j] = _clf(rho, bd, bz, bv)
+
+
+_outputs = _jit(_outputs_py, cache=True)
+_outputs_parallel = None  # built on first use (see _outputs_kernel)
+
+
+def _outputs_parallel_py(states, params, target, theta_shift, ok, cols):
+    for i in numba.prange(states.shape[1]):
+        if ok[i]:
+            _outputs(states[:, i:i + 1], params[i:i + 1], target[i:i + 1],
+                     theta_shift[i:i + 1], ok[i:i + 1], cols[:, i:i + 1])
+
+
+_outputs_parallel = _jit(_outputs_parallel_py, cache=True, parallel=True)
+
+#: Output column order of the ``cols`` array of the output kernel.
+OUTPUT_COLUMNS = tuple(c for c in TRAJECTORY_COLUMNS if c != "t")
+
+# ---------------------------------------------------------------------------
+# Python driver
+# ---------------------------------------------------------------------------
+
+
+def _resolve(method: str, rtol, atol):
+    if method not in METHOD_CODES:
+        raise ParameterError("method", method, f"one of {', '.join(METHOD_CODES)}")
+    d_rtol, d_atol = DEFAULT_TOLERANCES[method]
+    rtol = d_rtol if rtol is None else float(rtol)
+    atol = d_atol if atol is None else float(atol)
+    for name, value in (("rtol", rtol), ("atol", atol)):
+        if not (math.isfinite(value) and value > 0):
+            raise ParameterError(name, value, f"{name} > 0 and finite")
+    return rtol, atol
+
+
+def prepare(cases: Sequence[Case]):
+    """Initial states and parameters of a chunk, as arrays for the kernels.
+
+    Returns
+    -------
+    y0 : ndarray, shape (n, 4)
+        ``ln rho0, bar_delta0, bar_z0, bar_v0`` (NaN for parked/skipped cases).
+    params : ndarray, shape (n, 5)
+        ``k1, k2, k3, k4, L``.
+    target : ndarray, shape (n, 3)
+    theta_shift : ndarray, shape (n,)
+    kind : list of str
+        ``"run"``, ``"parked"`` or ``"skipped"``.
+    message : list of str
+        :func:`bikepark.simulate.initial_state`'s message for skipped cases.
+    """
+    n = len(cases)
+    y0 = np.full((n, 4), np.nan)
+    params = np.empty((n, 5))
+    target = np.empty((n, 3))
+    theta_shift = np.zeros(n)
+    kind = ["run"] * n
+    message = [""] * n
+    for i, case in enumerate(cases):
+        params[i] = (*case.gains.as_tuple(), case.wheelbase)
+        target[i] = case.target
+        try:
+            init = initial_state(case)
+        except ExcludedSetError as exc:
+            kind[i], message[i] = "skipped", str(exc)
+            continue
+        theta_shift[i] = init.theta_shift
+        if init.parked:
+            kind[i] = "parked"
+            continue
+        y0[i] = (math.log(init.rho), init.bar_delta, init.bar_z, init.bar_v)
+    return y0, params, target, theta_shift, kind, message
+
+
+def integrate_normalized(y0, params, t, active=None, method: str = DEFAULT_METHOD,
+                         rtol: float | None = None, atol: float | None = None,
+                         max_steps: int = DEFAULT_MAX_STEPS, parallel: bool = False,
+                         first_step: float | None = None):
+    """Integrate the normalized closed loop for many cases (the compiled core).
+
+    Parameters
+    ----------
+    y0 : ndarray, shape (n, 4)
+        Initial ``ln rho, bar_delta, bar_z, bar_v``.
+    params : ndarray, shape (n, 5)
+        ``k1, k2, k3, k4, L`` per case.
+    t : ndarray, shape (m,)
+        Sample times ``0 = t_0 < ... < t_{m-1} = T`` [s].
+    active : ndarray of bool, shape (n,), optional
+        Cases to integrate (others get code :data:`CODE_SKIP`).
+    method : {"DOP853", "RK45"}
+    rtol, atol : float, optional
+        Tolerances; :data:`DEFAULT_TOLERANCES` when omitted.
+    max_steps : int
+        Cap on attempted steps per case.
+    parallel : bool
+        Loop over cases with ``numba.prange`` (threads: ``numba.set_num_threads``).
+
+    Returns
+    -------
+    states : ndarray, shape (4, n, m)
+        States at ``t`` (meaningful where ``code == CODE_OK``).
+    code : ndarray of int64, shape (n,)
+    t_reached : ndarray, shape (n,)
+        Time reached when the integration stopped [s].
+    nfev : ndarray of int64, shape (n,)
+        Right-hand-side evaluations per case.
+    """
+    rtol, atol = _resolve(method, rtol, atol)
+    y0 = np.ascontiguousarray(y0, dtype=float)
+    params = np.ascontiguousarray(params, dtype=float)
+    t = np.ascontiguousarray(t, dtype=float)
+    n = y0.shape[0]
+    if active is None:
+        active = np.ones(n, dtype=np.bool_)
+    active = np.ascontiguousarray(active, dtype=np.bool_)
+    states = np.full((4, n, len(t)), np.nan)
+    code = np.full(n, CODE_SKIP, dtype=np.int64)
+    t_reached = np.zeros(n)
+    nfev = np.zeros(n, dtype=np.int64)
+    kernel = _KERNELS[method]["parallel" if parallel else "serial"]
+    first = 0.0 if first_step is None else float(first_step)
+    kernel(y0, params, active, t, rtol, atol, int(max_steps), first, states, code, t_reached,
+           nfev)
+    return states, code, t_reached, nfev
+
+
+def outputs(states, params, target, theta_shift, ok, parallel: bool = False) -> np.ndarray:
+    """Output columns :data:`OUTPUT_COLUMNS` from normalized states, shape (10, n, m).
+
+    Compiled from the same law functions as
+    :func:`bikepark.simulate.outputs_from_normalized`; rows with ``ok`` false are NaN.
+    """
+    cols = np.full((len(OUTPUT_COLUMNS),) + states.shape[1:], np.nan)
+    kernel = _outputs_parallel if parallel else _outputs
+    kernel(states, np.ascontiguousarray(params), np.ascontiguousarray(target),
+           np.ascontiguousarray(theta_shift, dtype=float), np.ascontiguousarray(ok), cols)
+    return cols
+
+
+def simulate_chunk_numba(cases: Sequence[Case], rtol: float | None = None,
+                         atol: float | None = None, method: str = DEFAULT_METHOD,
+                         max_steps: int = DEFAULT_MAX_STEPS,
+                         parallel: bool = False) -> ChunkResult:
+    """Simulate a chunk with the compiled engine (see module docstring).
+
+    Parameters
+    ----------
+    cases : sequence of Case
+        Cases sharing ``horizon`` and ``dt``.
+    rtol, atol : float, optional
+        Tolerances of ``method``; :data:`DEFAULT_TOLERANCES` when omitted.
+    method : {"DOP853", "RK45"}
+        Runge-Kutta pair.
+    max_steps : int
+        Cap on attempted steps per case; a case that needs more fails.
+    parallel : bool
+        Use ``numba.prange`` threads over cases (the runner uses processes instead).
+
+    Returns
+    -------
+    ChunkResult
+        Same structure as :func:`bikepark.engines.simulate_chunk_scipy`.
+    """
+    t = check_chunk(cases)
+    rtol, atol = _resolve(method, rtol, atol)
+    n = len(cases)
+    y0, params, target, theta_shift, kind, message = prepare(cases)
+    active = np.array([k == "run" for k in kind], dtype=np.bool_)
+    states, code, t_reached, _ = integrate_normalized(
+        y0, params, t, active, method, rtol, atol, max_steps, parallel
+    )
+    ok = code == CODE_OK
+    cols = outputs(states, params, target, theta_shift, ok, parallel)
+    out = empty_chunk(t, n)
+    out.columns = dict(zip(OUTPUT_COLUMNS, cols, strict=True))
+    for i in range(n):
+        if kind[i] == "skipped":
+            out.status[i], out.message[i] = STATUS_SKIPPED, message[i]
+        elif kind[i] == "parked":
+            traj = parked_trajectory(cases[i])
+            for name, row in out.columns.items():
+                row[i] = traj[name]
+            out.status[i], out.message[i] = STATUS_OK, ""
+        elif ok[i]:
+            out.status[i], out.message[i] = STATUS_OK, ""
+        else:
+            reason = _FAIL_REASONS[int(code[i])].format(max_steps=max_steps)
+            out.status[i] = STATUS_FAILED
+            out.message[i] = (f"SimulationError: integrator failed at t={t_reached[i]:.6g} "
+                              f"({method}, rtol={rtol:g}, atol={atol:g}): {reason}")
+    return out

@@ -1,0 +1,224 @@
+"""The numba engine against the numpy law, the scipy engine and a tight reference.
+
+No timings here (speed is measured by ``benchmarks/bench.py``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+import pytest
+
+from bikepark import engine_numba as en
+from bikepark import engines, law, simulate
+from bikepark.simulate import Case
+
+FORWARD = law.Gains(0.6, 1.4, 1.0, 2.0)
+REVERSE = law.Gains(1.2, 1.5, 0.4, 0.8)
+STATE_COLUMNS = ("x", "y", "theta", "v")
+BAR = 1e-6  # issue 6: max error in x, y, theta, v over all samples
+
+
+def sample_cases(n: int = 16, seed: int = 6, horizon: float = 20.0, dt: float = 0.01):
+    """Seeded sample: winding starts (theta0 = +-pi), targets behind the car, v0 != 0,
+    forward and reverse gains, a non-zero target pose."""
+    rng = np.random.default_rng(seed)
+    cases = []
+    for i in range(n):
+        gains = FORWARD if i % 2 == 0 else REVERSE
+        theta0 = (math.pi, -math.pi, 0.0, rng.uniform(-math.pi, math.pi))[i % 4]
+        x0 = rng.uniform(0.5, 5.0) if i % 3 == 0 else rng.uniform(-5.0, 5.0)  # behind: x0 > 0
+        y0 = rng.uniform(-5.0, 5.0)
+        v0 = 0.0 if i % 4 == 1 else rng.uniform(-3.0, 3.0)
+        target = (0.0, 0.0, 0.0) if i % 5 else (0.5, -0.3, 0.4)
+        cases.append(Case(x0, y0, theta0, v0, gains, 4.5, target, horizon, dt))
+    return cases
+
+
+@pytest.fixture(scope="module")
+def sample():
+    return sample_cases()
+
+
+@pytest.fixture(scope="module")
+def numba_result(sample):
+    return engines.simulate_chunk(sample, engine="numba")
+
+
+# ---------------------------------------------------------------------------
+# The law is compiled from its own source and equals the numpy law
+# ---------------------------------------------------------------------------
+
+
+def test_jitted_law_is_compiled_from_the_law_bytecode():
+    for name in en.LAW_FUNCTIONS:
+        assert getattr(en.JIT, name).py_func.__code__ is getattr(law, name).__code__
+
+
+@numba.njit
+def _eval_rhs(s, p):
+    out = np.empty_like(s)
+    for i in range(s.shape[0]):
+        a, b, c, d = en._closed_loop(s[i, 0], s[i, 1], s[i, 2], s[i, 3],
+                                     p[i, 0], p[i, 1], p[i, 2], p[i, 3], p[i, 4])
+        out[i, 0], out[i, 1], out[i, 2], out[i, 3] = a, b, c, d
+    return out
+
+
+def test_jitted_rhs_equals_numpy_law():
+    rng = np.random.default_rng(0)
+    n = 5000
+    log_rho = rng.uniform(-20.0, 3.0, n)
+    s = np.column_stack([
+        log_rho,
+        rng.normal(0, 3, n) * np.exp(-log_rho * rng.uniform(0, 1, n)),  # delta up to ~pi
+        rng.normal(0, 3, n), rng.normal(0, 10, n),
+    ])
+    p = np.column_stack([rng.uniform(0.1, 2, n), rng.uniform(1.01, 3, n),
+                         rng.uniform(0.1, 3, n), rng.uniform(0.1, 3, n), rng.uniform(1, 6, n)])
+    ref = np.column_stack(law.closed_loop_normalized(*s.T, *p.T))
+    got = _eval_rhs(s, p)
+    # relative to the size of the derivative vector (single components can cancel)
+    normwise = np.max(np.abs(got - ref), axis=1) / np.max(np.abs(ref), axis=1)
+    assert normwise.max() < 1e-13
+    assert np.median(np.abs(got - ref) / np.abs(ref)) < 1e-15
+
+
+def test_output_kernel_equals_outputs_from_normalized(numba_result, sample):
+    case = sample[3]
+    y0, params, target, shift, _, _ = en.prepare([case])
+    states, code, _, _ = en.integrate_normalized(y0, params, case.times)
+    cols = en.outputs(states, params, target, shift, code == en.CODE_OK)
+    ref = simulate.outputs_from_normalized(case, case.times, *states[:, 0],
+                                           theta_shift=shift[0])
+    for k, name in enumerate(en.OUTPUT_COLUMNS):
+        np.testing.assert_allclose(cols[k, 0], ref[name], rtol=1e-12, atol=1e-12)
+
+
+def test_cache_stamp_covers_law_model_and_engine(tmp_path, monkeypatch):
+    assert en.JIT.psi._cache._impl.locator.get_source_stamp() == en._SOURCE_STAMP
+    assert en._KERNELS["RK45"]["serial"]._cache._impl.locator.get_source_stamp() == \
+        en._SOURCE_STAMP
+    copies = []
+    for path in en._SOURCES:
+        copy = tmp_path / path.name
+        copy.write_bytes(path.read_bytes())
+        copies.append(copy)
+    monkeypatch.setattr(en, "_SOURCES", tuple(copies))
+    assert en._source_stamp() == en._SOURCE_STAMP
+    copies[0].write_text(copies[0].read_text() + "\n# an edit of law.py\n")
+    assert en._source_stamp() != en._SOURCE_STAMP
+
+
+# ---------------------------------------------------------------------------
+# Accuracy: the issue's 1e-6 bar, and agreement with the scipy engine
+# ---------------------------------------------------------------------------
+
+
+def test_sample_has_winding_cases(numba_result):
+    delta = numba_result.columns["delta"]
+    assert np.any(np.nanmax(np.abs(delta), axis=1) > math.pi)
+
+
+def test_default_tolerances_meet_the_bar_against_tight_reference(numba_result, sample):
+    assert numba_result.status == ["ok"] * len(sample)
+    worst = 0.0
+    for i, case in enumerate(sample):
+        ref = simulate.simulate(case, rtol=1e-12, atol=1e-14)
+        for name in STATE_COLUMNS:
+            worst = max(worst, float(np.max(np.abs(numba_result.columns[name][i] - ref[name]))))
+    assert worst <= BAR
+
+
+def test_numba_and_scipy_engines_agree(numba_result, sample):
+    ref = engines.simulate_chunk(sample, engine="scipy")
+    assert ref.status == numba_result.status
+    assert sorted(ref.columns) == sorted(numba_result.columns)
+    np.testing.assert_array_equal(ref.t, numba_result.t)
+    for name in ref.columns:
+        assert ref.columns[name].shape == numba_result.columns[name].shape
+    for name in STATE_COLUMNS + ("rho", "delta", "gamma"):
+        assert np.max(np.abs(ref.columns[name] - numba_result.columns[name])) <= BAR, name
+
+
+def test_dop853_option_meets_the_bar(sample):
+    out = en.simulate_chunk_numba(sample[:4], method="DOP853")
+    for i, case in enumerate(sample[:4]):
+        ref = simulate.simulate(case, rtol=1e-12, atol=1e-14)
+        for name in STATE_COLUMNS:
+            assert np.max(np.abs(out.columns[name][i] - ref[name])) <= BAR
+
+
+def test_parallel_kernel_gives_identical_results(sample):
+    cases = sample[:6]
+    serial = en.simulate_chunk_numba(cases)
+    threaded = en.simulate_chunk_numba(cases, parallel=True)
+    for name in serial.columns:
+        np.testing.assert_array_equal(serial.columns[name], threaded.columns[name])
+
+
+def test_chunk_order_does_not_change_results(sample):
+    cases = sample[:5]
+    forward = en.simulate_chunk_numba(cases)
+    backward = en.simulate_chunk_numba(cases[::-1])
+    for name in forward.columns:
+        np.testing.assert_array_equal(forward.columns[name], backward.columns[name][::-1])
+
+
+# ---------------------------------------------------------------------------
+# Statuses: skipped, parked, failed
+# ---------------------------------------------------------------------------
+
+
+def _grid(*cases):
+    return [Case(*c, horizon=2.0, dt=0.05) for c in cases]
+
+
+def test_excluded_parked_and_ok_in_one_chunk():
+    cases = _grid(
+        (0.0, 0.0, 0.3, 0.0, FORWARD),   # on the target, misaligned: excluded
+        (0.0, 0.0, 0.0, 0.0, FORWARD),   # parked
+        (0.0, 0.0, 0.0, 1.0, FORWARD),   # on the target, moving: excluded
+        (1.0, 2.0, 0.0, 0.0, FORWARD),   # ordinary
+    )
+    out = engines.simulate_chunk(cases, engine="numba")
+    ref = engines.simulate_chunk(cases, engine="scipy")
+    assert out.status == ["skipped", "ok", "skipped", "ok"] == ref.status
+    for i in (0, 2):
+        with pytest.raises(simulate.ExcludedSetError) as exc:
+            simulate.initial_state(cases[i])
+        assert out.message[i] == str(exc.value) == ref.message[i]
+        assert all(np.all(np.isnan(col[i])) for col in out.columns.values())
+    parked = simulate.parked_trajectory(cases[1])
+    for name, col in out.columns.items():
+        np.testing.assert_array_equal(col[1], parked[name])
+    assert out.message[1] == out.message[3] == ""
+
+
+def test_failures_are_reported_per_case_with_a_reason():
+    cases = _grid((1.0, 2.0, 0.0, 0.0, FORWARD), (1.0, 2.0, 0.0, 1e300, FORWARD))
+    out = en.simulate_chunk_numba(cases)
+    assert out.status == ["ok", "failed"]
+    assert "non-finite" in out.message[1]
+    assert all(np.all(np.isnan(col[1])) for col in out.columns.values())
+    assert engines.simulate_chunk(cases, engine="scipy").status == ["ok", "failed"]
+
+    capped = en.simulate_chunk_numba(cases[:1], max_steps=3)
+    assert capped.status == ["failed"]
+    assert "maximum number of steps (3) exceeded" in capped.message[0]
+    assert all(np.all(np.isnan(col[0])) for col in capped.columns.values())
+
+
+def test_bad_tolerance_and_method_are_parameter_errors():
+    cases = _grid((1.0, 2.0, 0.0, 0.0, FORWARD))
+    with pytest.raises(law.ParameterError, match="rtol"):
+        en.simulate_chunk_numba(cases, rtol=-1.0)
+    with pytest.raises(law.ParameterError, match="method"):
+        en.simulate_chunk_numba(cases, method="Euler")
+
+
+def test_registered_as_default_engine():
+    assert "numba" in engines.ENGINES
+    assert engines.DEFAULT_ENGINE == "numba"
