@@ -1,0 +1,248 @@
+"""The runner: statuses inside a batch, worker-count and start-method independence, resume,
+refusal of another spec's directory, interruption."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+
+from bikepark import metrics, runner, spec, store
+from bikepark.law import Gains
+from bikepark.simulate import Case, simulate
+
+# Small but mixed: an ok grid, a start on the target that is parked (ok, V0 = 0), starts on
+# the excluded set (skipped), and a start at rho0 = 1e-200 off-axis, whose normalized
+# coordinates bar_delta ~ delta / rho0 overflow: a real integrator failure (failed).
+SPEC = """\
+name: runner
+wheelbase: 4.5
+target: {x: 0.0, y: 0.0, theta: 0.0}
+horizon: 2.0
+dt: 0.1
+options: {engine: scipy, chunk_size: 3}
+cases:
+  grid:
+    gains: {k1: [0.6, 1.2], k2: 1.4, k3: 1.0, k4: 2.0}
+    initial: {x: [-1.0, 1.0], y: [1.0, -1.0], theta: 0.0, v: 0.0}
+  origin:
+    gains: {k1: 0.6, k2: 1.4, k3: 1.0, k4: 2.0}
+    initial: {x: 0.0, y: 0.0, theta: [0.0, 1.0], v: [0.0, 0.5]}
+  tiny:
+    horizon: 1.0
+    dt: 0.05
+    gains: {k1: 0.6, k2: 1.4, k3: 1.0, k4: 2.0}
+    initial: {x: 1.0e-200, y: 0.0, theta: 2.0, v: 0.0}
+"""
+
+
+def read(run_dir):
+    cases = pd.read_parquet(run_dir / store.CASES)
+    traj = pd.read_parquet(run_dir / store.TRAJECTORIES)
+    return cases, traj
+
+
+def assert_same_run(a, b):
+    ca, ta = read(a)
+    cb, tb = read(b)
+    pd.testing.assert_frame_equal(ca, cb)
+    pd.testing.assert_frame_equal(ta, tb)
+
+
+@pytest.fixture(scope="module")
+def serial(tmp_path_factory):
+    out = tmp_path_factory.mktemp("serial") / "run"
+    result = runner.run(spec.loads_spec(SPEC), out, workers=1, progress="quiet")
+    return out, result
+
+
+def test_statuses_inside_one_batch(serial):
+    out, result = serial
+    cases, traj = read(out)
+    assert (result.n_cases, result.n_ok, result.n_failed, result.n_skipped) == (13, 9, 1, 3)
+    origin = cases[cases.group == "origin"].set_index(["theta0", "v0"])
+    assert origin.loc[(0.0, 0.0), "status"] == "ok"  # parked: aligned and at rest
+    for key in [(0.0, 0.5), (1.0, 0.0), (1.0, 0.5)]:
+        assert origin.loc[key, "status"] == "skipped"
+        assert "excluded set" in origin.loc[key, "message"]
+    tiny = cases[cases.group == "tiny"].iloc[0]
+    assert tiny.status == "failed" and "non-finite" in tiny.message
+    assert np.isnan(tiny.rho_final) and pd.isna(tiny.cusps)
+    ok = cases[cases.status == "ok"]
+    assert (ok.message == "").all()
+    assert set(traj.case_id) == set(ok.case_id)  # no rows for failed or skipped cases
+    parked = origin.loc[(0.0, 0.0)]
+    assert parked.V0 == 0.0 and np.isnan(parked.bound_ratio) and parked.path_length == 0.0
+
+
+def test_summary_equals_independent_computation(serial):
+    """Second path: metrics of each ok case from simulate() + metrics.summarize one by one."""
+    out, _ = serial
+    cases, _ = read(out)
+    for row in cases[cases.status == "ok"].itertuples():
+        case = Case(row.x0, row.y0, row.theta0, row.v0, Gains(row.k1, row.k2, row.k3, row.k4),
+                    row.wheelbase, (row.target_x, row.target_y, row.target_theta),
+                    row.horizon, row.dt)
+        assert row.rate == min(row.k1, row.k1 * (row.k2 - 1), row.k3, row.k4)
+        tr = simulate(case)
+        cols = {c: tr[c][None, :] for c in tr.columns if c != "t"}
+        expect = metrics.summarize(tr["t"], cols, [case.gains.rate], [case.target[2]])
+        for c in metrics.SUMMARY_COLUMNS:
+            got = getattr(row, c)
+            np.testing.assert_equal(float(got), float(expect[c][0]), err_msg=c)
+
+
+def test_theorem_bound_holds_and_is_counted(serial):
+    out, result = serial
+    cases, _ = read(out)
+    ok = cases[(cases.status == "ok") & (cases.V0 > 0)]
+    assert (ok.bound_ratio <= 1 + metrics.BOUND_TOLERANCE).all()
+    assert result.n_flagged == 0
+    assert "satisfy Theorem 1's bound" in result.summary()
+
+
+def test_workers_and_spawn_give_equal_tables(serial, tmp_path):
+    out, _ = serial
+    pool = runner.LocalPoolExecutor(2, start_method="spawn")
+    assert pool.start_method == "spawn"
+    r = runner.run(spec.loads_spec(SPEC), tmp_path / "spawn", workers=2, progress="quiet",
+                   executor=pool)
+    assert r.chunks_computed == r.chunks_total == 5
+    assert_same_run(out, tmp_path / "spawn")
+
+
+def test_fork_pool_gives_equal_tables(serial, tmp_path):
+    import multiprocessing
+
+    if "fork" not in multiprocessing.get_all_start_methods():
+        pytest.skip("no fork on this platform")
+    out, _ = serial
+    runner.run(spec.loads_spec(SPEC), tmp_path / "fork", workers=2, progress="quiet",
+               start_method="fork")
+    assert_same_run(out, tmp_path / "fork")
+
+
+def test_chunks_are_consecutive_case_id_slices(serial):
+    out, _ = serial
+    cases, _ = read(out)
+    ids = list(cases.case_id)
+    assert ids == sorted(ids)
+    for i in range(5):
+        part = pq.read_table(store.summary_path(out, i)).column("case_id").to_pylist()
+        assert part == ids[3 * i: 3 * i + 3]
+        traj_ids = pq.read_table(store.part_path(out, i)).column("case_id").to_pylist()
+        assert set(traj_ids) <= set(part)
+
+
+def test_resume_computes_only_missing_chunks(serial, tmp_path):
+    import shutil
+
+    out, _ = serial
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    store.summary_path(copy, 1).unlink()
+    store.part_path(copy, 3).unlink()
+    (copy / store.CASES).unlink()
+    before = {p.name: p.stat().st_mtime_ns for p in (copy / store.CHUNKS).iterdir()}
+    r = runner.run(spec.loads_spec(SPEC), copy, workers=1, progress="quiet")
+    assert (r.chunks_computed, r.chunks_reused) == (2, 3)
+    after = {p.name: p.stat().st_mtime_ns for p in (copy / store.CHUNKS).iterdir()}
+    changed = {n for n in after if before.get(n) != after[n]}
+    assert changed == {store.summary_name(1), store.summary_name(3)}
+    assert_same_run(out, copy)
+    manifest = store.read_manifest(copy)
+    assert manifest["status"] == "complete" and len(manifest["sessions"]) == 2
+
+
+def test_interrupt_keeps_completed_chunks(tmp_path):
+    class InterruptAfterTwo(runner.SerialExecutor):
+        def map_chunks(self, fn, tasks):
+            for k, task in enumerate(tasks):
+                if k == 2:
+                    raise KeyboardInterrupt
+                yield fn(task)
+
+    s = spec.loads_spec(SPEC)
+    with pytest.raises(runner.RunInterrupted, match="run the same command again") as info:
+        runner.run(s, tmp_path / "r", progress="quiet", executor=InterruptAfterTwo())
+    assert (info.value.done, info.value.total) == (2, 5)
+    assert store.read_manifest(tmp_path / "r")["status"] == "running"
+    assert not (tmp_path / "r" / store.CASES).exists()
+    r = runner.run(s, tmp_path / "r", workers=1, progress="quiet")
+    assert (r.chunks_computed, r.chunks_reused) == (3, 2)
+
+
+def test_other_spec_refused_unless_force(serial, tmp_path):
+    import shutil
+
+    out, _ = serial
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    other = spec.loads_spec(SPEC.replace("k4: 2.0}\n    initial: {x: [-1.0", "k4: 2.5}\n"
+                                         "    initial: {x: [-1.0"))
+    with pytest.raises(runner.RunDirError, match="different spec.*--force"):
+        runner.run(other, copy, workers=1, progress="quiet")
+    assert_same_run(out, copy)  # untouched
+    r = runner.run(other, copy, workers=1, progress="quiet", force=True)
+    assert r.chunks_computed == r.chunks_total
+    assert store.read_manifest(copy)["spec_hash"] == other.hash
+
+
+def test_foreign_directory_refused(tmp_path):
+    (tmp_path / "d").mkdir()
+    (tmp_path / "d" / "thesis.tex").write_text("keep me")
+    with pytest.raises(runner.RunDirError, match="holds no bikepark run"):
+        runner.run(spec.loads_spec(SPEC), tmp_path / "d", workers=1, progress="quiet")
+
+
+def test_no_trajectories_then_with(serial, tmp_path):
+    out, _ = serial
+    s = spec.loads_spec(SPEC)
+    r = runner.run(s, tmp_path / "n", workers=1, progress="quiet", write_trajectories=False)
+    assert not r.trajectories and not (tmp_path / "n" / store.TRAJECTORIES).exists()
+    pd.testing.assert_frame_equal(read(out)[0], pd.read_parquet(tmp_path / "n" / store.CASES))
+    assert store.read_manifest(tmp_path / "n")["trajectories"] is False
+    r = runner.run(s, tmp_path / "n", workers=1, progress="quiet")
+    assert r.trajectories and r.chunks_computed == 5
+    assert_same_run(out, tmp_path / "n")
+
+
+def test_line_progress(tmp_path):
+    import io
+
+    buf = io.StringIO()
+    runner.run(spec.loads_spec(SPEC), tmp_path / "p", workers=1, progress="lines", stream=buf)
+    last = buf.getvalue().strip().splitlines()[-1]
+    assert last.startswith("[13/13] 100.0%") and "failed 1" in last
+
+
+def test_manifest_contents(serial):
+    out, result = serial
+    m = store.read_manifest(out)
+    s = spec.loads_spec(SPEC)
+    assert m["spec_hash"] == s.hash and m["spec"] == s.normalized()
+    assert m["counts"] == {"ok": 9, "failed": 1, "skipped": 3, "bound_flagged": 0}
+    assert m["n_cases"] == 13 and m["n_chunks"] == 5
+    assert {"bikepark", "numpy", "scipy", "pyarrow", "python"} <= set(m["versions"])
+    assert m["timing"]["wall_time_s"] >= 0
+
+
+def test_engine_crash_becomes_failed_cases(monkeypatch, tmp_path):
+    """An engine that raises on one case (not a status) still yields a complete chunk."""
+    from bikepark import engines
+
+    real = engines.simulate_chunk
+
+    def flaky(cases, engine="scipy", rtol=None, atol=None):
+        if any(c.x0 == 1.0 and c.y0 == 1.0 for c in cases):
+            raise RuntimeError("solver crashed")
+        return real(cases, engine, rtol, atol)
+
+    monkeypatch.setattr(engines, "simulate_chunk", flaky)
+    r = runner.run(spec.loads_spec(SPEC), tmp_path / "f", workers=1, progress="quiet")
+    cases = pd.read_parquet(tmp_path / "f" / store.CASES)
+    crashed = cases[(cases.x0 == 1.0) & (cases.y0 == 1.0)]
+    assert len(crashed) == 2 and (crashed.status == "failed").all()
+    assert crashed.message.str.contains("RuntimeError: solver crashed").all()
+    assert r.n_ok == 7
