@@ -112,7 +112,64 @@ def _tableau(method: str):
     raise ParameterError("method", method, f"one of {', '.join(METHOD_CODES)}")
 
 
-_TABLEAUS = {m: _tableau(m) for m in METHOD_CODES}
+def _cache_dirs() -> list[Path]:
+    """Candidate directories of the compile cache, in numba's locator order."""
+    dirs = []
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        dirs.append(Path(os.environ["NUMBA_CACHE_DIR"]) / "bikepark")
+    dirs.append(Path(__file__).parent / "__pycache__" / "numba")
+    dirs.append(Path(os.path.expanduser("~")) / ".cache" / "bikepark")
+    return dirs
+
+
+def _load_tableaus() -> dict:
+    """The tableaus of :data:`METHOD_CODES`, read from scipy once per machine.
+
+    Importing :mod:`scipy.integrate` costs 0.3-0.8 s per process, more than
+    loading the compiled kernels; the arrays are therefore kept in a small
+    ``.npz`` next to the compile cache, keyed on the size and mtime of scipy's
+    ``rk.py`` and ``dop853_coefficients.py`` (found without importing scipy).
+    """
+    import importlib.util
+
+    spec = importlib.util.find_spec("scipy")
+    key = "none"
+    if spec is not None and spec.submodule_search_locations:
+        ivp = Path(list(spec.submodule_search_locations)[0]) / "integrate" / "_ivp"
+        try:
+            stats = [os.stat(ivp / f) for f in ("rk.py", "dop853_coefficients.py")]
+            key = hashlib.sha256(repr([(st.st_size, st.st_mtime_ns) for st in stats])
+                                 .encode()).hexdigest()[:16]
+        except OSError:
+            pass
+    name = f"tableaus-{key}.npz"
+    for directory in _cache_dirs():
+        path = directory / name
+        if path.exists():
+            try:
+                with np.load(path) as data:
+                    items = {k: data[k] for k in data.files}
+                return {m: tuple(items[f"{m}_{k}"].item() if items[f"{m}_{k}"].ndim == 0
+                                 else items[f"{m}_{k}"] for k in range(9))
+                        for m in METHOD_CODES}
+            except (OSError, KeyError, ValueError):
+                pass
+    tableaus = {m: _tableau(m) for m in METHOD_CODES}
+    arrays = {f"{m}_{k}": np.asarray(v) for m, tab in tableaus.items()
+              for k, v in enumerate(tab)}
+    for directory in _cache_dirs():
+        try:
+            directory.mkdir(parents=True, exist_ok=True)
+            tmp = directory / f"{name}.{os.getpid()}.tmp.npz"
+            np.savez(tmp, **arrays)
+            os.replace(tmp, directory / name)
+            break
+        except OSError:
+            continue
+    return tableaus
+
+
+_TABLEAUS = _load_tableaus()
 
 # ---------------------------------------------------------------------------
 # Compile cache keyed on every source file the kernels compile
