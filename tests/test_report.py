@@ -114,3 +114,227 @@ def paper_dir(tmp_path_factory):
 @pytest.fixture(scope="module")
 def grid_dir(tmp_path_factory):
     return grid_run(tmp_path_factory.mktemp("runs") / "grid")
+
+
+# ---------------------------------------------------------------------------
+# reading and streaming
+# ---------------------------------------------------------------------------
+
+
+def _direct_log_v_ratio(run_dir, tp):
+    """Second path: load every trajectory at once and sample log10(V/V0) at tp."""
+    df = pd.read_parquet(run_dir / "trajectories.parquet")
+    out = {}
+    for cid, d in df.groupby("case_id"):
+        V = d["V"].to_numpy()
+        if not V[0] > 0:
+            continue
+        idx = np.searchsorted(d["t"].to_numpy(), tp)
+        out[cid] = np.log10(V[idx] / V[0])
+    return out
+
+
+def test_scan_iterates_part_files_and_matches_direct_computation(grid_dir, monkeypatch):
+    run = report.load_run(grid_dir)
+    assert len(run.parts) == 8  # 36 cases, 5 per part
+    read = []
+    real = pq.read_table
+
+    def spy(path, *a, **k):
+        read.append((str(path), tuple(k.get("columns") or ())))
+        return real(path, *a, **k)
+
+    monkeypatch.setattr(pq, "read_table", spy)
+    scan = report.scan_trajectories(run)
+    # one part file at a time, only the needed columns, never the whole dataset
+    assert [p for p, _ in read] == [str(p) for p in run.parts]
+    assert all(set(c) == {"case_id", "t", "x", "y", "rho", "V"} for _, c in read)
+    tp = scan.t
+    assert tp[0] == 0.0 and tp[-1] == pytest.approx(4.0)
+    direct = _direct_log_v_ratio(grid_dir, tp)
+    for i, cid in enumerate(scan.case_ids):
+        if cid in direct:
+            np.testing.assert_array_equal(scan.log_v_ratio[i], direct[cid])
+        else:
+            assert np.isnan(scan.log_v_ratio[i]).all()
+    # extrema of x and y against the full table
+    df = pd.read_parquet(grid_dir / "trajectories.parquet")
+    ext = df.groupby("case_id").agg(x_min=("x", "min"), y_max=("y", "max"))
+    got = scan.extrema.set_index("case_id")
+    ok = ext.dropna().index
+    np.testing.assert_array_equal(got.loc[ok, "x_min"], ext.loc[ok, "x_min"])
+    np.testing.assert_array_equal(got.loc[ok, "y_max"], ext.loc[ok, "y_max"])
+
+
+def test_band_quantiles_equal_direct_quantiles(grid_dir):
+    run = report.load_run(grid_dir)
+    band = report.trajectory_band(run)
+    direct = _direct_log_v_ratio(grid_dir, report.band_times(run.cases))
+    cases = run.cases.set_index("case_id")
+    for name, sub in band[band.quantity == "V_ratio"].groupby("set"):
+        ids = [c for c in direct if cases.at[c, "status"] == "ok"
+               and f"k = ({cases.at[c, 'k1']:g}, {cases.at[c, 'k2']:g}, "
+                   f"{cases.at[c, 'k3']:g}, {cases.at[c, 'k4']:g})" == name]
+        stack = np.array([direct[c] for c in ids])
+        assert int(sub.n.iloc[0]) == len(ids) > 0
+        np.testing.assert_allclose(sub.q50, np.quantile(stack, 0.5, axis=0), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(sub.q100, stack.max(axis=0), rtol=0, atol=1e-12)
+    # Theorem 1: the maximum of V e^{2 lambda t} / V0 over cases stays <= 1
+    assert (band[band.quantity == "bound_ratio"].q100 <= 1e-6).all()
+
+
+# ---------------------------------------------------------------------------
+# metrics.json
+# ---------------------------------------------------------------------------
+
+
+def test_metrics_match_cases_parquet(paper_dir, tmp_path):
+    run = report.load_run(paper_dir)
+    path = report.write_metrics(run, tmp_path / "metrics.json")
+    m = json.loads(path.read_text())
+    cases = pd.read_parquet(paper_dir / "cases.parquet").set_index("case_id")
+    assert set(m["cases"]) == set(cases.index) and m["status"] == {"ok": 4, "failed": 0,
+                                                                    "skipped": 0}
+    df = pd.read_parquet(paper_dir / "trajectories.parquet")
+    for cid, e in m["cases"].items():
+        for k in report.HEADLINE_COLUMNS:
+            assert e[k] == cases.at[cid, k], k
+        d = df[df.case_id == cid]
+        assert e["x_min"] == d.x.min() and e["y_max"] == d.y.max()
+    labels = sorted(e["label"].split(";")[0] for e in m["cases"].values())
+    assert labels == ["forward, y0 = +1", "forward, y0 = -1", "reverse, y0 = +1",
+                      "reverse, y0 = -1"]
+
+
+def test_check_metrics_passes_on_equal_and_fails_on_perturbed(paper_dir, tmp_path):
+    run = report.load_run(paper_dir)
+    m = report.headline_metrics(run)
+    assert report.check_metrics(m, json.loads(json.dumps(m))) == []
+    cid = sorted(m["cases"])[0]
+    for key, delta, fails in (("peak_abs_steer", 1e-3, True), ("x_final", 1e-9, False),
+                              ("t_park", 0.5 * m["cases"][cid]["dt"], False),
+                              ("t_park", 3 * m["cases"][cid]["dt"], True),
+                              ("cusps", 1, True)):
+        bad = json.loads(json.dumps(m))
+        bad["cases"][cid][key] += delta
+        problems = report.check_metrics(bad, m)
+        assert bool(problems) == fails, (key, delta, problems)
+        if fails:
+            assert key in problems[0] and cid in problems[0]
+    missing = json.loads(json.dumps(m))
+    del missing["cases"][cid]
+    assert "missing" in report.check_metrics(missing, m)[0]
+
+
+# ---------------------------------------------------------------------------
+# rendering
+# ---------------------------------------------------------------------------
+
+PAPER_FILES = {"report.pdf", "metrics.json", "summary.png", "fig2_trajectories.png",
+               "fig3_theta_v.png", "fig4_inputs.png", "run_clf.png", "run_rho.png"}
+
+
+def _png_size(path):
+    import struct
+
+    with open(path, "rb") as f:
+        head = f.read(33)
+    return struct.unpack(">II", head[16:24])
+
+
+def test_paper_report_files_and_byte_reproducible(paper_dir, tmp_path):
+    a = report.render_report(paper_dir, tmp_path / "a")
+    b = report.render_report(paper_dir, tmp_path / "b")
+    assert {p.name for p in a.files} == PAPER_FILES
+    for p in a.files:
+        assert p.read_bytes() == (tmp_path / "b" / p.name).read_bytes(), p.name
+    pdf = (tmp_path / "a" / "report.pdf").read_bytes()
+    import re
+
+    assert len(re.findall(rb"/Type /Page[^s]", pdf)) == len(a.pages) == 6
+    assert b"CreationDate" not in pdf and b"ModDate" not in pdf
+    # 200 dpi: fig3 is 9 x 6.5 in
+    assert _png_size(tmp_path / "a" / "fig3_theta_v.png") == (1800, 1300)
+    assert b.pages[:4] == ["summary", "fig2_trajectories", "fig3_theta_v", "fig4_inputs"]
+
+
+def test_grid_report_has_maps_bands_and_analysis_pages(grid_dir, tmp_path):
+    import shutil
+
+    run_dir = tmp_path / "grid"
+    shutil.copytree(grid_dir, run_dir)
+    adir = run_dir / "analysis"
+    adir.mkdir()
+    pd.DataFrame({"group": ["a"], "eig": [-1.5]}).to_csv(adir / "eigenvalues.csv", index=False)
+    from bikepark import figures
+
+    with __import__("matplotlib").rc_context(figures.STYLE):
+        figures.plot_text_page("pole", [("x", "y")], figsize=(2, 2)).savefig(
+            adir / "pole_map.png", dpi=50)
+    res = report.render_report(run_dir, fmt="png")
+    names = {p.name for p in res.files}
+    assert res.out == run_dir / "report"
+    assert {f"run_maps_{m}.png" for m in figures.MAP_METRICS} <= names
+    assert {"run_clf.png", "run_rho.png", "run_extremes.png", "summary.png",
+            "analysis_eigenvalues.png", "pole_map.png", "metrics.json"} <= names
+    assert "report.pdf" not in names and "fig2_trajectories.png" not in names
+
+
+def test_load_run_errors(tmp_path):
+    with pytest.raises(report.ReportError, match="does not exist"):
+        report.load_run(tmp_path / "nope")
+    with pytest.raises(report.ReportError, match="cases.parquet"):
+        report.load_run(tmp_path)
+    pd.DataFrame({"case_id": ["a"]}).to_parquet(tmp_path / "cases.parquet")
+    with pytest.raises(report.ReportError, match="lacks columns"):
+        report.load_run(tmp_path)
+
+
+# ---------------------------------------------------------------------------
+# CLI
+# ---------------------------------------------------------------------------
+
+
+def test_cli_report_exit_codes(paper_dir, tmp_path, monkeypatch):
+    runner = CliRunner()
+    res = runner.invoke(main, ["report", str(tmp_path / "missing")])
+    assert res.exit_code == 2 and "does not exist" in res.output
+    res = runner.invoke(main, ["report", str(tmp_path)])
+    assert res.exit_code == 2 and "cases.parquet" in res.output
+    committed = report.write_metrics(report.load_run(paper_dir), tmp_path / "committed.json")
+    out = tmp_path / "out"
+    res = runner.invoke(main, ["report", str(paper_dir), "--out", str(out), "--format", "pdf",
+                               "--check", str(committed)])
+    assert res.exit_code == 0, res.output
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "report.pdf"]
+    # a committed file that differs: exit 1 naming the quantity (rendering stubbed out)
+    m = json.loads(committed.read_text())
+    next(iter(m["cases"].values()))["peak_abs_accel"] += 1.0
+    (tmp_path / "bad.json").write_text(json.dumps(m))
+    done = report.ReportResult(out, [out / "report.pdf", out / "metrics.json"], ["summary"])
+    monkeypatch.setattr(report, "render_report", lambda *a, **k: done)
+    res = runner.invoke(main, ["report", str(paper_dir), "--check", str(tmp_path / "bad.json")])
+    assert res.exit_code == 1 and "peak_abs_accel" in res.output
+    res = runner.invoke(main, ["report", str(paper_dir), "--check", str(tmp_path / "no.json")])
+    assert res.exit_code == 2 and "does not exist" in res.output
+
+
+def test_end_to_end_with_the_runner(tmp_path):
+    """A real `bikepark run` of a tiny spec, then `bikepark report` on it."""
+    spec = tmp_path / "tiny.yaml"
+    spec.write_text(
+        "name: tiny\nwheelbase: 4.5\ntarget: {x: 0.0, y: 0.0, theta: 0.0}\n"
+        "horizon: 2.0\ndt: 0.1\ncases:\n  fwd:\n    gains: {k1: 0.6, k2: 1.4, k3: 1.0, k4: 2.0}\n"
+        "    initial: {x: 0.0, y: [1.0, -1.0], theta: 0.0, v: 0.0}\n")
+    runner = CliRunner()
+    res = runner.invoke(main, ["run", str(spec), "--out", str(tmp_path / "run"), "--workers",
+                               "1", "-q"])
+    assert res.exit_code == 0, res.output
+    res = runner.invoke(main, ["report", str(tmp_path / "run"), "--format", "png"])
+    assert res.exit_code == 0, res.output
+    m = json.loads((tmp_path / "run" / "report" / "metrics.json").read_text())
+    cases = pd.read_parquet(tmp_path / "run" / "cases.parquet").set_index("case_id")
+    assert set(m["cases"]) == set(cases.index)
+    for cid, e in m["cases"].items():
+        assert e["peak_abs_steer"] == cases.at[cid, "peak_abs_steer"]
+    assert (tmp_path / "run" / "report" / "fig2_trajectories.png").is_file()
