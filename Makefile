@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 STAMP_TEST := $(VENV)/.installed-test
 
-.PHONY: paper test lint bench clean
+.PHONY: paper test lint bench grid clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -19,8 +19,13 @@ $(STAMP_TEST): pyproject.toml | $(PY)
 	$(PY) -m pip install -e '.[test]'
 	touch $@ $(STAMP)
 
+# The paper's benchmark from scratch: run, python-control analysis, report (PDF, PNGs,
+# metrics.json) into reports/paper/, and a table of the four cases on stdout.
 paper: $(STAMP)
-	$(VENV)/bin/bikepark paper
+	rm -rf runs/paper
+	$(VENV)/bin/bikepark run experiments/paper.yaml --out runs/paper
+	$(VENV)/bin/bikepark analyze experiments/paper.yaml --out runs/paper/analysis
+	$(VENV)/bin/bikepark report runs/paper --out reports/paper
 
 test: $(STAMP_TEST)
 	$(PY) -m pytest
@@ -30,6 +35,11 @@ lint: $(STAMP_TEST)
 
 bench: $(STAMP_TEST)
 	$(PY) benchmarks/bench.py
+
+# The region-of-attraction sweep (2,704 cases) and its report.
+grid: $(STAMP)
+	$(VENV)/bin/bikepark run experiments/grid.yaml --out runs/grid
+	$(VENV)/bin/bikepark report runs/grid
 
 clean:
 	rm -rf $(VENV) runs

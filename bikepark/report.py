@@ -56,7 +56,8 @@ PNG_METADATA = {"Software": None}
 
 #: cases.parquet columns copied into metrics.json per case.
 HEADLINE_COLUMNS = ("x_final", "y_final", "theta_final", "v_final", "rho_final",
-                    "peak_abs_steer", "peak_abs_accel", "t_park", "path_length", "cusps")
+                    "peak_abs_steer", "peak_abs_accel", "t_park", "t_rho_1cm", "path_length",
+                    "cusps")
 #: Trajectory extrema added per case (computed while streaming the parts).
 EXTREMA_COLUMNS = ("x_min", "x_max", "y_min", "y_max")
 #: Default tolerances of :func:`check_metrics` (see there).
@@ -453,6 +454,47 @@ def write_metrics(run: Run, path, extrema=None) -> Path:
                       allow_nan=False)
     path.write_text(text + "\n", encoding="utf-8")
     return path
+
+
+#: Cases up to which :func:`headline_table` lists every case.
+TABLE_MAX_CASES = 8
+
+
+def headline_table(metrics: dict) -> str:
+    """A plain-text table of :func:`headline_metrics`, one line per case.
+
+    Columns: label, final ``x, y`` [m], ``theta`` [rad], ``v`` [m/s], peak
+    ``|steer|`` [deg], peak ``|accel|`` [m/s^2], ``t_rho_1cm`` (time after which
+    rho stays below 1 cm) [s] and ``t_park`` [s]. Empty for runs of more than
+    :data:`TABLE_MAX_CASES` cases.
+    """
+    cases = metrics["cases"]
+    if len(cases) > TABLE_MAX_CASES:
+        return ""
+
+    def num(v, fmt):
+        return "-" if v is None else format(v, fmt)
+
+    head = (f"{'case':<34} {'x(T)':>10} {'y(T)':>10} {'theta(T)':>10} {'v(T)':>10} "
+            f"{'|steer|max':>10} {'|a|max':>9} {'t_rho<1cm':>9} {'t_park':>7}")
+    units = (f"{'':<34} {'[m]':>10} {'[m]':>10} {'[rad]':>10} {'[m/s]':>10} "
+             f"{'[deg]':>10} {'[m/s2]':>9} {'[s]':>9} {'[s]':>7}")
+    lines = [head, units]
+    for _, c in sorted(cases.items(), key=lambda kv: kv[1]["label"]):
+        steer = None if c["peak_abs_steer"] is None else math.degrees(c["peak_abs_steer"])
+        lines.append(
+            f"{c['label'].split(';')[0][:34]:<34} {num(c['x_final'], '10.2e')} "
+            f"{num(c['y_final'], '10.2e')} {num(c['theta_final'], '10.2e')} "
+            f"{num(c['v_final'], '10.2e')} {num(steer, '10.2f')} "
+            f"{num(c['peak_abs_accel'], '9.3f')} {num(c['t_rho_1cm'], '9.2f')} "
+            f"{num(c['t_park'], '7.2f')}"
+        )
+    return "\n".join(lines)
+
+
+def read_metrics(path) -> dict:
+    """Read a ``metrics.json`` written by :func:`write_metrics`."""
+    return _load_metrics(path, "the")
 
 
 def _load_metrics(obj, what):

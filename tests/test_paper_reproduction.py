@@ -1,0 +1,57 @@
+"""CI reproduces the paper: the benchmark is run and reported from scratch, every figure is
+produced, and the headline numbers match the committed reports/paper/metrics.json within
+its stated tolerance (report.check_metrics)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from bikepark import report
+from bikepark.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+COMMITTED = ROOT / "reports" / "paper" / "metrics.json"
+FIGURES = ("fig2_trajectories.png", "fig3_theta_v.png", "fig4_inputs.png", "run_clf.png",
+           "run_rho.png", "summary.png", "pole_map.png", "report.pdf")
+
+
+@pytest.mark.slow
+def test_paper_run_and_report_reproduce_committed_metrics(tmp_path):
+    runner = CliRunner()
+    run_dir = tmp_path / "run"
+    res = runner.invoke(main, ["run", str(ROOT / "experiments" / "paper.yaml"), "--out",
+                               str(run_dir), "--quiet"])
+    assert res.exit_code == 0, res.output
+    res = runner.invoke(main, ["analyze", str(ROOT / "experiments" / "paper.yaml"), "--out",
+                               str(run_dir / "analysis")])
+    assert res.exit_code == 0, res.output
+    res = runner.invoke(main, ["report", str(run_dir), "--out", str(tmp_path / "report"),
+                               "--check", str(COMMITTED)])
+    assert res.exit_code == 0, res.output
+    for name in FIGURES:
+        path = tmp_path / "report" / name
+        assert path.exists() and path.stat().st_size > 10_000, name
+    assert report.check_metrics(tmp_path / "report" / "metrics.json", COMMITTED) == []
+
+
+def test_committed_metrics_describe_the_paper_benchmark():
+    """The committed numbers are the paper's four cases, all parked (guards the file)."""
+    data = json.loads(COMMITTED.read_text())
+    cases = data["cases"].values()
+    assert len(cases) == 4 and data["status"] == {"ok": 4, "failed": 0, "skipped": 0}
+    for c in cases:
+        for col in ("x_final", "y_final", "theta_final", "v_final"):
+            assert abs(c[col]) < 1e-4
+        assert 0 < c["t_rho_1cm"] < 20
+
+
+def test_check_metrics_catches_a_changed_number(tmp_path):
+    data = json.loads(COMMITTED.read_text())
+    first = next(iter(data["cases"]))
+    data["cases"][first]["peak_abs_accel"] *= 1.001
+    problems = report.check_metrics(data, COMMITTED)
+    assert problems and "peak_abs_accel" in " ".join(problems)
