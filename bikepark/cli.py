@@ -123,6 +123,9 @@ def report_cmd(run_dir, out_dir, fmt, check_file):
     except BikeparkError as exc:
         raise _BadInput(str(exc)) from None
     click.echo(f"{result.out}: {len(result.pages)} pages, {len(result.files)} files")
+    table = report.headline_table(report.read_metrics(result.out / "metrics.json"))
+    if table:
+        click.echo(table)
     if problems:
         click.echo(f"metrics differ from {check_file}:\n  " + "\n  ".join(problems), err=True)
         sys.exit(1)
