@@ -62,7 +62,6 @@ from .engines import (
     STATUS_SKIPPED,
     ChunkResult,
     check_chunk,
-    empty_chunk,
 )
 from .errors import ExcludedSetError, ParameterError
 from .simulate import TRAJECTORY_COLUMNS, Case, initial_state, parked_trajectory
@@ -318,14 +317,18 @@ _FAIL_REASONS = {
 }
 
 
-def _rhs_py(y, p, out):
-    a, b, c, d = _closed_loop(y[0], y[1], y[2], y[3], p[0], p[1], p[2], p[3], p[4])
-    out[0] = a
-    out[1] = b
-    out[2] = c
-    out[3] = d
-    return (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)
-            and math.isfinite(d))
+def _rhs_py(y, k1, k2, k3, k4, L, out, row):
+    """``out[row] = closed_loop_normalized(y)``; False if any component is not finite.
+
+    Scalars and a row index rather than an array view: numba reference-counts
+    views, and that cost per stage is comparable to the law itself.
+    """
+    a, b, c, d = _closed_loop(y[0], y[1], y[2], y[3], k1, k2, k3, k4, L)
+    out[row, 0] = a
+    out[row, 1] = b
+    out[row, 2] = c
+    out[row, 3] = d
+    return math.isfinite(a + b + c + d)
 
 
 _rhs = _jit(_rhs_py, cache=True, inline="always")
@@ -359,7 +362,7 @@ def _solve_one_py(i, y0, params, t_samples, rtol, atol, max_steps, first_step, o
     """
     n = 4
     m = t_samples.shape[0]
-    p = params[i]
+    k1, k2, k3, k4, L = params[i, 0], params[i, 1], params[i, 2], params[i, 3], params[i, 4]
     n_stages = N_STAGES
     n_ext = N_EXT
     order = ORDER
@@ -379,9 +382,11 @@ def _solve_one_py(i, y0, params, t_samples, rtol, atol, max_steps, first_step, o
     t = 0.0
     t_bound = t_samples[m - 1]
     evals = 1
-    if not _rhs(y, p, f):
+    if not _rhs(y, k1, k2, k3, k4, L, K, 0):
         nfev[i] = evals
         return CODE_NONFINITE, t
+    for k in range(n):
+        f[k] = K[0, k]
     error_exponent = -1.0 / (order + 1)
     # scipy.integrate._ivp.common.select_initial_step
     for k in range(n):
@@ -398,7 +403,7 @@ def _solve_one_py(i, y0, params, t_samples, rtol, atol, max_steps, first_step, o
     for k in range(n):
         ytmp[k] = y[k] + h0 * f[k]
     evals += 1
-    if not _rhs(ytmp, p, K[1]):
+    if not _rhs(ytmp, k1, k2, k3, k4, L, K, 1):
         nfev[i] = evals
         return CODE_NONFINITE, t
     for k in range(n):
@@ -442,7 +447,7 @@ def _solve_one_py(i, y0, params, t_samples, rtol, atol, max_steps, first_step, o
                         acc += A[s, q] * K[q, k]
                     ytmp[k] = y[k] + h * acc
                 evals += 1
-                if not _rhs(ytmp, p, K[s]):
+                if not _rhs(ytmp, k1, k2, k3, k4, L, K, s):
                     nfev[i] = evals
                     return CODE_NONFINITE, t
             for k in range(n):
@@ -451,7 +456,7 @@ def _solve_one_py(i, y0, params, t_samples, rtol, atol, max_steps, first_step, o
                     acc += B[q] * K[q, k]
                 y_new[k] = y[k] + h * acc
             evals += 1
-            if not _rhs(y_new, p, K[n_stages]):
+            if not _rhs(y_new, k1, k2, k3, k4, L, K, n_stages):
                 nfev[i] = evals
                 return CODE_NONFINITE, t
             for k in range(n):
@@ -502,22 +507,21 @@ def _solve_one_py(i, y0, params, t_samples, rtol, atol, max_steps, first_step, o
             j += 1
             continue
         if DENSE == 0:
-            # RK45: Q = K^T P, y = y_old + h Q (x, x^2, x^3, x^4)
+            # RK45: Q = h K^T P, y = y_old + Q (x, x^2, x^3, x^4), by Horner
             for k in range(n):
                 for r in range(N_DENSE):
                     acc = 0.0
                     for q in range(n_stages + 1):
                         acc += K[q, k] * D[q, r]
-                    F[r, k] = acc
+                    F[r, k] = h * acc
+            inv_h = 1.0 / h
             while j < m and t_samples[j] <= t:
-                x = (t_samples[j] - t_old) / h
+                x = (t_samples[j] - t_old) * inv_h
                 for k in range(n):
-                    acc = 0.0
-                    xp = 1.0
-                    for r in range(N_DENSE):
-                        xp *= x
-                        acc += F[r, k] * xp
-                    out[k, i, j] = y_old[k] + h * acc
+                    acc = F[N_DENSE - 1, k]
+                    for r in range(N_DENSE - 2, -1, -1):
+                        acc = acc * x + F[r, k]
+                    out[k, i, j] = y_old[k] + acc * x
                 j += 1
         else:
             # DOP853: three extra stages, then the 7th-order interpolant
@@ -528,7 +532,7 @@ def _solve_one_py(i, y0, params, t_samples, rtol, atol, max_steps, first_step, o
                         acc += A[s, q] * K[q, k]
                     ytmp[k] = y_old[k] + h * acc
                 evals += 1
-                if not _rhs(ytmp, p, K[s]):
+                if not _rhs(ytmp, k1, k2, k3, k4, L, K, s):
                     nfev[i] = evals
                     return CODE_NONFINITE, t
             for k in range(n):
@@ -755,7 +759,7 @@ def integrate_normalized(y0, params, t, active=None, method: str = DEFAULT_METHO
     if active is None:
         active = np.ones(n, dtype=np.bool_)
     active = np.ascontiguousarray(active, dtype=np.bool_)
-    states = np.full((4, n, len(t)), np.nan)
+    states = np.empty((4, n, len(t)))  # every sample of an ok case is written
     code = np.full(n, CODE_SKIP, dtype=np.int64)
     t_reached = np.zeros(n)
     nfev = np.zeros(n, dtype=np.int64)
@@ -763,6 +767,7 @@ def integrate_normalized(y0, params, t, active=None, method: str = DEFAULT_METHO
     first = 0.0 if first_step is None else float(first_step)
     kernel(y0, params, active, t, rtol, atol, int(max_steps), first, states, code, t_reached,
            nfev)
+    states[:, code != CODE_OK] = np.nan
     return states, code, t_reached, nfev
 
 
@@ -772,10 +777,12 @@ def outputs(states, params, target, theta_shift, ok, parallel: bool = False) -> 
     Compiled from the same law functions as
     :func:`bikepark.simulate.outputs_from_normalized`; rows with ``ok`` false are NaN.
     """
-    cols = np.full((len(OUTPUT_COLUMNS),) + states.shape[1:], np.nan)
+    ok = np.ascontiguousarray(ok, dtype=np.bool_)
+    cols = np.empty((len(OUTPUT_COLUMNS),) + states.shape[1:])
     kernel = _outputs_parallel if parallel else _outputs
     kernel(states, np.ascontiguousarray(params), np.ascontiguousarray(target),
-           np.ascontiguousarray(theta_shift, dtype=float), np.ascontiguousarray(ok), cols)
+           np.ascontiguousarray(theta_shift, dtype=float), ok, cols)
+    cols[:, ~ok] = np.nan
     return cols
 
 
@@ -813,8 +820,8 @@ def simulate_chunk_numba(cases: Sequence[Case], rtol: float | None = None,
     )
     ok = code == CODE_OK
     cols = outputs(states, params, target, theta_shift, ok, parallel)
-    out = empty_chunk(t, n)
-    out.columns = dict(zip(OUTPUT_COLUMNS, cols, strict=True))
+    out = ChunkResult(t, dict(zip(OUTPUT_COLUMNS, cols, strict=True)), [STATUS_FAILED] * n,
+                      ["not simulated"] * n)
     for i in range(n):
         if kind[i] == "skipped":
             out.status[i], out.message[i] = STATUS_SKIPPED, message[i]

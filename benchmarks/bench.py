@@ -1,0 +1,555 @@
+"""make bench: issue 6's workload, engines side by side, end-to-end ``bikepark run``.
+
+Workload (issue 6): 1,000 initial conditions, x0 in 25 values and y0 in 10 values
+over [-5, 5] m, theta0 in {-pi, -pi/2, 0, pi/2}, v0 = 0, forward gains
+0.6/1.4/1/2, L = 4.5 m, T = 20 s, dt = 0.01 s (2,001 samples). Accuracy bar:
+max error in x, y, theta, v over all samples <= 1e-6 against DOP853 at
+rtol 1e-12, atol 1e-14.
+
+Printed in one run: per-case solve_ivp (``simulate.simulate``, on a subset,
+extrapolated), python-control ``input_output_response`` (subset), the numba
+engine on 1 core, on 2 processes and on 2 prange threads, the right-hand-side
+floor, the max error against the tight reference, compile times (cold/warm, in
+a fresh cache directory), peak RSS and the end-to-end ``bikepark run`` figures.
+Times are medians over repeats (wall clock; CPU time of this process in
+brackets where it is meaningful): the machine is shared, so wall-clock minima
+and CPU times are printed as well.
+
+Usage: ``python benchmarks/bench.py [--quick] [--scipy-reference] [--no-e2e]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import multiprocessing
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import textwrap
+import threading
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from bikepark import engine_numba as en
+from bikepark import law, simulate
+from bikepark.simulate import Case
+
+ROOT = Path(__file__).resolve().parent.parent
+FORWARD = law.Gains(0.6, 1.4, 1.0, 2.0)
+BAR = 1e-6
+STATE = ("x", "y", "theta", "v")
+
+
+# ---------------------------------------------------------------------------
+# Workload and helpers
+# ---------------------------------------------------------------------------
+
+
+def workload(dt: float = 0.01) -> list[Case]:
+    """Issue 6's 1,000 cases."""
+    thetas = (-math.pi, -math.pi / 2, 0.0, math.pi / 2)
+    return [Case(float(x), float(y), th, 0.0, FORWARD, 4.5, (0.0, 0.0, 0.0), 20.0, dt)
+            for x in np.linspace(-5, 5, 25) for y in np.linspace(-5, 5, 10) for th in thetas]
+
+
+def timed(fn, repeats: int):
+    """Run ``fn`` ``repeats`` times; return (median wall, min wall, median CPU, last result)."""
+    walls, cpus, result = [], [], None
+    for _ in range(repeats):
+        c0, t0 = time.process_time(), time.perf_counter()
+        result = fn()
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    return statistics.median(walls), min(walls), statistics.median(cpus), result
+
+
+def line(label: str, value: str) -> None:
+    print(f"  {label:<58} {value}")
+
+
+def state_columns(states, params, target, shift, ok):
+    cols = en.outputs(states, params, target, shift, ok)
+    return {name: cols[en.OUTPUT_COLUMNS.index(name)] for name in STATE}
+
+
+def max_error(result_columns, ref_columns, rows=None) -> float:
+    rows = slice(None) if rows is None else rows
+    return max(float(np.nanmax(np.abs(result_columns[c][rows] - ref_columns[c][rows])))
+               for c in STATE)
+
+
+# ---------------------------------------------------------------------------
+# Reference
+# ---------------------------------------------------------------------------
+
+
+def _scipy_tight(case):
+    traj = simulate.simulate(case, rtol=1e-12, atol=1e-14)
+    return np.stack([traj[c] for c in STATE])
+
+
+def reference(cases, scipy_all: bool, n_check: int):
+    """Tight reference: DOP853 at rtol 1e-12, atol 1e-14.
+
+    By default the numba engine's DOP853 (scipy's algorithm and controller) at
+    those tolerances on all cases, checked against ``simulate.simulate`` (scipy)
+    on ``n_check`` cases; ``--scipy-reference``: scipy on every case (2 processes).
+    """
+    y0, params, target, shift, _, _ = en.prepare(cases)
+    t = cases[0].times
+    states, code, _, _ = en.integrate_normalized(y0, params, t, method="DOP853",
+                                                 rtol=1e-12, atol=1e-14)
+    ref = state_columns(states, params, target, shift, code == en.CODE_OK)
+    idx = np.linspace(0, len(cases) - 1, n_check).astype(int)
+    if scipy_all:
+        idx = np.arange(len(cases))
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("fork")) as pool:
+        sc = list(pool.map(_scipy_tight, [cases[i] for i in idx], chunksize=4))
+    diff = max(float(np.max(np.abs(sc[k][j] - ref[c][i])))
+               for k, i in enumerate(idx) for j, c in enumerate(STATE))
+    if scipy_all:
+        for k, i in enumerate(idx):
+            for j, c in enumerate(STATE):
+                ref[c][i] = sc[k][j]
+    return ref, diff, len(idx)
+
+
+# ---------------------------------------------------------------------------
+# Baselines
+# ---------------------------------------------------------------------------
+
+
+def bench_solve_ivp(cases, n: int):
+    """Per-case ``simulate.simulate`` (scipy DOP853, numpy-scalar RHS, its defaults)."""
+    idx = np.linspace(0, len(cases) - 1, n).astype(int)
+    sub = [cases[i] for i in idx]
+    wall, _, cpu, trajs = timed(lambda: [simulate.simulate(c) for c in sub], 1)
+    return n / wall, n / cpu, idx, trajs
+
+
+def control_closed_loop():
+    """A minimal python-control ``nlsys``: the closed loop in (ln rho, bar_delta, bar_z, bar_v)."""
+    import control
+
+    def updfcn(t, x, u, params):
+        return np.array(law.closed_loop_normalized(x[0], x[1], x[2], x[3], params["k1"],
+                                                   params["k2"], params["k3"], params["k4"],
+                                                   params["L"]))
+
+    return control.nlsys(updfcn, None, states=4, inputs=0, outputs=4, name="closed_loop",
+                         params={"k1": 0.6, "k2": 1.4, "k3": 1.0, "k4": 2.0, "L": 4.5})
+
+
+def bench_control(cases, n: int):
+    import control
+
+    sys_cl = control_closed_loop()
+    idx = np.linspace(0, len(cases) - 1, n).astype(int)
+    t = cases[0].times
+
+    def run():
+        outs = []
+        for i in idx:
+            init = simulate.initial_state(cases[i])
+            x0 = [math.log(init.rho), init.bar_delta, init.bar_z, init.bar_v]
+            resp = control.input_output_response(
+                sys_cl, t, 0.0, x0, solve_ivp_method="DOP853",
+                solve_ivp_kwargs={"rtol": 1e-10, "atol": 1e-10})
+            outs.append((cases[i], resp.states, init.theta_shift))
+        return outs
+
+    wall, _, cpu, outs = timed(run, 1)
+    return n / wall, n / cpu, idx, outs
+
+
+# ---------------------------------------------------------------------------
+# The numba engine
+# ---------------------------------------------------------------------------
+
+_WORKLOAD: list[Case] = []
+
+
+def _worker_init():
+    en.simulate_chunk_numba(_WORKLOAD[:2])  # load the compiled kernels once per worker
+
+
+def _worker_chunk(bounds):
+    lo, hi = bounds
+    out = en.simulate_chunk_numba(_WORKLOAD[lo:hi])
+    return out.status.count("ok")
+
+
+def _worker_integrate(bounds):
+    lo, hi = bounds
+    y0, params, _, _, kind, _ = en.prepare(_WORKLOAD[lo:hi])
+    _, code, _, _ = en.integrate_normalized(y0, params, _WORKLOAD[0].times)
+    return int(np.sum(code == en.CODE_OK))
+
+
+def bench_two_processes(cases, repeats: int, fn, chunk: int = 125):
+    global _WORKLOAD
+    _WORKLOAD = cases
+    bounds = [(lo, min(lo + chunk, len(cases))) for lo in range(0, len(cases), chunk)]
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("fork"),
+                             initializer=_worker_init) as pool:
+        list(pool.map(fn, bounds[:2]))  # start and warm both workers
+        wall, low, _, n_ok = timed(lambda: sum(pool.map(fn, bounds)), repeats)
+    return wall, low, n_ok
+
+
+def rhs_floor(y0, params):
+    """ns per RHS evaluation: independent evaluations (throughput) and a dependent chain."""
+    import numba
+
+    rhs = en._closed_loop
+
+    @numba.njit
+    def throughput(y, p, reps):
+        acc = 0.0
+        for _ in range(reps):
+            for i in range(y.shape[0]):
+                a, b, c, d = rhs(y[i, 0], y[i, 1], y[i, 2], y[i, 3],
+                                 p[i, 0], p[i, 1], p[i, 2], p[i, 3], p[i, 4])
+                acc += a + b + c + d
+        return acc
+
+    @numba.njit
+    def chain(y, p, reps):
+        # y_{k+1} = y_k + 1e-4 f(y_k): each evaluation waits for the previous one,
+        # as the stages of a Runge-Kutta step do.
+        acc = 0.0
+        for i in range(y.shape[0]):
+            s0, s1, s2, s3 = y[i, 0], y[i, 1], y[i, 2], y[i, 3]
+            for _ in range(reps):
+                a, b, c, d = rhs(s0, s1, s2, s3, p[i, 0], p[i, 1], p[i, 2], p[i, 3], p[i, 4])
+                s0 += 1e-4 * a
+                s1 += 1e-4 * b
+                s2 += 1e-4 * c
+                s3 += 1e-4 * d
+            acc += s0 + s1 + s2 + s3
+        return acc
+
+    throughput(y0[:2], params[:2], 1)
+    chain(y0[:2], params[:2], 1)
+    reps = 200
+    n = y0.shape[0] * reps
+    thr = [timed(lambda: throughput(y0, params, reps), 1)[2] / n for _ in range(7)]
+    lat = [timed(lambda: chain(y0, params, reps), 1)[2] / n for _ in range(7)]
+    return statistics.median(thr) * 1e9, statistics.median(lat) * 1e9
+
+
+def compile_times():
+    """Import + first call of the engine in fresh processes with an empty cache dir."""
+    code = textwrap.dedent("""
+        import time
+        t0 = time.perf_counter()
+        from bikepark import engine_numba as en, simulate
+        t1 = time.perf_counter()
+        en.simulate_chunk_numba(list(simulate.paper_cases().values()))
+        t2 = time.perf_counter()
+        print(t1 - t0, t2 - t1)
+    """)
+    out = []
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        for _ in range(3):
+            t0 = time.perf_counter()
+            res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                                 text=True, check=True)
+            total = time.perf_counter() - t0
+            imp, first = (float(v) for v in res.stdout.split())
+            out.append((total, imp, first))
+    # a trivial cached numba function: numba's own start-up floor on this machine
+    triv = textwrap.dedent("""
+        import time
+        t0 = time.perf_counter()
+        import numba, numpy as np
+        @numba.njit(cache=True)
+        def f(a):
+            return a.sum()
+        t1 = time.perf_counter()
+        f(np.ones(3))
+        print(time.perf_counter() - t1)
+    """)
+    with tempfile.TemporaryDirectory() as d:
+        script = Path(d) / "triv.py"
+        script.write_text(triv)
+        firsts = []
+        for _ in range(3):
+            res = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                                 check=True)
+            firsts.append(float(res.stdout))
+    return out, firsts[-1]
+
+
+# ---------------------------------------------------------------------------
+# End to end: bikepark run (hooks; the lead wires them into the report)
+# ---------------------------------------------------------------------------
+
+GRID_SPEC = """\
+# bench: 10,000-case grid (50 x 25 positions over [-5, 5] m, 8 headings), forward gains
+name: bench_grid
+wheelbase: 4.5
+target: {{x: 0.0, y: 0.0, theta: 0.0}}
+horizon: 20.0
+dt: {dt}
+cases:
+  forward:
+    gains: {{k1: 0.6, k2: 1.4, k3: 1.0, k4: 2.0}}
+    initial:
+      x: {{linspace: [-5.0, 5.0, 50]}}
+      y: {{linspace: [-5.0, 5.0, 25]}}
+      theta: {{degrees: {{linspace: [-135.0, 180.0, 8]}}}}
+      v: 0.0
+"""
+
+
+class _TreeRSS:
+    """Peak of the summed RSS of a process and its descendants, polled from /proc."""
+
+    def __init__(self, pid: int, period: float = 0.02):
+        self.pid, self.period, self.peak, self.largest = pid, period, 0, 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._poll, daemon=True)
+
+    def _tree(self):
+        children: dict[int, list[int]] = {}
+        for entry in os.listdir("/proc"):
+            if entry.isdigit():
+                try:
+                    with open(f"/proc/{entry}/stat") as f:
+                        ppid = int(f.read().rsplit(")", 1)[1].split()[1])
+                except (OSError, IndexError, ValueError):
+                    continue
+                children.setdefault(ppid, []).append(int(entry))
+        todo, tree = [self.pid], []
+        while todo:
+            p = todo.pop()
+            tree.append(p)
+            todo.extend(children.get(p, []))
+        return tree
+
+    def _poll(self):
+        page = os.sysconf("SC_PAGE_SIZE")
+        while not self._stop.is_set():
+            total = 0
+            for p in self._tree():
+                try:
+                    with open(f"/proc/{p}/statm") as f:
+                        rss = int(f.read().split()[1]) * page
+                except (OSError, IndexError, ValueError):
+                    continue
+                total += rss
+                self.largest = max(self.largest, rss)
+            self.peak = max(self.peak, total)
+            self._stop.wait(self.period)
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join()
+
+
+def run_end_to_end(spec_path: Path, out_dir: Path, extra: tuple[str, ...] = ()):
+    """One ``bikepark run SPEC --out DIR --force -q`` in a child process.
+
+    Returns ``(wall [s], peak summed RSS of the process tree [bytes], largest single
+    process RSS [bytes])``, both polled from /proc every 20 ms. The run directory is removed first
+    so every case is computed.
+    """
+    import shutil
+
+    shutil.rmtree(out_dir, ignore_errors=True)
+    exe = Path(sys.executable).with_name("bikepark")
+    cmd = [str(exe), "run", str(spec_path), "--out", str(out_dir), "--force", "-q", *extra]
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    with _TreeRSS(proc.pid) as rss:
+        _, err = proc.communicate()
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed ({proc.returncode}): {err.decode()[-500:]}")
+    return wall, rss.peak, rss.largest
+
+
+def bench_end_to_end(repeats: int, workdir: Path, dts=(0.05, 0.01)):
+    """End-to-end figures of issue 6 (10,000-case grid at each dt; the paper spec).
+
+    Returns a list of ``(label, n_cases, median wall, min wall, peak tree RSS, largest RSS)``.
+    Hook for the lead: call with the repeats wanted; needs ``bikepark run`` (runner.py).
+    """
+    rows = []
+    for dt in dts:
+        spec = workdir / f"grid_dt{dt:g}.yaml"
+        spec.write_text(GRID_SPEC.format(dt=dt))
+        res = [run_end_to_end(spec, workdir / f"run_dt{dt:g}") for _ in range(repeats)]
+        rows.append((f"10,000-case grid, dt = {dt:g} s", 10_000, res))
+    paper = ROOT / "experiments" / "paper.yaml"
+    res = [run_end_to_end(paper, workdir / "run_paper") for _ in range(max(repeats, 3))]
+    rows.append(("experiments/paper.yaml", 4, res))
+    out = []
+    for label, n, res in rows:
+        walls = [r[0] for r in res]
+        out.append((label, n, statistics.median(walls), min(walls), max(r[1] for r in res),
+                    max(r[2] for r in res)))
+    return out
+
+
+# ---------------------------------------------------------------------------
+# Main
+# ---------------------------------------------------------------------------
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer repeats and smaller subsets")
+    ap.add_argument("--scipy-reference", action="store_true",
+                    help="reference from scipy on every case (slow: ~2 min on 2 cores)")
+    ap.add_argument("--no-e2e", action="store_true", help="skip the bikepark run figures")
+    args = ap.parse_args(argv)
+    repeats = 3 if args.quick else 7
+    n_ivp, n_ctl = (6, 3) if args.quick else (24, 8)
+
+    import numba
+
+    cases = workload()
+    n = len(cases)
+    print(f"bikepark bench: issue 6 workload, {n} cases, T = 20 s, {cases[0].n_samples} samples;"
+          f" {os.cpu_count()} CPUs (shared with other jobs: medians over repeats)")
+    print(f"  numpy {np.__version__}, numba {numba.__version__}, python "
+          f"{sys.version.split()[0]}; engine default {en.DEFAULT_METHOD} rtol=atol="
+          f"{en.DEFAULT_TOLERANCES[en.DEFAULT_METHOD][0]:g}")
+
+    print("\ncompile cache (fresh NUMBA_CACHE_DIR; import + first call on the paper cases):")
+    comp, triv = compile_times()
+    for label, (total, imp, first) in zip(("cold", "warm", "warm"), comp, strict=True):
+        line(f"{label}: process wall / import / first call",
+             f"{total:6.2f} s / {imp:.2f} s / {first:.2f} s")
+    line("numba start-up floor (trivial cached function, first call)", f"{triv:.2f} s")
+
+    en.simulate_chunk_numba(cases[:2])  # warm kernels in this process
+    en.simulate_chunk_numba(cases[:2], parallel=True)
+
+    print("\nreference (DOP853, rtol 1e-12, atol 1e-14):")
+    ref, ref_diff, n_ref = reference(cases, args.scipy_reference, 6 if args.quick else 12)
+    line(f"numba DOP853 tight vs scipy simulate() tight ({n_ref} cases)", f"{ref_diff:.1e}")
+
+    print("\nbaselines:")
+    ivp_rate, ivp_cpu, ivp_idx, ivp_trajs = bench_solve_ivp(cases, n_ivp)
+    err_ivp = max(float(np.max(np.abs(tr[c] - ref[c][i]))) for tr, i in zip(ivp_trajs, ivp_idx,
+                                                                          strict=True)
+                  for c in STATE)
+    line(f"per-case solve_ivp, simulate.simulate ({n_ivp} cases)",
+         f"{ivp_rate:8.1f} cases/s  [cpu {ivp_cpu:.1f}/s]  -> {n / ivp_rate:.0f} s for {n}; "
+         f"err {err_ivp:.1e}")
+    ctl_rate, ctl_cpu, ctl_idx, ctl_outs = bench_control(cases, n_ctl)
+    err_ctl = 0.0
+    for (case, states, shift), i in zip(ctl_outs, ctl_idx, strict=True):
+        tr = simulate.outputs_from_normalized(case, case.times, *states, theta_shift=shift)
+        err_ctl = max(err_ctl, max(float(np.max(np.abs(tr[c] - ref[c][i]))) for c in STATE))
+    line(f"python-control input_output_response ({n_ctl} cases)",
+         f"{ctl_rate:8.1f} cases/s  [cpu {ctl_cpu:.1f}/s]  ratio {ctl_rate / ivp_rate:.2f}; "
+         f"err {err_ctl:.1e}")
+
+    print(f"\nnumba engine ({en.DEFAULT_METHOD}), {n} cases, median of {repeats}:")
+    y0, params, target, shift, _, _ = en.prepare(cases)
+    t = cases[0].times
+
+    def integrate():
+        return en.integrate_normalized(y0, params, t)
+
+    wall_i, low_i, cpu_i, (states, code, _, nfev) = timed(integrate, repeats)
+    ok = code == en.CODE_OK
+    err_i = max_error(state_columns(states, params, target, shift, ok), ref)
+    wall_c, low_c, cpu_c, chunk = timed(lambda: en.simulate_chunk_numba(cases), repeats)
+    err_c = max_error(chunk.columns, ref)
+    assert chunk.status == ["ok"] * n
+    line("1 core, integrate only (states at the 2,001 samples)",
+         f"{n / wall_i:8.0f} cases/s  [min-wall {n / low_i:.0f}/s, cpu {n / cpu_i:.0f}/s]  "
+         f"x{n / wall_i / ivp_rate:.0f}")
+    line("1 core, simulate_chunk (ChunkResult, all 10 columns)",
+         f"{n / wall_c:8.0f} cases/s  [min-wall {n / low_c:.0f}/s, cpu {n / cpu_c:.0f}/s]  "
+         f"x{n / wall_c / ivp_rate:.0f}")
+    w2i, l2i, _ = bench_two_processes(cases, repeats, _worker_integrate)
+    w2c, l2c, _ = bench_two_processes(cases, repeats, _worker_chunk)
+    line("2 processes, integrate only",
+         f"{n / w2i:8.0f} cases/s  [min-wall {n / l2i:.0f}/s]  x{n / w2i / ivp_rate:.0f}")
+    line("2 processes, simulate_chunk (all columns)",
+         f"{n / w2c:8.0f} cases/s  [min-wall {n / l2c:.0f}/s]  x{n / w2c / ivp_rate:.0f}")
+    numba.set_num_threads(2)
+    w2p, l2p, _, _ = timed(lambda: en.integrate_normalized(y0, params, t, parallel=True),
+                           repeats)
+    w2pc, l2pc, _, _ = timed(lambda: en.simulate_chunk_numba(cases, parallel=True), repeats)
+    line("2 prange threads, integrate only",
+         f"{n / w2p:8.0f} cases/s  [min-wall {n / l2p:.0f}/s]  x{n / w2p / ivp_rate:.0f}")
+    line("2 prange threads, simulate_chunk (all columns)",
+         f"{n / w2pc:8.0f} cases/s  [min-wall {n / l2pc:.0f}/s]  x{n / w2pc / ivp_rate:.0f}")
+    line("max error vs reference, x y theta v (integrate / chunk)",
+         f"{err_i:.1e} / {err_c:.1e}  (bar {BAR:g}: "
+         f"{'met' if max(err_i, err_c) <= BAR else 'MISSED'})")
+
+    print("\nright-hand-side floor:")
+    thr, lat = rhs_floor(y0, params)
+    mean_nfev = float(nfev.mean())
+    floor_thr = 1e9 / (mean_nfev * thr)
+    floor_lat = 1e9 / (mean_nfev * lat)
+    line("RHS evaluations per case (mean / max)", f"{mean_nfev:.0f} / {nfev.max()}")
+    line("one RHS, compiled: independent / dependent chain", f"{thr:.1f} ns / {lat:.1f} ns")
+    line("floor per core (independent / chain)", f"{floor_thr:.0f} / {floor_lat:.0f} cases/s")
+    line("integrate cpu time / floor (independent / chain)",
+         f"{cpu_i / n * floor_thr:.2f} / {cpu_i / n * floor_lat:.2f}")
+
+    print("\nmethod choice (integrate only, 1 core, tolerances at the bar):")
+    for method, tol in (("RK45", None), ("DOP853", None), ("DOP853", 1e-10)):
+        w, _, c, (st, cd, _, nf) = timed(
+            lambda m=method, tl=tol: en.integrate_normalized(y0, params, t, method=m,
+                                                             rtol=tl, atol=tl), 3)
+        e = max_error(state_columns(st, params, target, shift, cd == en.CODE_OK), ref)
+        tl = en.DEFAULT_TOLERANCES[method][0] if tol is None else tol
+        line(f"{method} rtol=atol={tl:g}",
+             f"nfev {nf.mean():5.0f}  {n / c:6.0f} cases/s cpu  err {e:.1e}")
+
+    print("\noutput columns from normalized states (1,000 x 2,001 samples):")
+    ok = code == en.CODE_OK
+    w_jit, _, _, _ = timed(lambda: en.outputs(states, params, target, shift, ok), repeats)
+    import types
+
+    proxy = types.SimpleNamespace(
+        gains=types.SimpleNamespace(as_tuple=lambda: tuple(params[:, k:k + 1] for k in range(4))),
+        wheelbase=params[:, 4:5], target=tuple(target[:, k:k + 1] for k in range(3)))
+    w_np, _, _, _ = timed(lambda: simulate.outputs_from_normalized(
+        proxy, t, *states, theta_shift=shift[:, None]), 2)
+    line("jitted (engine) / numpy simulate.outputs_from_normalized",
+         f"{w_jit:.3f} s / {w_np:.3f} s")
+
+    rss_self = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"\npeak RSS of this process: {rss_self:.0f} MiB")
+
+    if not args.no_e2e:
+        print("\nend to end: bikepark run (fresh run directory, warm compile cache, "
+              "2 workers):")
+        with tempfile.TemporaryDirectory(prefix="bikepark-bench-") as d:
+            try:
+                rows = bench_end_to_end(2 if args.quick else 3, Path(d))
+            except (RuntimeError, OSError) as exc:
+                print(f"  not available: {exc}")
+                rows = []
+            for label, nc, wall, low, tree, largest in rows:
+                line(label, f"{wall:6.2f} s (min {low:.2f})  {nc / wall:7.0f} cases/s  "
+                     f"x{nc / wall / ivp_rate:.0f}  peak RSS tree {tree / 2**20:.0f} MiB, "
+                     f"largest process {largest / 2**20:.0f} MiB")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
