@@ -57,7 +57,16 @@ def validate_cmd(spec_file: str) -> None:
               envvar="BIKEPARK_START_METHOD", default=None,
               help="Multiprocessing start method [default: the platform's; "
                    "env BIKEPARK_START_METHOD].")
-def run_cmd(spec_file, out_dir, workers, engine, force, no_trajectories, quiet, start_method):
+@click.option("--executor", "executor_kind", type=click.Choice(["local", "dask"]),
+              default="local", show_default=True,
+              help="local: a process pool; dask: Dask distributed (pip install "
+                   "'bikepark[dask]'), a local cluster of --workers processes [default: the "
+                   "core count] or the cluster at --scheduler.")
+@click.option("--scheduler", default=None, metavar="tcp://HOST:PORT",
+              help="Address of a running Dask scheduler (with --executor dask).")
+@click.pass_context
+def run_cmd(ctx, spec_file, out_dir, workers, engine, force, no_trajectories, quiet,
+            start_method, executor_kind, scheduler):
     """Simulate every case of the experiment spec SPEC into a run directory (resumable)."""
     import sys
 
@@ -70,9 +79,16 @@ def run_cmd(spec_file, out_dir, workers, engine, force, no_trajectories, quiet, 
         if engine is not None:
             s = s.with_options(engine=engine)
         mode = "quiet" if quiet else ("bar" if sys.stderr.isatty() else "lines")
+        executor = None
+        if executor_kind == "dask" or scheduler is not None:
+            if executor_kind != "dask":
+                raise _BadInput(f"--scheduler {scheduler}: needs --executor dask")
+            given = ctx.get_parameter_source("workers") != click.core.ParameterSource.DEFAULT
+            executor = runner.make_executor(workers if given else None, None, "dask",
+                                            scheduler)
         result = runner.run(s, out_dir or f"runs/{s.name}", workers, force=force,
                             write_trajectories=not no_trajectories, progress=mode,
-                            start_method=start_method)
+                            start_method=start_method, executor=executor)
     except runner.RunInterrupted as exc:
         click.echo(str(exc), err=True)
         sys.exit(130)

@@ -115,7 +115,7 @@ def _simulate_robust(cases, engine, rtol, atol) -> engines.ChunkResult:
 
 def run_chunk(index: int, cases: Sequence[CaseSpec], out_dir: str, engine: str,
               rtol: float | None, atol: float | None,
-              write_trajectories: bool = True) -> ChunkReport:
+              write_trajectories: bool = True, writer=None) -> ChunkReport:
     """Simulate one chunk and write its parts atomically (trajectories first, then summary).
 
     Cases are simulated in sub-batches sharing ``(horizon, dt)`` (what engines
@@ -137,6 +137,10 @@ def run_chunk(index: int, cases: Sequence[CaseSpec], out_dir: str, engine: str,
         Integrator tolerances (None: the engine's defaults).
     write_trajectories : bool
         Write ``trajectories.parquet/part-<index>.parquet``.
+    writer : callable, optional
+        ``writer(table, path) -> path`` writes each part (default
+        :func:`bikepark.store.write_table`); the Dask executor passes one that
+        encodes the Parquet file in memory so the client writes it.
 
     Returns
     -------
@@ -188,7 +192,7 @@ def run_chunk(index: int, cases: Sequence[CaseSpec], out_dir: str, engine: str,
 
         parts = [t for t in traj_tables if t is not None]
         table = pa.concat_tables(parts) if parts else store.empty_trajectory_table()
-        store.write_table(table, store.part_path(out_dir, index))
+        (writer or store.write_table)(table, store.part_path(out_dir, index))
 
     rows = {
         "case_id": [c.case_id for c in cases], "group": [c.group for c in cases],
@@ -206,17 +210,18 @@ def run_chunk(index: int, cases: Sequence[CaseSpec], out_dir: str, engine: str,
         **{c: summary[c] for c in metrics.SUMMARY_COLUMNS if c != "cusps"},
         "cusps": cusps,
     }
-    path = store.write_table(store.cases_table(rows), store.summary_path(out_dir, index))
+    path = (writer or store.write_table)(store.cases_table(rows),
+                                         store.summary_path(out_dir, index))
     flagged = int(np.sum(summary["bound_ratio"] > 1.0 + metrics.BOUND_TOLERANCE))
     return ChunkReport(index, n, status.count(engines.STATUS_OK),
                        status.count(engines.STATUS_FAILED),
                        status.count(engines.STATUS_SKIPPED), flagged, str(path))
 
 
-def run_task(task: ChunkTask) -> ChunkReport:
+def run_task(task: ChunkTask, writer=None) -> ChunkReport:
     """:func:`run_chunk` on a :class:`ChunkTask` (the function executors map)."""
     return run_chunk(task.index, task.cases, task.out_dir, task.engine, task.rtol,
-                     task.atol, task.write_trajectories)
+                     task.atol, task.write_trajectories, writer)
 
 
 # ---------------------------------------------------------------------------
@@ -227,9 +232,10 @@ def run_task(task: ChunkTask) -> ChunkReport:
 class Executor(Protocol):
     """Runs chunk tasks somewhere and yields their reports in completion order.
 
-    Implementations: :class:`SerialExecutor`, :class:`LocalPoolExecutor` (and a
-    Dask one later). ``map_chunks`` must let ``KeyboardInterrupt`` propagate
-    after stopping its workers; completed chunks are already on disk.
+    Implementations: :class:`SerialExecutor`, :class:`LocalPoolExecutor` and
+    :class:`bikepark.executor_dask.DaskExecutor`. ``map_chunks`` must let
+    ``KeyboardInterrupt`` propagate after stopping its workers; completed chunks are
+    already on disk.
     """
 
     def map_chunks(self, fn: Callable[[ChunkTask], ChunkReport],
@@ -318,8 +324,20 @@ def _terminate(pool) -> None:
         p.join(timeout=5)
 
 
-def make_executor(workers: int, start_method: str | None = None) -> Executor:
-    """Serial executor for one worker, a local pool otherwise."""
+def make_executor(workers: int | None, start_method: str | None = None,
+                  executor: str = "local", scheduler: str | None = None) -> Executor:
+    """Serial executor for one worker, a local pool otherwise; with ``executor="dask"``
+    a :class:`bikepark.executor_dask.DaskExecutor` (a LocalCluster of ``workers``
+    processes, default the core count, or the cluster at ``scheduler``)."""
+    if executor == "dask":
+        from .executor_dask import DaskExecutor
+
+        return DaskExecutor(workers, scheduler)
+    if executor != "local":
+        raise BikeparkError(f"executor = {executor!r}: must be 'local' or 'dask'")
+    if scheduler is not None:
+        raise BikeparkError(f"scheduler = {scheduler!r}: only used with executor 'dask'")
+    workers = 2 if workers is None else workers
     if workers == 1:
         return SerialExecutor()
     return LocalPoolExecutor(workers, start_method)
@@ -598,7 +616,7 @@ def run(spec: Spec, out_dir, workers: int = 2, *, force: bool = False,
         len(chunks) - computed, wall, has_traj, flagged_ids,
     )
     session = {"started": started, "finished": _utc_now(), "wall_time_s": round(wall, 3),
-               "chunks_computed": computed, "workers": workers,
+               "chunks_computed": computed, "workers": getattr(executor, "workers", workers),
                "executor": type(executor).__name__,
                "start_method": getattr(executor, "start_method", None)}
     manifest = {

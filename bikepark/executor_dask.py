@@ -1,0 +1,260 @@
+"""Run chunks on a Dask distributed cluster (``bikepark run SPEC --executor dask``).
+
+:class:`DaskExecutor` implements :class:`bikepark.runner.Executor` on Dask's
+distributed scheduler: the same chunks, the same resume and the same tables as
+the local process pool (the runner does the chunking and the resume; this
+module only decides where a chunk is computed and who writes it).
+
+Where the files are written
+---------------------------
+By the client (the ``bikepark run`` process), as results arrive. A worker
+simulates a chunk and encodes its two Parquet parts in memory with the settings
+of :func:`bikepark.store.write_table` (zstd, one row group); it returns the
+encoded bytes with the :class:`~bikepark.runner.ChunkReport`, and the client
+writes them atomically into the run directory in the local pool's order
+(trajectory part, then summary part: a summary part still marks a complete
+chunk). Consequences:
+
+- workers never touch ``--out``: a remote cluster needs **no shared file
+  system**, only the bikepark package (same version) installed on every worker;
+- a worker killed mid-chunk leaves nothing on disk, and the scheduler's
+  recomputation of its chunks is written once, by the client;
+- the client does the disk I/O and the compressed parts cross the network
+  (a trajectory part is about 5 to 10 times smaller than its float64 arrays).
+
+Tasks
+-----
+One :meth:`distributed.Client.submit` per chunk, with a deterministic key
+:func:`chunk_key` (a digest of the chunk's case ids, engine, tolerances and run
+directory, plus its index), ``retries`` for exceptions, and at most
+``max(4, 2 x cluster threads)`` chunks in flight (the case lists are not all
+shipped to the scheduler at once). Results are taken with
+:class:`distributed.as_completed` and released once written. When a worker dies
+the scheduler reschedules its chunks on the others (a chunk that kills
+``distributed.scheduler.allowed-failures`` + 1 workers fails with
+``KilledWorker``, reported as :class:`~bikepark.runner.WorkerError`). On Ctrl-C
+(or any error) the futures in flight are cancelled and the completed chunks,
+already on disk, are kept for a resume.
+
+Without a scheduler address, a :class:`distributed.LocalCluster` of
+``workers`` single-threaded worker processes (default: the core count) is
+started on the loopback interface (``127.0.0.1``, no dashboard, logs at ERROR)
+and closed at the end. ``dask`` and ``distributed`` are imported only when a
+:class:`DaskExecutor` is created (the optional extra ``bikepark[dask]``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+from pathlib import Path
+
+from . import store
+from .errors import BikeparkError
+from .runner import ChunkReport, ChunkTask, WorkerError
+
+#: The one-line hint printed when dask.distributed is missing.
+INSTALL_HINT = "pip install 'bikepark[dask]'"
+
+#: Retries of a chunk whose task raised (worker loss is handled by the scheduler).
+RETRIES = 2
+
+
+class DaskNotInstalledError(BikeparkError):
+    """``--executor dask`` was chosen but dask.distributed cannot be imported."""
+
+
+def import_distributed():
+    """Import and return :mod:`distributed`, or raise :class:`DaskNotInstalledError`."""
+    try:
+        import distributed
+    except ImportError as exc:
+        raise DaskNotInstalledError(
+            f"executor 'dask' needs dask.distributed, which cannot be imported ({exc}); "
+            f"install the extra: {INSTALL_HINT}"
+        ) from None
+    return distributed
+
+
+def chunk_key(task: ChunkTask) -> str:
+    """Deterministic Dask key of a chunk task.
+
+    Equal work gets an equal key (a rerun of the same spec into the same
+    directory), different work a different one; the chunk index stays readable
+    in the scheduler's task list.
+    """
+    content = repr((task.out_dir, task.engine, task.rtol, task.atol, task.write_trajectories,
+                    [c.case_id for c in task.cases]))
+    digest = hashlib.sha256(content.encode()).hexdigest()
+    return f"bikepark-chunk-{digest[:12]}-{task.index:06d}"
+
+
+class _InMemoryWriter:
+    """A ``writer`` for :func:`bikepark.runner.run_chunk`: encode each part as
+    Parquet bytes (as :func:`bikepark.store.write_table` would write it) and keep
+    its path relative to the run directory."""
+
+    def __init__(self, out_dir: str):
+        self.out_dir = Path(out_dir)
+        self.parts: list[tuple[str, bytes]] = []
+
+    def __call__(self, table, path) -> Path:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        sink = pa.BufferOutputStream()
+        pq.write_table(table, sink, compression=store.COMPRESSION,
+                       row_group_size=max(table.num_rows, 1))
+        rel = Path(path).relative_to(self.out_dir).as_posix()
+        self.parts.append((rel, sink.getvalue().to_pybytes()))
+        return Path(path)
+
+
+def compute_chunk(fn, task: ChunkTask) -> tuple[ChunkReport, list[tuple[str, bytes]]]:
+    """Worker side: run ``fn(task, writer=...)`` and return its report and the encoded
+    parts ``[(path relative to the run directory, Parquet bytes), ...]`` in write order."""
+    writer = _InMemoryWriter(task.out_dir)
+    report = fn(task, writer=writer)
+    return report, writer.parts
+
+
+def write_parts(task: ChunkTask, parts: list[tuple[str, bytes]]) -> None:
+    """Client side: write a chunk's encoded parts atomically, in the order received."""
+    out_dir = Path(task.out_dir)
+    allowed = {f"{store.TRAJECTORIES}/{store.part_name(task.index)}",
+               f"{store.CHUNKS}/{store.summary_name(task.index)}"}
+    for rel, data in parts:
+        if rel not in allowed:  # pragma: no cover (a worker running another bikepark)
+            raise WorkerError(f"chunk {task.index}: a worker returned the unexpected part "
+                              f"{rel!r}; are workers running the same bikepark version?")
+        store.atomic_write(out_dir / rel, lambda tmp, data=data: Path(tmp).write_bytes(data))
+
+
+class DaskExecutor:
+    """Chunks on Dask distributed: a LocalCluster, or the cluster at ``scheduler``.
+
+    Parameters
+    ----------
+    workers : int, optional
+        Worker processes of the LocalCluster (one thread each); default the
+        core count. Not allowed with ``scheduler`` (that cluster has its own).
+    scheduler : str, optional
+        Address of a running scheduler, e.g. ``tcp://10.0.0.5:8786``.
+    client : distributed.Client, optional
+        Use this client (not closed at the end) instead of either of the above.
+    retries : int
+        Retries of a chunk whose task raised an exception.
+
+    Raises
+    ------
+    DaskNotInstalledError
+        If dask.distributed is not installed.
+    BikeparkError
+        If both ``workers`` and ``scheduler`` are given.
+    """
+
+    start_method = None
+
+    def __init__(self, workers: int | None = None, scheduler: str | None = None, *,
+                 client=None, retries: int = RETRIES):
+        self._distributed = import_distributed()
+        if workers is not None and workers < 1:
+            raise ValueError(f"workers = {workers} must be >= 1")
+        if workers is not None and scheduler is not None:
+            raise BikeparkError(f"workers = {workers}: sizes the local cluster only; the "
+                                f"cluster at {scheduler} runs the chunks on its own workers")
+        self.requested_workers = workers
+        self.scheduler = scheduler
+        self.retries = retries
+        self._client = client
+        #: Threads of the cluster while running (recorded in the manifest's session).
+        self.workers = workers
+
+    # -- connection ---------------------------------------------------------
+
+    def _connect(self):
+        """Return ``(client, cluster or None, owned)``."""
+        dist = self._distributed
+        if self._client is not None:
+            return self._client, None, False
+        if self.scheduler is not None:
+            try:
+                client = dist.Client(self.scheduler, set_as_default=False)
+            except (OSError, TimeoutError, ValueError) as exc:
+                msg = " ".join(str(exc).split())
+                raise BikeparkError(f"scheduler {self.scheduler}: cannot connect ({msg})") \
+                    from None
+            return client, None, True
+        n = self.requested_workers or os.cpu_count() or 1
+        cluster = dist.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                    host="127.0.0.1", dashboard_address=None,
+                                    silence_logs=logging.ERROR)
+        try:
+            client = dist.Client(cluster, set_as_default=False)
+        except BaseException:
+            cluster.close()
+            raise
+        return client, cluster, True
+
+    @staticmethod
+    def _threads(client) -> int:
+        return sum(client.nthreads().values())
+
+    # -- Executor protocol --------------------------------------------------
+
+    def map_chunks(self, fn, tasks):
+        """Submit ``fn`` on each task (``fn(task, writer=...)``), write each finished
+        chunk's parts, and yield its report, in completion order."""
+        tasks = iter(tasks)
+        first = next(tasks, None)
+        if first is None:  # everything reused: no cluster needed
+            return
+        dist = self._distributed
+        client, cluster, owned = self._connect()
+        queue = _prepend(first, tasks)
+        in_flight: dict = {}
+        done = dist.as_completed(loop=client.loop)
+
+        def top_up() -> None:
+            threads = self._threads(client)
+            self.workers = threads or self.workers
+            window = max(4, 2 * threads)
+            while len(in_flight) < window:
+                task = next(queue, None)
+                if task is None:
+                    return
+                fut = client.submit(compute_chunk, fn, task, key=chunk_key(task),
+                                    retries=self.retries)
+                in_flight[fut.key] = (fut, task)
+                done.add(fut)
+
+        try:
+            top_up()
+            for fut in done:
+                _, task = in_flight.pop(fut.key)
+                try:
+                    report, parts = fut.result()
+                except dist.KilledWorker as exc:
+                    raise WorkerError(
+                        f"chunk {task.index} killed the workers that ran it ({exc}); "
+                        "completed chunks are kept, run the same command again to resume"
+                    ) from None
+                write_parts(task, parts)
+                fut.release()
+                top_up()
+                yield report
+        finally:
+            # Ctrl-C, an error, or the consumer stopping: cancel what is still running;
+            # completed chunks are on disk already.
+            if in_flight:
+                client.cancel([f for f, _ in in_flight.values()])
+            if owned:
+                client.close()
+                if cluster is not None:
+                    cluster.close()
+
+
+def _prepend(first, rest):
+    yield first
+    yield from rest

@@ -1,0 +1,333 @@
+"""The Dask executor: a LocalCluster run equals a serial run (tables and bytes), a worker
+killed mid-run costs only recomputation, Ctrl-C keeps completed chunks, the missing extra
+is one line. One 2-worker LocalCluster (1 thread each) is shared by the module."""
+
+from __future__ import annotations
+
+import filecmp
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+
+from bikepark import runner, spec, store
+from bikepark.cli import main
+
+distributed = pytest.importorskip("distributed")
+
+from bikepark import executor_dask  # noqa: E402 (after the importorskip)
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# Mixed statuses (ok, skipped on the excluded set, failed by overflow at rho0 = 1e-200),
+# two (horizon, dt) grids, 13 cases in 5 chunks of 3.
+SPEC = """\
+name: daskrun
+wheelbase: 4.5
+target: {x: 0.0, y: 0.0, theta: 0.0}
+horizon: 2.0
+dt: 0.1
+options: {engine: scipy, chunk_size: 3}
+cases:
+  grid:
+    gains: {k1: [0.6, 1.2], k2: 1.4, k3: 1.0, k4: 2.0}
+    initial: {x: [-1.0, 1.0], y: [1.0, -1.0], theta: 0.0, v: 0.0}
+  origin:
+    gains: {k1: 0.6, k2: 1.4, k3: 1.0, k4: 2.0}
+    initial: {x: 0.0, y: 0.0, theta: [0.0, 1.0], v: [0.0, 0.5]}
+  tiny:
+    horizon: 1.0
+    dt: 0.05
+    gains: {k1: 0.6, k2: 1.4, k3: 1.0, k4: 2.0}
+    initial: {x: 1.0e-200, y: 0.0, theta: 2.0, v: 0.0}
+"""
+N_CHUNKS = 5
+
+# 80 cases in 40 chunks of 2 (T = 2 s, dt = 0.1 s): long enough that a worker is busy
+# with a chunk when it is killed.
+MANY = """\
+name: daskmany
+wheelbase: 4.5
+target: {x: 0.0, y: 0.0, theta: 0.0}
+horizon: 2.0
+dt: 0.1
+options: {engine: scipy, chunk_size: 2}
+cases:
+  g:
+    gains: {k1: 0.6, k2: 1.4, k3: 1.0, k4: 2.0}
+    initial:
+      x: {linspace: [-2.0, 2.0, 10]}
+      y: {linspace: [0.5, 1.5, 4]}
+      theta: [0.0, 0.5]
+      v: 0.0
+"""
+MANY_CHUNKS = 40
+
+
+def read(run_dir):
+    return (pd.read_parquet(run_dir / store.CASES),
+            pd.read_parquet(run_dir / store.TRAJECTORIES))
+
+
+def assert_same_run(a, b):
+    ca, ta = read(a)
+    cb, tb = read(b)
+    pd.testing.assert_frame_equal(ca, cb)
+    pd.testing.assert_frame_equal(ta, tb)
+
+
+def assert_same_files(a, b):
+    """Every Parquet file of run ``a`` exists in ``b`` with the same bytes, and nothing else
+    (no temporaries) is in ``b``."""
+    fa = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file() and p.suffix != ".json")
+    fb = sorted(p.relative_to(b) for p in b.rglob("*") if p.is_file() and p.suffix != ".json")
+    assert fa == fb
+    for rel in fa:
+        assert filecmp.cmp(a / rel, b / rel, shallow=False), rel
+
+
+def invoke(*args):
+    return CliRunner().invoke(main, [str(a) for a in args])
+
+
+def one_error_line(result) -> str:
+    assert result.exit_code == 2, (result.exit_code, result.output)
+    lines = [ln for ln in result.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, result.stderr
+    assert "Traceback" not in result.stderr
+    return lines[0]
+
+
+@pytest.fixture(scope="module")
+def specs(tmp_path_factory):
+    d = tmp_path_factory.mktemp("specs")
+    (d / "run.yaml").write_text(SPEC)
+    (d / "many.yaml").write_text(MANY)
+    return d / "run.yaml", d / "many.yaml"
+
+
+@pytest.fixture(scope="module")
+def serial(tmp_path_factory, specs):
+    """Reference runs with ``--workers 1`` (in-process)."""
+    d = tmp_path_factory.mktemp("serial")
+    runner.run(spec.load_spec(specs[0]), d / "run", workers=1, progress="quiet")
+    runner.run(spec.load_spec(specs[1]), d / "many", workers=1, progress="quiet")
+    return d / "run", d / "many"
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    import logging
+
+    cl = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  host="127.0.0.1", dashboard_address=None,
+                                  silence_logs=logging.ERROR)
+    client = distributed.Client(cl, set_as_default=False)
+    yield cl, client
+    client.close()
+    cl.close()
+
+
+# ---------------------------------------------------------------------------
+# Equal to the serial run
+# ---------------------------------------------------------------------------
+
+
+def test_cli_local_cluster_equals_serial(specs, serial, tmp_path):
+    """``--executor dask`` without --scheduler: bikepark's own LocalCluster of 2 workers."""
+    out = tmp_path / "dask"
+    r = invoke("run", specs[0], "--out", out, "--executor", "dask", "--workers", "2")
+    assert r.exit_code == 0, r.output
+    assert "13 cases: 9 ok, 1 failed, 3 skipped" in r.stdout
+    assert_same_run(serial[0], out)
+    assert_same_files(serial[0], out)  # byte for byte, and no temporaries
+    session = store.read_manifest(out)["sessions"][-1]
+    assert session["executor"] == "DaskExecutor" and session["workers"] == 2
+    assert session["chunks_computed"] == N_CHUNKS
+
+
+def test_cli_scheduler_address_equals_serial(specs, serial, cluster, tmp_path):
+    cl, _ = cluster
+    assert cl.scheduler_address.startswith("tcp://127.0.0.1:")
+    out = tmp_path / "remote"
+    r = invoke("run", specs[0], "--out", out, "--executor", "dask", "--scheduler",
+               cl.scheduler_address, "-q")
+    assert r.exit_code == 0, r.output
+    assert_same_run(serial[0], out)
+    assert_same_files(serial[0], out)
+    # resume through the cluster: a missing chunk is recomputed, the others reused
+    store.summary_path(out, 2).unlink()
+    (out / store.CASES).unlink()
+    r = invoke("run", specs[0], "--out", out, "--executor", "dask", "--scheduler",
+               cl.scheduler_address)
+    assert r.exit_code == 0, r.output
+    assert f"({N_CHUNKS - 1} of {N_CHUNKS} chunks reused" in r.stdout
+    assert_same_files(serial[0], out)
+
+
+def test_everything_reused_starts_no_cluster(specs, serial, tmp_path):
+    import shutil
+
+    out = tmp_path / "copy"
+    shutil.copytree(serial[0], out)
+    ex = executor_dask.DaskExecutor(scheduler="tcp://127.0.0.1:1")  # nothing listens there
+    r = runner.run(spec.load_spec(specs[0]), out, progress="quiet", executor=ex)
+    assert (r.chunks_computed, r.chunks_reused) == (0, N_CHUNKS)
+
+
+def test_chunk_key_deterministic_and_distinct(specs):
+    s = spec.load_spec(specs[0])
+    chunks = runner.make_chunks(spec.expand(s), 3)
+
+    def task(i, out="/r", engine="scipy"):
+        return runner.ChunkTask(i, tuple(chunks[i]), out, engine, None, None, True)
+
+    keys = [executor_dask.chunk_key(task(i)) for i in range(len(chunks))]
+    assert keys == [executor_dask.chunk_key(task(i)) for i in range(len(chunks))]
+    assert len(set(keys)) == len(chunks)
+    assert keys[1].startswith("bikepark-chunk-") and keys[1].endswith("-000001")
+    assert executor_dask.chunk_key(task(1, out="/other")) != keys[1]
+    assert executor_dask.chunk_key(task(1, engine="numba")) != keys[1]
+
+
+# ---------------------------------------------------------------------------
+# Ctrl-C and a lost worker
+# ---------------------------------------------------------------------------
+
+
+def _bikepark_keys(client):
+    def keys(dask_scheduler):
+        return [str(k) for k in dask_scheduler.tasks if str(k).startswith("bikepark-chunk")]
+
+    return client.run_on_scheduler(keys)
+
+
+def test_interrupt_cancels_and_keeps_completed_chunks(specs, serial, cluster, tmp_path,
+                                                      monkeypatch):
+    _, client = cluster
+    s = spec.load_spec(specs[1])
+    out = tmp_path / "interrupted"
+    real_update = runner.Progress.update
+    calls = []
+
+    def interrupt_on_second(self, report):
+        calls.append(report.index)
+        if len(calls) == 2:
+            raise KeyboardInterrupt  # as if Ctrl-C arrived while showing progress
+        real_update(self, report)
+
+    monkeypatch.setattr(runner.Progress, "update", interrupt_on_second)
+    ex = executor_dask.DaskExecutor(client=client)
+    with pytest.raises(runner.RunInterrupted, match="run the same command again") as info:
+        runner.run(s, out, progress="quiet", executor=ex)
+    # exactly the chunks handed to the runner are on disk: the client writes before yielding
+    assert info.value.done == 2
+    assert sorted(int(p.stem[-6:]) for p in (out / store.CHUNKS).glob("summary-*")) \
+        == sorted(calls)
+    assert store.read_manifest(out)["status"] == "running"
+    deadline = time.monotonic() + 30
+    while _bikepark_keys(client) and time.monotonic() < deadline:  # cancellation is async
+        time.sleep(0.05)
+    assert _bikepark_keys(client) == []  # nothing left running or held on the cluster
+    monkeypatch.setattr(runner.Progress, "update", real_update)
+    r = runner.run(s, out, progress="quiet", executor=ex)
+    assert (r.chunks_computed, r.chunks_reused) == (MANY_CHUNKS - 2, 2)
+    assert_same_run(serial[1], out)
+    assert_same_files(serial[1], out)
+
+
+def test_worker_killed_mid_run(specs, serial, cluster, tmp_path, monkeypatch):
+    """Kill (SIGKILL) a worker that is computing a chunk once some chunks are on disk; the
+    run completes with the tables of the ``--workers 1`` run, nothing duplicated or missing.
+    Last in the module: the cluster's nanny restarts the killed worker."""
+    _, client = cluster
+    client.wait_for_workers(2)
+    s = spec.load_spec(specs[1])
+    out = tmp_path / "killed"
+    killed = {}
+    real_update = runner.Progress.update
+
+    def kill_once_chunks_exist(self, report):
+        done = list((out / store.CHUNKS).glob("summary-*.parquet"))
+        processing = {w: ks for w, ks in client.processing().items() if ks}
+        if not killed and len(done) >= 2 and processing:
+            pids = client.run(os.getpid)
+            worker = sorted(processing)[0]
+            killed.update(worker=worker, pid=pids[worker], keys=list(processing[worker]),
+                          done=len(done))
+            os.kill(pids[worker], signal.SIGKILL)
+        real_update(self, report)
+
+    monkeypatch.setattr(runner.Progress, "update", kill_once_chunks_exist)
+    r = runner.run(s, out, progress="quiet", executor=executor_dask.DaskExecutor(client=client))
+    assert killed, "no worker was killed"
+    assert 2 <= killed["done"] < MANY_CHUNKS and killed["keys"]  # really mid-run, busy
+    assert killed["pid"] not in client.run(os.getpid).values()  # that process is gone
+    assert r.chunks_computed == r.chunks_total == MANY_CHUNKS
+    assert_same_run(serial[1], out)
+    assert_same_files(serial[1], out)
+    _, traj = read(out)
+    n_samples = 21
+    assert (traj.groupby("case_id").size() == n_samples).all()  # no duplicated rows
+    assert traj.case_id.nunique() == 80  # none missing
+
+
+# ---------------------------------------------------------------------------
+# Errors
+# ---------------------------------------------------------------------------
+
+
+def test_missing_extra_one_line(specs, tmp_path):
+    """A Python where dask and distributed cannot be imported (None in sys.modules)."""
+    out = tmp_path / "never"
+    code = ("import sys; sys.modules['distributed'] = None; sys.modules['dask'] = None; "
+            "from bikepark.cli import main; main()")
+    r = subprocess.run([sys.executable, "-c", code, "run", str(specs[0]), "--out", str(out),
+                        "--executor", "dask"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2, r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr
+    assert lines[0].startswith("Error: executor 'dask' needs dask.distributed")
+    assert lines[0].endswith("pip install 'bikepark[dask]'")
+    assert not out.exists()
+
+
+def test_missing_extra_in_library(monkeypatch):
+    monkeypatch.setitem(sys.modules, "distributed", None)
+    with pytest.raises(executor_dask.DaskNotInstalledError, match=r"bikepark\[dask\]"):
+        runner.make_executor(None, executor="dask")
+
+
+def test_local_run_does_not_import_dask():
+    code = ("import sys, bikepark.cli, bikepark.runner; "
+            "print(sorted(m for m in ('dask', 'distributed') if m in sys.modules))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0 and r.stdout.strip() == "[]", r
+
+
+@pytest.mark.parametrize("args,expect", [
+    (["--scheduler", "tcp://127.0.0.1:8786"], "--scheduler tcp://127.0.0.1:8786: needs "
+                                              "--executor dask"),
+    (["--executor", "dask", "--scheduler", "tcp://127.0.0.1:8786", "--workers", "3"],
+     "workers = 3: sizes the local cluster only"),
+])
+def test_cli_option_errors(specs, tmp_path, args, expect):
+    line = one_error_line(invoke("run", specs[0], "--out", tmp_path / "o", *args))
+    assert expect in line
+    assert not (tmp_path / "o").exists()
+
+
+def test_unreachable_scheduler_one_line(specs, tmp_path):
+    import dask
+
+    with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
+        line = one_error_line(invoke("run", specs[0], "--out", tmp_path / "o", "--executor",
+                                     "dask", "--scheduler", "tcp://127.0.0.1:1"))
+    assert line.startswith("Error: scheduler tcp://127.0.0.1:1: cannot connect")
