@@ -509,15 +509,18 @@ def main(argv=None) -> int:
     line("integrate cpu time / floor (independent / chain)",
          f"{cpu_i / n * floor_thr:.2f} / {cpu_i / n * floor_lat:.2f}")
 
-    print("\nmethod choice (integrate only, 1 core, tolerances at the bar):")
-    for method, tol in (("RK45", None), ("DOP853", None), ("DOP853", 1e-10)):
+    print("\nmethod choice (integrate only, 1 core; first step capped at 1 ms unless 'auto'):")
+    variants = (("RK45", None, en.DEFAULT_FIRST_STEP), ("RK45", None, None),
+                ("RK45", 2e-9, None), ("RK45", 5e-9, en.DEFAULT_FIRST_STEP),
+                ("DOP853", None, en.DEFAULT_FIRST_STEP), ("DOP853", 1e-10, None))
+    for method, tol, first in variants:
         w, _, c, (st, cd, _, nf) = timed(
-            lambda m=method, tl=tol: en.integrate_normalized(y0, params, t, method=m,
-                                                             rtol=tl, atol=tl), 3)
+            lambda m=method, tl=tol, fs=first: en.integrate_normalized(
+                y0, params, t, method=m, rtol=tl, atol=tl, first_step=fs), 3)
         e = max_error(state_columns(st, params, target, shift, cd == en.CODE_OK), ref)
         tl = en.DEFAULT_TOLERANCES[method][0] if tol is None else tol
-        line(f"{method} rtol=atol={tl:g}",
-             f"nfev {nf.mean():5.0f}  {n / c:6.0f} cases/s cpu  err {e:.1e}")
+        label = f"{method} rtol=atol={tl:g}, first step {'auto' if first is None else first}"
+        line(label, f"nfev {nf.mean():5.0f}  {n / c:6.0f} cases/s cpu  err {e:.1e}")
 
     print("\noutput columns from normalized states (1,000 x 2,001 samples):")
     ok = code == en.CODE_OK

@@ -69,10 +69,17 @@ from .simulate import TRAJECTORY_COLUMNS, Case, initial_state, parked_trajectory
 #: Default tolerances per method; they meet the 1e-6 bar on x, y, theta, v of
 #: issue 6's workload against DOP853 at rtol 1e-12, atol 1e-14 (see tests and
 #: ``benchmarks/RESULTS.md``).
-DEFAULT_TOLERANCES = {"RK45": (2e-9, 2e-9), "DOP853": (1e-11, 1e-11)}
+DEFAULT_TOLERANCES = {"RK45": (3e-9, 3e-9), "DOP853": (1e-11, 1e-11)}
 DEFAULT_METHOD = "RK45"
 #: Default cap on the number of steps (accepted and rejected) per case.
 DEFAULT_MAX_STEPS = 200_000
+#: Default cap on the first step [s]. scipy's initial-step heuristic picks a step that
+#: the error estimate accepts but whose 4th-order dense output misses the violent
+#: start-up transient (v reaches 26 m/s by t = 0.4 s): on issue 6's workload the worst
+#: error sits at the first samples. Capping the first step at 1 ms (the controller then
+#: grows it by up to 10x per step) halves that error for the same tolerance, which buys
+#: 15% fewer right-hand-side evaluations at the 1e-6 bar (benchmarks/RESULTS.md).
+DEFAULT_FIRST_STEP = 1e-3
 
 # ---------------------------------------------------------------------------
 # Butcher tableaus (read from scipy, not retyped)
@@ -415,7 +422,7 @@ def _solve_one_py(i, y0, params, t_samples, rtol, atol, max_steps, first_step, o
         h1 = (0.01 / max(d1, d2)) ** (1.0 / (order + 1))
     h_abs = min(100.0 * h0, h1, t_bound)
     if first_step > 0.0:
-        h_abs = min(first_step, t_bound)
+        h_abs = min(h_abs, first_step)
 
     j = 1
     steps = 0
@@ -720,7 +727,7 @@ def prepare(cases: Sequence[Case]):
 def integrate_normalized(y0, params, t, active=None, method: str = DEFAULT_METHOD,
                          rtol: float | None = None, atol: float | None = None,
                          max_steps: int = DEFAULT_MAX_STEPS, parallel: bool = False,
-                         first_step: float | None = None):
+                         first_step: float | None = DEFAULT_FIRST_STEP):
     """Integrate the normalized closed loop for many cases (the compiled core).
 
     Parameters
@@ -740,6 +747,8 @@ def integrate_normalized(y0, params, t, active=None, method: str = DEFAULT_METHO
         Cap on attempted steps per case.
     parallel : bool
         Loop over cases with ``numba.prange`` (threads: ``numba.set_num_threads``).
+    first_step : float or None
+        Cap on the first step [s] (None: scipy's initial-step heuristic alone).
 
     Returns
     -------
