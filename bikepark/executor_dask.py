@@ -60,6 +60,16 @@ INSTALL_HINT = "pip install 'bikepark[dask]'"
 #: Retries of a chunk whose task raised (worker loss is handled by the scheduler).
 RETRIES = 2
 
+# Preload (as source text) of bikepark's own LocalCluster workers, run in each worker
+# process at every (re)start: Ctrl-C reaches the whole foreground process group, and only
+# the client handles it (it cancels the futures and closes the cluster), as in the local
+# pool. Workers of a cluster given by --scheduler are left alone.
+_IGNORE_SIGINT = (
+    "import signal\n"
+    "def dask_setup(worker):\n"
+    "    signal.signal(signal.SIGINT, signal.SIG_IGN)\n"
+)
+
 
 class DaskNotInstalledError(BikeparkError):
     """``--executor dask`` was chosen but dask.distributed cannot be imported."""
@@ -189,7 +199,7 @@ class DaskExecutor:
         n = self.requested_workers or os.cpu_count() or 1
         cluster = dist.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                     host="127.0.0.1", dashboard_address=None,
-                                    silence_logs=logging.ERROR)
+                                    silence_logs=logging.ERROR, preload=[_IGNORE_SIGINT])
         try:
             client = dist.Client(cluster, set_as_default=False)
         except BaseException:

@@ -242,6 +242,34 @@ def test_interrupt_cancels_and_keeps_completed_chunks(specs, serial, cluster, tm
     assert_same_files(serial[1], out)
 
 
+def test_ctrl_c_of_cli_exits_130_quietly_and_resumes(specs, serial, cluster, tmp_path):
+    """SIGINT to the whole process group (a terminal's Ctrl-C) once a chunk is on disk:
+    exit 130 with one message and no worker tracebacks; the resume equals the serial run."""
+    out = tmp_path / "ctrl-c"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "bikepark", "run", str(specs[1]), "--out", str(out),
+         "--executor", "dask", "--workers", "2"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    deadline = time.monotonic() + 120
+    while not list(out.glob(f"{store.CHUNKS}/summary-*.parquet")):
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline, "no chunk completed"
+        time.sleep(0.005)
+    os.killpg(proc.pid, signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr and "KeyboardInterrupt" not in stderr, stderr
+    assert stderr.strip().splitlines()[-1].endswith("run the same command again to resume")
+    done = len(list(out.glob(f"{store.CHUNKS}/summary-*.parquet")))
+    assert 1 <= done < MANY_CHUNKS
+    r = runner.run(spec.load_spec(specs[1]), out, progress="quiet",
+                   executor=executor_dask.DaskExecutor(client=cluster[1]))
+    assert r.chunks_reused == done
+    assert_same_files(serial[1], out)
+
+
 def test_worker_killed_mid_run(specs, serial, cluster, tmp_path, monkeypatch):
     """Kill (SIGKILL) a worker that is computing a chunk once some chunks are on disk; the
     run completes with the tables of the ``--workers 1`` run, nothing duplicated or missing.
