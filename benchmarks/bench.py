@@ -406,6 +406,88 @@ def bench_end_to_end(repeats: int, workdir: Path, dts=(0.05, 0.01)):
 
 
 # ---------------------------------------------------------------------------
+# Dask executor vs the local pool (issue 7)
+# ---------------------------------------------------------------------------
+
+DASK_SPEC = """\
+# bench_dask: 2,000 cases (25 x 10 positions over [-5, 5] m, 8 headings), T = 20 s
+name: bench_dask
+wheelbase: 4.5
+target: {{x: 0.0, y: 0.0, theta: 0.0}}
+horizon: 20.0
+dt: {dt}
+options: {{chunk_size: {chunk_size}}}
+cases:
+  forward:
+    gains: {{k1: 0.6, k2: 1.4, k3: 1.0, k4: 2.0}}
+    initial:
+      x: {{linspace: [-5.0, 5.0, 25]}}
+      y: {{linspace: [-5.0, 5.0, 10]}}
+      theta: {{degrees: {{linspace: [-135.0, 180.0, 8]}}}}
+      v: 0.0
+"""
+
+
+def bench_dask(repeats: int = 3, workers: int = 2, dt: float = 0.05, chunk_size: int = 64):
+    """Throughput of ``bikepark run`` on the Dask executor against the local process pool.
+
+    Same spec, same number of worker processes, in this process with fresh run
+    directories (trajectories written): the local pool (``--workers N``), Dask
+    with bikepark's own LocalCluster started and closed per run (``--executor
+    dask --workers N``), and Dask on an already running LocalCluster (steady
+    state, as with ``--scheduler``; one warm-up run first). Raises ImportError
+    without dask.distributed.
+
+    Returns
+    -------
+    list of (label, n_cases, median wall [s], min wall [s], cases/s, ratio to the local pool)
+    """
+    import logging
+    import shutil
+
+    import distributed
+
+    from bikepark import executor_dask, runner
+    from bikepark import spec as spec_mod
+
+    s = spec_mod.loads_spec(DASK_SPEC.format(dt=dt, chunk_size=chunk_size))
+    n = s.n_cases
+    work = Path(tempfile.mkdtemp(prefix="bikepark-bench-dask-"))
+
+    def one(executor_factory):
+        walls = []
+        for k in range(repeats):
+            out = work / f"run{k}"
+            shutil.rmtree(out, ignore_errors=True)
+            t0 = time.perf_counter()
+            runner.run(s, out, workers, progress="quiet", executor=executor_factory())
+            walls.append(time.perf_counter() - t0)
+        return statistics.median(walls), min(walls)
+
+    try:
+        rows = [("local pool", *one(lambda: runner.make_executor(workers)))]
+        rows.append(("dask, own LocalCluster per run (incl. start-up)",
+                     *one(lambda: executor_dask.DaskExecutor(workers))))
+        cluster = distributed.LocalCluster(n_workers=workers, threads_per_worker=1,
+                                           processes=True, host="127.0.0.1",
+                                           dashboard_address=None,
+                                           silence_logs=logging.ERROR)
+        client = distributed.Client(cluster, set_as_default=False)
+        try:
+            runner.run(s, work / "warmup", workers, progress="quiet",
+                       executor=executor_dask.DaskExecutor(client=client))
+            rows.append(("dask, running LocalCluster (steady state)",
+                         *one(lambda: executor_dask.DaskExecutor(client=client))))
+        finally:
+            client.close()
+            cluster.close()
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    base = n / rows[0][1]
+    return [(label, n, wall, low, n / wall, n / wall / base) for label, wall, low in rows]
+
+
+# ---------------------------------------------------------------------------
 # Main
 # ---------------------------------------------------------------------------
 
@@ -551,6 +633,14 @@ def main(argv=None) -> int:
                 line(label, f"{wall:6.2f} s (min {low:.2f})  {nc / wall:7.0f} cases/s  "
                      f"x{nc / wall / ivp_rate:.0f}  peak RSS tree {tree / 2**20:.0f} MiB, "
                      f"largest process {largest / 2**20:.0f} MiB")
+    try:  # issue 7: needs the optional extra bikepark[dask]
+        rows = bench_dask(2 if args.quick else 3)
+        print(f"\ndask executor vs local pool ({rows[0][1]} cases, T = 20 s, dt = 0.05 s, "
+              "2 workers, fresh run directories):")
+        for label, _, wall, low, rate, ratio in rows:
+            line(label, f"{wall:6.2f} s (min {low:.2f})  {rate:7.0f} cases/s  x{ratio:.2f}")
+    except ImportError as exc:
+        print(f"\ndask executor: not available ({exc})")
     return 0
 
 

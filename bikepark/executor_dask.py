@@ -19,8 +19,10 @@ chunk). Consequences:
   system**, only the bikepark package (same version) installed on every worker;
 - a worker killed mid-chunk leaves nothing on disk, and the scheduler's
   recomputation of its chunks is written once, by the client;
-- the client does the disk I/O and the compressed parts cross the network
-  (a trajectory part is about 5 to 10 times smaller than its float64 arrays).
+- the client does the disk I/O, and the parts cross the network: about as many
+  bytes as the float64 trajectories (zstd barely compresses them; 2,000 cases of
+  2,001 samples are 373 MiB). On a cluster, ``--no-trajectories`` (summaries
+  only) sends a few hundred bytes per case.
 
 Tasks
 -----
