@@ -182,26 +182,38 @@ def _worker_init():
 
 def _worker_chunk(bounds):
     lo, hi = bounds
+    c0 = time.process_time()
     out = en.simulate_chunk_numba(_WORKLOAD[lo:hi])
-    return out.status.count("ok")
+    return out.status.count("ok"), time.process_time() - c0
 
 
 def _worker_integrate(bounds):
     lo, hi = bounds
+    c0 = time.process_time()
     y0, params, _, _, kind, _ = en.prepare(_WORKLOAD[lo:hi])
     _, code, _, _ = en.integrate_normalized(y0, params, _WORKLOAD[0].times)
-    return int(np.sum(code == en.CODE_OK))
+    return int(np.sum(code == en.CODE_OK)), time.process_time() - c0
 
 
 def bench_two_processes(cases, repeats: int, fn, chunk: int = 125):
+    """2 worker processes over chunks of ``chunk`` cases; returns (median wall, min wall,
+    median summed worker CPU time)."""
     global _WORKLOAD
     _WORKLOAD = cases
     bounds = [(lo, min(lo + chunk, len(cases))) for lo in range(0, len(cases), chunk)]
     with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("fork"),
                              initializer=_worker_init) as pool:
         list(pool.map(fn, bounds[:2]))  # start and warm both workers
-        wall, low, _, n_ok = timed(lambda: sum(pool.map(fn, bounds)), repeats)
-    return wall, low, n_ok
+        cpus = []
+
+        def one():
+            res = list(pool.map(fn, bounds))
+            cpus.append(sum(r[1] for r in res))
+            return sum(r[0] for r in res)
+
+        wall, low, _, n_ok = timed(one, repeats)
+    assert n_ok == len(cases)
+    return wall, low, statistics.median(cpus)
 
 
 def rhs_floor(y0, params):
@@ -508,6 +520,7 @@ def main(argv=None) -> int:
     n = len(cases)
     print(f"bikepark bench: issue 6 workload, {n} cases, T = 20 s, {cases[0].n_samples} samples;"
           f" {os.cpu_count()} CPUs (shared with other jobs: medians over repeats)")
+    print(f"  load average at start: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     print(f"  numpy {np.__version__}, numba {numba.__version__}, python "
           f"{sys.version.split()[0]}; engine default {en.DEFAULT_METHOD} rtol=atol="
           f"{en.DEFAULT_TOLERANCES[en.DEFAULT_METHOD][0]:g}")
@@ -562,20 +575,21 @@ def main(argv=None) -> int:
     line("1 core, simulate_chunk (ChunkResult, all 10 columns)",
          f"{n / wall_c:8.0f} cases/s  [min-wall {n / low_c:.0f}/s, cpu {n / cpu_c:.0f}/s]  "
          f"x{n / wall_c / ivp_rate:.0f}")
-    w2i, l2i, _ = bench_two_processes(cases, repeats, _worker_integrate)
-    w2c, l2c, _ = bench_two_processes(cases, repeats, _worker_chunk)
-    line("2 processes, integrate only",
-         f"{n / w2i:8.0f} cases/s  [min-wall {n / l2i:.0f}/s]  x{n / w2i / ivp_rate:.0f}")
-    line("2 processes, simulate_chunk (all columns)",
-         f"{n / w2c:8.0f} cases/s  [min-wall {n / l2c:.0f}/s]  x{n / w2c / ivp_rate:.0f}")
+    w2i, l2i, c2i = bench_two_processes(cases, repeats, _worker_integrate)
+    w2c, l2c, c2c = bench_two_processes(cases, repeats, _worker_chunk)
     numba.set_num_threads(2)
-    w2p, l2p, _, _ = timed(lambda: en.integrate_normalized(y0, params, t, parallel=True),
-                           repeats)
-    w2pc, l2pc, _, _ = timed(lambda: en.simulate_chunk_numba(cases, parallel=True), repeats)
-    line("2 prange threads, integrate only",
-         f"{n / w2p:8.0f} cases/s  [min-wall {n / l2p:.0f}/s]  x{n / w2p / ivp_rate:.0f}")
-    line("2 prange threads, simulate_chunk (all columns)",
-         f"{n / w2pc:8.0f} cases/s  [min-wall {n / l2pc:.0f}/s]  x{n / w2pc / ivp_rate:.0f}")
+    w2p, l2p, c2p, _ = timed(lambda: en.integrate_normalized(y0, params, t, parallel=True),
+                             repeats)
+    w2pc, l2pc, c2pc, _ = timed(lambda: en.simulate_chunk_numba(cases, parallel=True),
+                                repeats)
+    # "2 free cores" = n / (CPU seconds / 2): what two uncontended cores would deliver
+    for label, w, lo, c in (("2 processes, integrate only", w2i, l2i, c2i),
+                            ("2 processes, simulate_chunk (all columns)", w2c, l2c, c2c),
+                            ("2 prange threads, integrate only", w2p, l2p, c2p),
+                            ("2 prange threads, simulate_chunk (all columns)", w2pc, l2pc,
+                             c2pc)):
+        line(label, f"{n / w:8.0f} cases/s  [min-wall {n / lo:.0f}/s, 2 free cores "
+                    f"{2 * n / c:.0f}/s]  x{n / w / ivp_rate:.0f}")
     line("max error vs reference, x y theta v (integrate / chunk)",
          f"{err_i:.1e} / {err_c:.1e}  (bar {BAR:g}: "
          f"{'met' if max(err_i, err_c) <= BAR else 'MISSED'})")
@@ -641,6 +655,7 @@ def main(argv=None) -> int:
             line(label, f"{wall:6.2f} s (min {low:.2f})  {rate:7.0f} cases/s  x{ratio:.2f}")
     except ImportError as exc:
         print(f"\ndask executor: not available ({exc})")
+    print(f"\nload average at end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     return 0
 
 
