@@ -13,7 +13,9 @@ so a resumed run and an uninterrupted one give equal tables.
 
 Executors (:class:`Executor`): :class:`SerialExecutor` runs chunks in-process;
 :class:`LocalPoolExecutor` runs them in a process pool under any
-multiprocessing start method (``fork``, ``spawn``, ``forkserver``).
+multiprocessing start method (``fork``, ``spawn``, ``forkserver``);
+:class:`bikepark.executor_dask.DaskExecutor` (``executor="dask"`` of
+:func:`make_executor`) runs them on a Dask cluster, where the client writes the parts.
 """
 
 from __future__ import annotations
