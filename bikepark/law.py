@@ -36,7 +36,8 @@ from .errors import ParameterError
 # ---------------------------------------------------------------------------
 
 
-def _check_finite(name: str, value: float) -> float:
+def check_finite(name: str, value: float) -> float:
+    """Return ``value`` as a float, or raise :class:`ParameterError` naming ``name``."""
     try:
         value = float(value)
     except (TypeError, ValueError):
@@ -75,7 +76,7 @@ class Gains:
 
     def __post_init__(self) -> None:
         for name in ("k1", "k2", "k3", "k4"):
-            value = _check_finite(name, getattr(self, name))
+            value = check_finite(name, getattr(self, name))
             object.__setattr__(self, name, value)
         for name in ("k1", "k3", "k4"):
             if not getattr(self, name) > 0:
@@ -97,7 +98,7 @@ class Gains:
 
 def check_wheelbase(wheelbase: float) -> float:
     """Validate the wheelbase ``L > 0`` [m] and return it as a float."""
-    wheelbase = _check_finite("wheelbase", wheelbase)
+    wheelbase = check_finite("wheelbase", wheelbase)
     if not wheelbase > 0:
         raise ParameterError("wheelbase", wheelbase, "wheelbase L > 0")
     return wheelbase

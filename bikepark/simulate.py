@@ -32,16 +32,6 @@ TRAJECTORY_COLUMNS = (
 DEFAULT_TOLERANCES = {"normalized": (1e-10, 1e-10), "cartesian": (1e-11, 1e-13)}
 
 
-def _finite(name: str, value: float) -> float:
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise ParameterError(name, value, "must be a real number") from None
-    if not math.isfinite(value):
-        raise ParameterError(name, value, "must be finite")
-    return value
-
-
 @dataclass(frozen=True)
 class Case:
     """One closed-loop experiment.
@@ -79,7 +69,7 @@ class Case:
 
     def __post_init__(self) -> None:
         for name in ("x0", "y0", "theta0", "v0"):
-            object.__setattr__(self, name, _finite(name, getattr(self, name)))
+            object.__setattr__(self, name, law.check_finite(name, getattr(self, name)))
         if not isinstance(self.gains, law.Gains):
             raise ParameterError("gains", self.gains, "must be a bikepark.law.Gains")
         object.__setattr__(self, "wheelbase", law.check_wheelbase(self.wheelbase))
@@ -89,11 +79,12 @@ class Case:
                 f"expected 3 values (x, y, theta), received {len(self.target)}",
             )
         target = tuple(
-            _finite(f"target.{k}", v) for k, v in zip(("x", "y", "theta"), self.target, strict=True)
+            law.check_finite(f"target.{k}", v)
+            for k, v in zip(("x", "y", "theta"), self.target, strict=True)
         )
         object.__setattr__(self, "target", target)
-        horizon = _finite("horizon", self.horizon)
-        dt = _finite("dt", self.dt)
+        horizon = law.check_finite("horizon", self.horizon)
+        dt = law.check_finite("dt", self.dt)
         if not horizon > 0:
             raise ParameterError("horizon", horizon, "horizon T > 0")
         if not dt > 0:
