@@ -25,28 +25,9 @@ from bikepark import executor_dask  # noqa: E402 (after the importorskip)
 
 ROOT = Path(__file__).resolve().parents[1]
 
-# Mixed statuses (ok, skipped on the excluded set, failed by overflow at rho0 = 1e-200),
-# two (horizon, dt) grids, 13 cases in 5 chunks of 3.
-SPEC = """\
-name: daskrun
-wheelbase: 4.5
-target: {x: 0.0, y: 0.0, theta: 0.0}
-horizon: 2.0
-dt: 0.1
-options: {engine: scipy, chunk_size: 3}
-cases:
-  grid:
-    gains: {k1: [0.6, 1.2], k2: 1.4, k3: 1.0, k4: 2.0}
-    initial: {x: [-1.0, 1.0], y: [1.0, -1.0], theta: 0.0, v: 0.0}
-  origin:
-    gains: {k1: 0.6, k2: 1.4, k3: 1.0, k4: 2.0}
-    initial: {x: 0.0, y: 0.0, theta: [0.0, 1.0], v: [0.0, 0.5]}
-  tiny:
-    horizon: 1.0
-    dt: 0.05
-    gains: {k1: 0.6, k2: 1.4, k3: 1.0, k4: 2.0}
-    initial: {x: 1.0e-200, y: 0.0, theta: 2.0, v: 0.0}
-"""
+# The mixed spec of test_runner (ok, parked, skipped, failed; two (horizon, dt) grids):
+# 13 cases in 5 chunks of 3.
+SPEC = (Path(__file__).parent / "data" / "mixed.yaml").read_text()
 N_CHUNKS = 5
 
 # 80 cases in 40 chunks of 2 (T = 2 s, dt = 0.1 s): long enough that a worker is busy
