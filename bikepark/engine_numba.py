@@ -2,13 +2,20 @@
 
 The closed loop is integrated in ``(ln rho, bar_delta, bar_z, bar_v)``, like
 :func:`bikepark.simulate.simulate` (eq. polar_bicycle_singular with the law
-substituted, numerics notes trap 4), with Dormand-Prince 8(5,3) (``"DOP853"``,
-the default, 7th-order dense output) or Dormand-Prince 5(4) (``"RK45"``, 4th-order
+substituted, numerics notes trap 4), with Dormand-Prince 5(4) (``"RK45"``, the
+default, 4th-order dense output) or Dormand-Prince 8(5,3) (``"DOP853"``, 7th-order
 dense output), looping over the cases of a chunk in compiled code. Outputs on
 the case grid ``t = 0, dt, ..., T`` come from the dense output, not from stopping
 at each sample. The step-size controller, the error norms, the initial step and
 the dense output are scipy's (:mod:`scipy.integrate._ivp.rk`), and the Butcher
-tableaus are read from scipy at import time, not retyped.
+tableaus are read from scipy (once per machine, see :func:`_load_tableaus`), not
+retyped.
+
+Why RK45 (measured, ``benchmarks/RESULTS.md``): on issue 6's workload the error
+of both pairs sits in the first tenth of a second (a violent start-up
+transient), where the dense output, not the step error, is what misses; at the
+1e-6 bar RK45 needs about 2,100 right-hand-side evaluations per case and DOP853
+about 3,600.
 
 Single source of truth for the law
 ----------------------------------
@@ -31,9 +38,12 @@ source stamp is the SHA-256 of ``law.py``, ``model.py`` and this file together
 (any edit of any of them recompiles everything), stored in a ``numba``
 subdirectory of ``bikepark/__pycache__`` (or of ``$NUMBA_CACHE_DIR`` when set,
 or of the user cache directory when the package directory is read-only). The
-cost of compiling (about 10 s per process) is thus paid once per machine and
-source version; a warm process loads the kernels from disk (see
-``benchmarks/RESULTS.md``).
+cost of compiling (5-10 s) is thus paid once per machine and source version;
+a warm process loads the kernels from disk in about 0.3 s, numba's own start-up
+cost (see ``benchmarks/RESULTS.md``). This relies on numba's caching classes
+(``FunctionCache``, ``CompileResultCacheImpl``, the ``*CacheLocator`` classes and
+the dispatcher's ``_cache`` attribute); ``tests/test_engine.py`` checks that the
+stamp is in force.
 
 Statuses follow :func:`bikepark.engines.simulate_chunk_scipy`: excluded set ->
 ``skipped`` with :func:`bikepark.simulate.initial_state`'s message; a parked
