@@ -113,11 +113,9 @@ class _InMemoryWriter:
 
     def __call__(self, table, path) -> Path:
         import pyarrow as pa
-        import pyarrow.parquet as pq
 
         sink = pa.BufferOutputStream()
-        pq.write_table(table, sink, compression=store.COMPRESSION,
-                       row_group_size=max(table.num_rows, 1))
+        store.write_parquet(table, sink)
         rel = Path(path).relative_to(self.out_dir).as_posix()
         self.parts.append((rel, sink.getvalue().to_pybytes()))
         return Path(path)

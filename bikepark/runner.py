@@ -153,7 +153,7 @@ def run_chunk(index: int, cases: Sequence[CaseSpec], out_dir: str, engine: str,
     message = ["not simulated"] * n
     summary = {c: np.full(n, np.nan) for c in metrics.SUMMARY_COLUMNS}
     cusps: list[int | None] = [None] * n
-    traj_tables = [None] * n
+    traj_parts = []  # (chunk position of each case, its trajectory table) per sub-batch
 
     by_grid: dict[tuple[float, float], list[int]] = {}
     for i, cs in enumerate(cases):
@@ -184,17 +184,14 @@ def run_chunk(index: int, cases: Sequence[CaseSpec], out_dir: str, engine: str,
                     cusps[i] = int(summ[c][k])
                 else:
                     summary[c][i] = summ[c][k]
-            if write_trajectories:
-                traj_tables[i] = store.trajectory_table(
-                    [cases[i].case_id], res.t, {c: a[k:k + 1] for c, a in cols.items()}
-                )
+        if write_trajectories:
+            positions = [idx[j] for j in ok]
+            traj_parts.append((positions, store.trajectory_table(
+                [cases[i].case_id for i in positions], res.t, cols)))
 
     if write_trajectories:
-        import pyarrow as pa
-
-        parts = [t for t in traj_tables if t is not None]
-        table = pa.concat_tables(parts) if parts else store.empty_trajectory_table()
-        (writer or store.write_table)(table, store.part_path(out_dir, index))
+        (writer or store.write_table)(store.concat_trajectory_tables(traj_parts),
+                                      store.part_path(out_dir, index))
 
     rows = {
         "case_id": [c.case_id for c in cases], "group": [c.group for c in cases],

@@ -48,8 +48,10 @@ CASES_SCHEMA = pa.schema(
     + [pa.field(c, pa.int64() if c == "cusps" else pa.float64()) for c in SUMMARY_COLUMNS]
 )
 
+#: In-memory schema of a trajectory part; on disk ``case_id`` is a plain string column
+#: (dictionary-encoded by Parquet), see :func:`parquet_options`.
 TRAJECTORY_SCHEMA = pa.schema(
-    [pa.field("case_id", pa.string(), nullable=False)]
+    [pa.field("case_id", pa.dictionary(pa.int32(), pa.string()), nullable=False)]
     + [pa.field(c, pa.float64()) for c in TRAJECTORY_COLUMNS]
 )
 
@@ -89,6 +91,13 @@ def _fsync_dir(directory: Path) -> None:
         os.close(fd)
 
 
+#: Schema every reader sees in a trajectory part file.
+TRAJECTORY_FILE_SCHEMA = pa.schema(
+    [pa.field("case_id", pa.string(), nullable=False)]
+    + [pa.field(c, pa.float64()) for c in TRAJECTORY_COLUMNS]
+)
+
+
 def atomic_write(path, write) -> Path:
     """Create ``path`` atomically: ``write(tmp_path)`` then fsync and rename.
 
@@ -114,12 +123,31 @@ def atomic_write(path, write) -> Path:
     return path
 
 
+def parquet_options(table: pa.Table) -> dict:
+    """Options of :func:`pyarrow.parquet.write_table` for a bikepark table.
+
+    zstd and one row group for every table. Trajectory parts (``case_id`` held as
+    a dictionary array) also store their float columns with the
+    ``BYTE_STREAM_SPLIT`` encoding, which zstd compresses far better than plain
+    float64, and ``case_id`` dictionary-encoded; the Arrow schema is not
+    embedded, so every reader sees ``case_id`` as a plain string column.
+    """
+    opts = {"compression": COMPRESSION, "row_group_size": max(table.num_rows, 1)}
+    if table.schema.equals(TRAJECTORY_SCHEMA):
+        opts.update(use_dictionary=["case_id"], store_schema=False,
+                    use_byte_stream_split=[c for c in TRAJECTORY_COLUMNS])
+    return opts
+
+
+def write_parquet(table: pa.Table, where) -> None:
+    """Write ``table`` to ``where`` (a path or a writable binary file) with
+    :func:`parquet_options`; not atomic by itself (see :func:`write_table`)."""
+    pq.write_table(table, where, **parquet_options(table))
+
+
 def write_table(table: pa.Table, path) -> Path:
-    """Write a pyarrow table to Parquet (zstd) atomically, as a single row group."""
-    return atomic_write(
-        path, lambda tmp: pq.write_table(table, tmp, compression=COMPRESSION,
-                                         row_group_size=max(table.num_rows, 1))
-    )
+    """Write a pyarrow table to Parquet atomically (see :func:`parquet_options`)."""
+    return atomic_write(path, lambda tmp: write_parquet(table, tmp))
 
 
 def write_json(obj, path) -> Path:
@@ -173,14 +201,34 @@ def trajectory_table(case_ids, t: np.ndarray, columns: dict[str, np.ndarray]) ->
         Trajectory columns except ``t``.
     """
     n_cases, n_samples = len(case_ids), len(t)
+    index = np.repeat(np.arange(n_cases, dtype=np.int32), n_samples)
     data = {
-        "case_id": pa.array(np.repeat(np.asarray(case_ids, dtype=object), n_samples),
-                            pa.string()),
+        "case_id": pa.DictionaryArray.from_arrays(pa.array(index),
+                                                  pa.array(list(case_ids), pa.string())),
         "t": pa.array(np.tile(np.asarray(t, dtype=np.float64), n_cases)),
     }
     for c in TRAJECTORY_COLUMNS[1:]:
         data[c] = pa.array(np.asarray(columns[c], dtype=np.float64).reshape(-1))
     return pa.table(data, schema=TRAJECTORY_SCHEMA)
+
+
+def concat_trajectory_tables(parts) -> pa.Table:
+    """One trajectory table from sub-batch tables, rows in the chunk's case order.
+
+    Parameters
+    ----------
+    parts : list of (sequence of int, pa.Table)
+        For each sub-batch (cases sharing one time grid), the chunk positions of
+        its cases in row order and its :func:`trajectory_table`.
+    """
+    if not parts:
+        return empty_trajectory_table()
+    if len(parts) == 1:
+        return parts[0][1]
+    table = pa.concat_tables([t for _, t in parts]).unify_dictionaries().combine_chunks()
+    row_pos = np.concatenate([np.repeat(np.asarray(pos), t.num_rows // max(len(pos), 1))
+                              for pos, t in parts])
+    return table.take(pa.array(np.argsort(row_pos, kind="stable")))
 
 
 def empty_trajectory_table() -> pa.Table:

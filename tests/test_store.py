@@ -87,9 +87,11 @@ def test_trajectory_schema_and_order(run_dir):
     assert [p.name for p in parts] == ["part-000000.parquet", "part-000001.parquet"]
     for p in parts:
         f = pq.ParquetFile(p)
-        assert f.schema_arrow.equals(store.TRAJECTORY_SCHEMA)
+        assert f.schema_arrow.equals(store.TRAJECTORY_FILE_SCHEMA)
         md = f.metadata.row_group(0)
         assert all(md.column(i).compression == "ZSTD" for i in range(md.num_columns))
+        for i in range(1, md.num_columns):  # float64 columns: byte-stream-split encoded
+            assert "BYTE_STREAM_SPLIT" in md.column(i).encodings
     t = pq.read_table(run_dir / store.TRAJECTORIES)
     assert t.column_names == ["case_id", *TRAJECTORY_COLUMNS]
     assert all(t.schema.field(c).type == pa.float64() for c in TRAJECTORY_COLUMNS)
@@ -151,3 +153,17 @@ def test_clear_run_keeps_foreign_files(run_dir, tmp_path):
     (copy / "notes.txt").write_text("mine")
     store.clear_run(copy)
     assert [p.name for p in copy.iterdir()] == ["notes.txt"]
+
+
+def test_sub_batches_on_two_time_grids_are_written_in_case_order():
+    """A chunk whose cases interleave two (horizon, dt) grids keeps case_id order."""
+    t1, t2 = np.arange(3) * 0.5, np.arange(5) * 0.1
+    cols1 = {c: np.array([[1.0] * 3, [3.0] * 3]) for c in TRAJECTORY_COLUMNS[1:]}
+    cols2 = {c: np.array([[2.0] * 5, [4.0] * 5]) for c in TRAJECTORY_COLUMNS[1:]}
+    parts = [([0, 2], store.trajectory_table(["a", "c"], t1, cols1)),
+             ([1, 3], store.trajectory_table(["b", "d"], t2, cols2))]
+    table = store.concat_trajectory_tables(parts)
+    ids = table.column("case_id").to_pylist()
+    assert ids == ["a"] * 3 + ["b"] * 5 + ["c"] * 3 + ["d"] * 5
+    assert table.column("x").to_pylist() == [1.0] * 3 + [2.0] * 5 + [3.0] * 3 + [4.0] * 5
+    assert table.column("t").to_pylist()[3:8] == list(t2)
