@@ -161,19 +161,20 @@ def run_chunk(index: int, cases: Sequence[CaseSpec], out_dir: str, engine: str,
     for idx in by_grid.values():
         sub = [cases[i].case for i in idx]
         res = _simulate_robust(sub, engine, rtol, atol)
+        finite = np.logical_and.reduce([np.isfinite(a).all(axis=1)
+                                        for a in res.columns.values()])
         ok = []
         for j, i in enumerate(idx):
             st, msg = res.status[j], res.message[j]
-            if st == engines.STATUS_OK and not all(
-                np.all(np.isfinite(res.columns[c][j])) for c in res.columns
-            ):
+            if st == engines.STATUS_OK and not finite[j]:
                 st, msg = engines.STATUS_FAILED, "non-finite values in the trajectory"
             status[i], message[i] = st, msg
             if st == engines.STATUS_OK:
                 ok.append(j)
         if not ok:
             continue
-        cols = {c: a[ok] for c, a in res.columns.items()}
+        cols = (res.columns if len(ok) == len(idx)
+                else {c: a[ok] for c, a in res.columns.items()})
         rates = np.array([sub[j].gains.rate for j in ok])
         thetas = np.array([sub[j].target[2] for j in ok])
         summ = metrics.summarize(res.t, cols, rates, thetas)

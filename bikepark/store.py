@@ -131,11 +131,14 @@ def parquet_options(table: pa.Table) -> dict:
     ``BYTE_STREAM_SPLIT`` encoding, which zstd compresses far better than plain
     float64, and ``case_id`` dictionary-encoded; the Arrow schema is not
     embedded, so every reader sees ``case_id`` as a plain string column.
+    Min/max statistics are kept for ``case_id`` and ``t`` (what readers filter
+    row groups on), not for the state columns, which costs ~10% of the write.
     """
     opts = {"compression": COMPRESSION, "row_group_size": max(table.num_rows, 1)}
     if table.schema.equals(TRAJECTORY_SCHEMA):
         opts.update(use_dictionary=["case_id"], store_schema=False,
-                    use_byte_stream_split=[c for c in TRAJECTORY_COLUMNS])
+                    use_byte_stream_split=[c for c in TRAJECTORY_COLUMNS],
+                    write_statistics=["case_id", "t"])
     return opts
 
 
