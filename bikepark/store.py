@@ -251,7 +251,8 @@ def cases_table(rows: dict) -> pa.Table:
 
 def read_summaries(run_dir, n_chunks: int) -> pa.Table:
     """Concatenate the per-chunk summary parts ``0 .. n_chunks-1`` in order."""
-    tables = [pq.read_table(summary_path(run_dir, i), schema=CASES_SCHEMA)
+    # ParquetFile.read, not read_table: no dataset discovery per file (~10x faster here)
+    tables = [pq.ParquetFile(summary_path(run_dir, i)).read().cast(CASES_SCHEMA)
               for i in range(n_chunks)]
     return pa.concat_tables(tables) if tables else CASES_SCHEMA.empty_table()
 
