@@ -19,6 +19,25 @@ def main() -> None:
 from . import engines as _engines  # noqa: E402 (light: numpy only; for --engine choices)
 
 
+class _ClickBar:
+    """A click progress bar for :func:`bikepark.runner.run` (``bar_factory``)."""
+
+    def __init__(self, total: int, done: int, info):
+        import sys
+
+        self._bar = click.progressbar(length=total, label="simulating", file=sys.stderr,
+                                      show_pos=True, show_eta=False,
+                                      item_show_func=lambda _: info())
+        self._bar.__enter__()
+        self._bar.update(done)
+
+    def update(self, n: int) -> None:
+        self._bar.update(n)
+
+    def close(self) -> None:
+        self._bar.__exit__(None, None, None)
+
+
 class _BadInput(click.ClickException):
     """One line ``Error: ...`` on stderr, exit code 2 (bad input), no usage block."""
 
@@ -88,7 +107,8 @@ def run_cmd(ctx, spec_file, out_dir, workers, engine, force, no_trajectories, qu
                                             scheduler)
         result = runner.run(s, out_dir or f"runs/{s.name}", workers, force=force,
                             write_trajectories=not no_trajectories, progress=mode,
-                            start_method=start_method, executor=executor)
+                            start_method=start_method, executor=executor,
+                            bar_factory=_ClickBar)
     except runner.RunInterrupted as exc:
         click.echo(str(exc), err=True)
         sys.exit(130)

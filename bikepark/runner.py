@@ -32,7 +32,7 @@ from typing import Protocol
 import numpy as np
 
 from . import __version__, engines, metrics, store
-from .errors import BikeparkError
+from .errors import BikeparkError, ParameterError
 from .spec import CaseSpec, Spec, expand
 
 #: Environment variable naming the multiprocessing start method (fork, spawn, forkserver).
@@ -83,7 +83,8 @@ class ChunkTask:
 
 @dataclass(frozen=True)
 class ChunkReport:
-    """What a worker sends back: counts and the summary part's path, no trajectories."""
+    """What a worker sends back: counts, the summary part's path and its rows (a few KB),
+    never trajectories. The rows spare the parent re-reading every summary part."""
 
     index: int
     n_cases: int
@@ -92,6 +93,7 @@ class ChunkReport:
     n_skipped: int
     n_flagged: int
     summary_path: str
+    summary: object = field(default=None, repr=False, compare=False)  # pa.Table
 
 
 def _simulate_robust(cases, engine, rtol, atol) -> engines.ChunkResult:
@@ -210,12 +212,12 @@ def run_chunk(index: int, cases: Sequence[CaseSpec], out_dir: str, engine: str,
         **{c: summary[c] for c in metrics.SUMMARY_COLUMNS if c != "cusps"},
         "cusps": cusps,
     }
-    path = (writer or store.write_table)(store.cases_table(rows),
-                                         store.summary_path(out_dir, index))
+    summary_table = store.cases_table(rows)
+    path = (writer or store.write_table)(summary_table, store.summary_path(out_dir, index))
     flagged = int(np.sum(summary["bound_ratio"] > 1.0 + metrics.BOUND_TOLERANCE))
     return ChunkReport(index, n, status.count(engines.STATUS_OK),
                        status.count(engines.STATUS_FAILED),
-                       status.count(engines.STATUS_SKIPPED), flagged, str(path))
+                       status.count(engines.STATUS_SKIPPED), flagged, str(path), summary_table)
 
 
 def run_task(task: ChunkTask, writer=None) -> ChunkReport:
@@ -358,7 +360,7 @@ def _fmt_duration(seconds: float) -> str:
 
 
 class Progress:
-    """Progress of a run: a click bar on a terminal, lines otherwise, nothing if quiet.
+    """Progress of a run: a bar (from the caller's ``bar_factory``), lines, or nothing.
 
     Parameters
     ----------
@@ -368,11 +370,13 @@ class Progress:
         Cases already complete (resume).
     mode : {"bar", "lines", "quiet"}
     stream : file
-        Where progress goes (default stderr).
+        Where progress lines go (default stderr).
+    bar_factory : callable, optional
+        Needed for ``mode="bar"``; see :func:`run`.
     """
 
     def __init__(self, total: int, done: int = 0, failed: int = 0, mode: str = "lines",
-                 stream=None):
+                 stream=None, bar_factory=None):
         self.total, self.done, self.failed = total, done, failed
         self.start_done = done
         self.mode = mode
@@ -381,14 +385,9 @@ class Progress:
         self._last = 0.0
         self._bar = None
         if mode == "bar":
-            import click
-
-            self._bar = click.progressbar(
-                length=total, label="simulating", file=self.stream, show_pos=True,
-                show_eta=False, item_show_func=lambda _: self._info(),
-            )
-            self._bar.__enter__()
-            self._bar.update(done)
+            if bar_factory is None:
+                raise ParameterError("progress", mode, "a bar needs a bar_factory")
+            self._bar = bar_factory(total, done, self._info)
 
     def _info(self) -> str:
         elapsed = time.monotonic() - self.t0
@@ -412,7 +411,7 @@ class Progress:
 
     def close(self) -> None:
         if self._bar is not None:
-            self._bar.__exit__(None, None, None)
+            self._bar.close()
             self._bar = None
 
 
@@ -519,7 +518,7 @@ def _utc_now() -> str:
 def run(spec: Spec, out_dir, workers: int = 2, *, force: bool = False,
         write_trajectories: bool = True, progress: str = "lines",
         start_method: str | None = None, executor: Executor | None = None,
-        stream=None) -> RunResult:
+        stream=None, bar_factory=None) -> RunResult:
     """Simulate every case of ``spec`` into ``out_dir``, resuming an earlier partial run.
 
     Parameters
@@ -536,6 +535,11 @@ def run(spec: Spec, out_dir, workers: int = 2, *, force: bool = False,
         Store trajectories (``False``: summaries only).
     progress : {"bar", "lines", "quiet"}
         Progress display on ``stream`` (default stderr).
+    bar_factory : callable, optional
+        For ``progress="bar"``: ``bar_factory(total, done, info) -> bar`` returns an
+        object with ``update(n_cases)`` and ``close()``; ``info()`` gives the rate,
+        ETA and failures text. The CLI passes a click progress bar; the library
+        itself never imports click.
     start_method : str, optional
         Multiprocessing start method (see :class:`LocalPoolExecutor`).
     executor : Executor, optional
@@ -552,6 +556,10 @@ def run(spec: Spec, out_dir, workers: int = 2, *, force: bool = False,
     RunInterrupted
         On Ctrl-C, after stopping the workers; completed chunks stay on disk.
     """
+    if progress not in ("bar", "lines", "quiet"):
+        raise ParameterError("progress", progress, "one of bar, lines, quiet")
+    if progress == "bar" and bar_factory is None:
+        raise ParameterError("progress", progress, "a bar needs a bar_factory")
     t0 = time.monotonic()
     started = _utc_now()
     out_dir = Path(out_dir)
@@ -578,15 +586,17 @@ def run(spec: Spec, out_dir, workers: int = 2, *, force: bool = False,
     todo = [i for i in range(len(chunks))
             if not store.chunk_done(out_dir, i, write_trajectories)]
     done_cases = len(cases) - sum(len(chunks[i]) for i in todo)
-    prog = Progress(len(cases), done_cases, 0, progress, stream)
+    prog = Progress(len(cases), done_cases, 0, progress, stream, bar_factory)
     executor = executor if executor is not None else make_executor(workers, start_method)
     tasks = (ChunkTask(i, tuple(chunks[i]), str(out_dir), opts.engine, opts.rtol, opts.atol,
                        write_trajectories) for i in todo)
     computed = 0
+    fresh = {}  # chunk index -> summary rows computed in this session
     restore = _sigterm_as_interrupt()
     try:
         for report in executor.map_chunks(run_task, tasks):
             computed += 1
+            fresh[report.index] = report.summary
             prog.update(report)
     except KeyboardInterrupt:
         prog.close()
@@ -600,10 +610,10 @@ def run(spec: Spec, out_dir, workers: int = 2, *, force: bool = False,
         restore()
         prog.close()
 
-    table = store.read_summaries(out_dir, len(chunks))
+    table = store.read_summaries(out_dir, len(chunks), fresh)
     store.write_table(table, out_dir / store.CASES)
     status = table.column("status").to_pylist()
-    ratio = table.column("bound_ratio").to_numpy(zero_copy_only=False)
+    ratio = np.array(table.column("bound_ratio").to_pylist(), dtype=float)  # no pandas
     with np.errstate(invalid="ignore"):
         flag = ratio > 1.0 + metrics.BOUND_TOLERANCE
     ids = table.column("case_id").to_pylist()

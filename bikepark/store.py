@@ -191,6 +191,28 @@ def clear_run(run_dir) -> None:
     remove_temporaries(run_dir)
 
 
+_NUMPY_TYPES = {pa.float64(): np.float64, pa.int32(): np.int32, pa.int64(): np.int64}
+
+
+def _numeric_array(values: np.ndarray, type_: pa.DataType) -> pa.Array:
+    """Zero-copy Arrow array over a contiguous numpy array (no nulls).
+
+    ``pa.array`` imports pandas (pyarrow's pandas shim), about a second in every
+    worker process; building arrays from buffers does not.
+    """
+    values = np.ascontiguousarray(values, dtype=_NUMPY_TYPES[type_])
+    return pa.Array.from_buffers(type_, len(values), [None, pa.py_buffer(values)])
+
+
+def _string_array(strings) -> pa.Array:
+    """Arrow string array from Python strings, built from buffers (see _numeric_array)."""
+    encoded = [s.encode("utf-8") for s in strings]
+    offsets = np.zeros(len(encoded) + 1, dtype=np.int32)
+    np.cumsum([len(b) for b in encoded], out=offsets[1:])
+    return pa.Array.from_buffers(pa.string(), len(encoded),
+                                 [None, pa.py_buffer(offsets), pa.py_buffer(b"".join(encoded))])
+
+
 def trajectory_table(case_ids, t: np.ndarray, columns: dict[str, np.ndarray]) -> pa.Table:
     """Long-format trajectory table of some cases sharing one time grid.
 
@@ -206,12 +228,12 @@ def trajectory_table(case_ids, t: np.ndarray, columns: dict[str, np.ndarray]) ->
     n_cases, n_samples = len(case_ids), len(t)
     index = np.repeat(np.arange(n_cases, dtype=np.int32), n_samples)
     data = {
-        "case_id": pa.DictionaryArray.from_arrays(pa.array(index),
-                                                  pa.array(list(case_ids), pa.string())),
-        "t": pa.array(np.tile(np.asarray(t, dtype=np.float64), n_cases)),
+        "case_id": pa.DictionaryArray.from_arrays(_numeric_array(index, pa.int32()),
+                                                  _string_array(case_ids)),
+        "t": _numeric_array(np.tile(np.asarray(t, dtype=np.float64), n_cases), pa.float64()),
     }
     for c in TRAJECTORY_COLUMNS[1:]:
-        data[c] = pa.array(np.asarray(columns[c], dtype=np.float64).reshape(-1))
+        data[c] = _numeric_array(columns[c].reshape(-1), pa.float64())
     return pa.table(data, schema=TRAJECTORY_SCHEMA)
 
 
@@ -239,21 +261,47 @@ def empty_trajectory_table() -> pa.Table:
 
 
 def cases_table(rows: dict) -> pa.Table:
-    """cases.parquet rows from a dict of columns (keys: :data:`CASES_SCHEMA` names)."""
+    """cases.parquet rows from a dict of columns (keys: :data:`CASES_SCHEMA` names).
+
+    Built from buffers, like :func:`trajectory_table`, so workers never import pandas.
+    """
     arrays = []
     for f in CASES_SCHEMA:
         values = rows[f.name]
-        if pa.types.is_int64(f.type):
-            values = [None if v is None else int(v) for v in values]
-        arrays.append(pa.array(values, f.type))
+        if pa.types.is_string(f.type):
+            arrays.append(_string_array(values))
+        elif pa.types.is_int64(f.type):  # nullable (cusps of non-ok cases)
+            valid = np.array([v is not None for v in values], dtype=bool)
+            ints = np.array([0 if v is None else int(v) for v in values], dtype=np.int64)
+            bitmap = None if valid.all() else pa.py_buffer(np.packbits(valid,
+                                                                       bitorder="little"))
+            arrays.append(pa.Array.from_buffers(pa.int64(), len(ints),
+                                                [bitmap, pa.py_buffer(ints)]))
+        else:
+            arrays.append(_numeric_array(np.asarray(values, dtype=np.float64), f.type))
     return pa.Table.from_arrays(arrays, schema=CASES_SCHEMA)
 
 
-def read_summaries(run_dir, n_chunks: int) -> pa.Table:
-    """Concatenate the per-chunk summary parts ``0 .. n_chunks-1`` in order."""
-    # ParquetFile.read, not read_table: no dataset discovery per file (~10x faster here)
-    tables = [pq.ParquetFile(summary_path(run_dir, i)).read().cast(CASES_SCHEMA)
-              for i in range(n_chunks)]
+def read_summaries(run_dir, n_chunks: int, known=None) -> pa.Table:
+    """Concatenate the per-chunk summary parts ``0 .. n_chunks-1`` in order.
+
+    Parameters
+    ----------
+    run_dir : path-like
+    n_chunks : int
+    known : dict of int to pa.Table, optional
+        Summary rows already in memory (chunks computed in this session); only the
+        other parts are read from disk.
+    """
+    known = known or {}
+
+    def part(i):
+        if known.get(i) is not None:
+            return known[i].cast(CASES_SCHEMA)
+        # ParquetFile.read, not read_table: no dataset discovery per file (~10x faster)
+        return pq.ParquetFile(summary_path(run_dir, i)).read().cast(CASES_SCHEMA)
+
+    tables = [part(i) for i in range(n_chunks)]
     return pa.concat_tables(tables) if tables else CASES_SCHEMA.empty_table()
 
 

@@ -4,8 +4,10 @@ pandas or python-control, so every pool worker stays light."""
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -35,8 +37,17 @@ def test_the_check_can_fail():
     assert "click" in _loaded_after_import(["bikepark.cli"])
 
 
-@pytest.mark.parametrize("module", ["bikepark.spec", "bikepark.store", "bikepark.runner"])
+@pytest.mark.parametrize("module", ["bikepark.spec", "bikepark.store", "bikepark.runner",
+                                    "bikepark.engine_numba"])
 def test_middle_layer_does_not_load_plotting_or_cli(module):
-    pytest.importorskip(module)
     loaded = _loaded_after_import([module])
-    assert not loaded & {"matplotlib", "click", "control"}
+    assert not loaded & {"matplotlib", "click", "control", "dask"}
+
+
+def test_no_library_module_imports_click():
+    """Only bikepark/cli.py may import click (even lazily, inside a function)."""
+    root = Path(__file__).resolve().parents[1] / "bikepark"
+    offenders = [p.name for p in root.glob("*.py")
+                 if p.name != "cli.py" and re.search(r"^\s*(import click|from click)",
+                                                      p.read_text(), re.M)]
+    assert offenders == []

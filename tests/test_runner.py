@@ -11,6 +11,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from bikepark import metrics, runner, spec, store
+from bikepark.errors import BikeparkError
 from bikepark.law import Gains
 from bikepark.simulate import Case, simulate
 
@@ -228,3 +229,28 @@ def test_engine_crash_becomes_failed_cases(monkeypatch, tmp_path):
     assert len(crashed) == 2 and (crashed.status == "failed").all()
     assert crashed.message.str.contains("RuntimeError: solver crashed").all()
     assert r.n_ok == 7
+
+
+def test_bar_progress_goes_through_the_callers_factory(tmp_path):
+    """The library draws no bar itself: the caller's factory gets total, done and updates."""
+    events = []
+
+    class FakeBar:
+        def __init__(self, total, done, info):
+            events.append(("open", total, done))
+            self.info = info
+
+        def update(self, n):
+            events.append(("update", n, self.info()))
+
+        def close(self):
+            events.append(("close",))
+
+    runner.run(spec.loads_spec(SPEC), tmp_path / "bar", workers=1, progress="bar",
+               bar_factory=FakeBar)
+    assert events[0] == ("open", 13, 0) and events[-1] == ("close",)
+    updates = [e for e in events if e[0] == "update"]
+    assert sum(e[1] for e in updates) == 13 and "failed 1" in updates[-1][2]
+    with pytest.raises(BikeparkError, match="bar_factory"):
+        runner.run(spec.loads_spec(SPEC), tmp_path / "nobar", workers=1, progress="bar")
+    assert not (tmp_path / "nobar").exists()  # refused before anything was written
