@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import json
 import math
+import textwrap
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -457,7 +458,7 @@ def write_metrics(run: Run, path, extrema=None) -> Path:
 
 
 #: Cases up to which :func:`headline_table` lists every case.
-TABLE_MAX_CASES = 8
+HEADLINE_TABLE_MAX_CASES = 8
 
 
 def headline_table(metrics: dict) -> str:
@@ -466,10 +467,10 @@ def headline_table(metrics: dict) -> str:
     Columns: label, final ``x, y`` [m], ``theta`` [rad], ``v`` [m/s], peak
     ``|steer|`` [deg], peak ``|accel|`` [m/s^2], ``t_rho_1cm`` (time after which
     rho stays below 1 cm) [s] and ``t_park`` [s]. Empty for runs of more than
-    :data:`TABLE_MAX_CASES` cases.
+    :data:`HEADLINE_TABLE_MAX_CASES` cases.
     """
     cases = metrics["cases"]
-    if len(cases) > TABLE_MAX_CASES:
+    if len(cases) > HEADLINE_TABLE_MAX_CASES:
         return ""
 
     def num(v, fmt):
@@ -632,7 +633,9 @@ def summary_figure(run: Run):
         if key in m:
             v = m[key]
             v = ", ".join(f"{a}={b}" for a, b in v.items()) if isinstance(v, dict) else v
-            info.append(f"{key:<14}: {str(v)[:92]}")
+            lines = textwrap.wrap(str(v), 76, break_on_hyphens=False) or [""]
+            info.append(f"{key:<14}: {lines[0]}")
+            info.extend(f"{'':16}{rest}" for rest in lines[1:])
     status = pd.DataFrame({
         "status": ["ok", "failed", "skipped"],
         "cases": [int(counts.get(s, 0)) for s in ("ok", "failed", "skipped")],
