@@ -32,13 +32,18 @@ def test_core_imports_nothing_heavy():
     assert not loaded & set(FORBIDDEN), loaded & set(FORBIDDEN)
 
 
+def test_numba_engine_loads_no_plotting_storage_or_cli():
+    """numba itself imports yaml (its config file), so that one is allowed here."""
+    loaded = _loaded_after_import(["bikepark.engine_numba"])
+    assert not loaded & (set(FORBIDDEN) - {"yaml"}), loaded & set(FORBIDDEN)
+
+
 def test_the_check_can_fail():
     """Sanity of the probe itself: importing the CLI does load click."""
     assert "click" in _loaded_after_import(["bikepark.cli"])
 
 
-@pytest.mark.parametrize("module", ["bikepark.spec", "bikepark.store", "bikepark.runner",
-                                    "bikepark.engine_numba"])
+@pytest.mark.parametrize("module", ["bikepark.spec", "bikepark.store", "bikepark.runner"])
 def test_middle_layer_does_not_load_plotting_or_cli(module):
     loaded = _loaded_after_import([module])
     assert not loaded & {"matplotlib", "click", "control", "dask"}
