@@ -127,3 +127,20 @@ def simulate_chunk(cases: Sequence[Case], engine: str = DEFAULT_ENGINE,
 
         return simulate_chunk_numba(cases, rtol, atol)
     raise ParameterError("engine", engine, f"one of {', '.join(ENGINES)}")
+
+
+def warm_up(engine: str = DEFAULT_ENGINE) -> None:
+    """Load ``engine``'s compiled code now (a pool worker calls this as it starts).
+
+    For ``numba`` this imports the engine and integrates one short case, which
+    loads every kernel from the compile cache (or compiles it, on a cold cache);
+    ``scipy`` needs nothing. Results are discarded.
+    """
+    if engine not in ENGINES:
+        raise ParameterError("engine", engine, f"one of {', '.join(ENGINES)}")
+    if engine == "numba":
+        from .law import Gains
+        from .simulate import Case
+
+        simulate_chunk([Case(0.0, 1.0, 0.0, 0.0, Gains(0.6, 1.4, 1.0, 2.0), 4.5,
+                             (0.0, 0.0, 0.0), 0.1, 0.05)], engine)

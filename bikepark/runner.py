@@ -254,9 +254,18 @@ class SerialExecutor:
             yield fn(task)
 
 
-def _worker_init() -> None:
+def _worker_init(warm_engine: str | None = None) -> None:
     # Ctrl-C goes to the whole foreground process group; only the parent handles it.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if warm_engine is not None:
+        try:
+            engines.warm_up(warm_engine)
+        except Exception:  # noqa: BLE001 (the first real chunk reports the engine's error)
+            pass
+
+
+def _noop() -> None:
+    return None
 
 
 class LocalPoolExecutor:
@@ -271,7 +280,8 @@ class LocalPoolExecutor:
         :data:`START_METHOD_ENV`, else the platform default.
     """
 
-    def __init__(self, workers: int = 2, start_method: str | None = None):
+    def __init__(self, workers: int = 2, start_method: str | None = None,
+                 warm_engine: str | None = None):
         import multiprocessing
 
         if workers < 1:
@@ -283,13 +293,33 @@ class LocalPoolExecutor:
             raise BikeparkError(f"start method {method!r} is not one of {', '.join(valid)}")
         self.context = multiprocessing.get_context(method)
         self.start_method = self.context.get_start_method()
+        self.warm_engine = warm_engine
+        self._pool = None
+
+    def start(self) -> None:
+        """Start the workers now, so they load the engine (``warm_engine``) while the
+        parent is still expanding and checking the spec."""
+        from concurrent.futures import ProcessPoolExecutor
+
+        if self._pool is None:
+            self._pool = ProcessPoolExecutor(self.workers, mp_context=self.context,
+                                             initializer=_worker_init,
+                                             initargs=(self.warm_engine,))
+            for _ in range(self.workers):
+                self._pool.submit(_noop)
+
+    def close(self) -> None:
+        """Stop workers started by :meth:`start` that never got to :meth:`map_chunks`."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
 
     def map_chunks(self, fn, tasks):
-        from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+        from concurrent.futures import FIRST_COMPLETED, wait
         from concurrent.futures.process import BrokenProcessPool
 
-        pool = ProcessPoolExecutor(self.workers, mp_context=self.context,
-                                   initializer=_worker_init)
+        self.start()
+        pool, self._pool = self._pool, None
         pending = set()
         tasks = iter(tasks)
         window = 2 * self.workers
@@ -327,10 +357,12 @@ def _terminate(pool) -> None:
 
 
 def make_executor(workers: int | None, start_method: str | None = None,
-                  executor: str = "local", scheduler: str | None = None) -> Executor:
+                  executor: str = "local", scheduler: str | None = None,
+                  warm_engine: str | None = None) -> Executor:
     """Serial executor for one worker, a local pool otherwise; with ``executor="dask"``
     a :class:`bikepark.executor_dask.DaskExecutor` (a LocalCluster of ``workers``
-    processes, default the core count, or the cluster at ``scheduler``)."""
+    processes, default the core count, or the cluster at ``scheduler``). A local
+    pool's workers load ``warm_engine`` as they start."""
     if executor == "dask":
         from .executor_dask import DaskExecutor
 
@@ -342,7 +374,7 @@ def make_executor(workers: int | None, start_method: str | None = None,
     workers = 2 if workers is None else workers
     if workers == 1:
         return SerialExecutor()
-    return LocalPoolExecutor(workers, start_method)
+    return LocalPoolExecutor(workers, start_method, warm_engine)
 
 
 # ---------------------------------------------------------------------------
@@ -567,7 +599,21 @@ def run(spec: Spec, out_dir, workers: int = 2, *, force: bool = False,
     old = _check_run_dir(out_dir, spec_hash, force)
     out_dir.mkdir(parents=True, exist_ok=True)
     store.remove_temporaries(out_dir)
+    own_executor = executor is None
+    if own_executor:
+        executor = make_executor(workers, start_method, warm_engine=spec.options.engine)
+        if not (old or {}).get("status") == "complete" and hasattr(executor, "start"):
+            executor.start()  # workers load the engine while the cases are expanded
+    try:
+        return _run(spec, out_dir, executor, old, t0, started, spec_hash, workers,
+                    write_trajectories, progress, stream, bar_factory)
+    finally:
+        if own_executor and hasattr(executor, "close"):
+            executor.close()
 
+
+def _run(spec, out_dir, executor, old, t0, started, spec_hash, workers, write_trajectories,
+         progress, stream, bar_factory) -> RunResult:
     cases = expand(spec)
     chunks = make_chunks(cases, spec.options.chunk_size)
     opts = spec.options
@@ -587,7 +633,6 @@ def run(spec: Spec, out_dir, workers: int = 2, *, force: bool = False,
             if not store.chunk_done(out_dir, i, write_trajectories)]
     done_cases = len(cases) - sum(len(chunks[i]) for i in todo)
     prog = Progress(len(cases), done_cases, 0, progress, stream, bar_factory)
-    executor = executor if executor is not None else make_executor(workers, start_method)
     tasks = (ChunkTask(i, tuple(chunks[i]), str(out_dir), opts.engine, opts.rtol, opts.atol,
                        write_trajectories) for i in todo)
     computed = 0
@@ -643,4 +688,5 @@ def run(spec: Spec, out_dir, workers: int = 2, *, force: bool = False,
                                                   base["sessions"] + [session]), 3)},
     }
     store.write_json(manifest, out_dir / store.MANIFEST)
+    store.sync_run_dirs(out_dir)
     return result

@@ -101,6 +101,12 @@ TRAJECTORY_FILE_SCHEMA = pa.schema(
 def atomic_write(path, write) -> Path:
     """Create ``path`` atomically: ``write(tmp_path)`` then fsync and rename.
 
+    The file's content is on disk before its name appears, so a reader, a crash
+    or a power loss never shows a partial file. The directory entry itself is not
+    fsynced here (that costs ~1 ms a file): after a power loss a just-renamed part
+    may be missing, and a resume recomputes its chunk. :func:`sync_run_dirs`
+    makes the names durable once a run is complete.
+
     Parameters
     ----------
     path : path-like
@@ -119,8 +125,15 @@ def atomic_write(path, write) -> Path:
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
-    _fsync_dir(path.parent)
     return path
+
+
+def sync_run_dirs(run_dir) -> None:
+    """fsync the run directory and its part directories (names durable on disk)."""
+    run_dir = Path(run_dir)
+    for d in (run_dir / TRAJECTORIES, run_dir / CHUNKS, run_dir):
+        if d.is_dir():
+            _fsync_dir(d)
 
 
 def parquet_options(table: pa.Table) -> dict:

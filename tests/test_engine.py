@@ -222,3 +222,13 @@ def test_bad_tolerance_and_method_are_parameter_errors():
 def test_registered_as_default_engine():
     assert "numba" in engines.ENGINES
     assert engines.DEFAULT_ENGINE == "numba"
+
+
+def test_warm_up_loads_the_engine_and_rejects_unknown_names():
+    from bikepark import engines
+    from bikepark.errors import ParameterError
+
+    engines.warm_up("numba")
+    engines.warm_up("scipy")
+    with pytest.raises(ParameterError, match="engine"):
+        engines.warm_up("euler")
