@@ -601,7 +601,11 @@ def run(spec: Spec, out_dir, workers: int = 2, *, force: bool = False,
     store.remove_temporaries(out_dir)
     own_executor = executor is None
     if own_executor:
-        executor = make_executor(workers, start_method, warm_engine=spec.options.engine)
+        # no more processes than chunks: a 4-case spec runs in-process
+        n_chunks = -(-spec.n_cases // spec.options.chunk_size)
+        executor = make_executor(max(1, min(2 if workers is None else workers, n_chunks)),
+                                 start_method,
+                                 warm_engine=spec.options.engine)
         if not (old or {}).get("status") == "complete" and hasattr(executor, "start"):
             executor.start()  # workers load the engine while the cases are expanded
     try:
