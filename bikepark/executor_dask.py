@@ -224,12 +224,13 @@ class DaskExecutor:
         client, cluster, owned = self._connect()
         queue = _prepend(first, tasks)
         in_flight: dict = {}
-        done = dist.as_completed(loop=client.loop)
+        # Results come with the completion events: no blocking Future.result() (a
+        # client.sync call) in this thread, where a Ctrl-C landing inside
+        # distributed's sync() before its coroutine starts makes distributed log a
+        # NameError traceback (distributed 2026.11, utils.sync.cancel).
+        done = dist.as_completed(loop=client.loop, with_results=True, raise_errors=False)
 
-        def top_up() -> None:
-            threads = self._threads(client)
-            self.workers = threads or self.workers
-            window = max(4, 2 * threads)
+        def top_up(window: int) -> None:
             while len(in_flight) < window:
                 task = next(queue, None)
                 if task is None:
@@ -240,19 +241,24 @@ class DaskExecutor:
                 done.add(fut)
 
         try:
-            top_up()
-            for fut in done:
+            threads = self._threads(client)
+            self.workers = threads or self.workers
+            window = max(4, 2 * threads)
+            top_up(window)
+            for fut, result in done:
                 _, task = in_flight.pop(fut.key)
-                try:
-                    report, parts = fut.result()
-                except dist.KilledWorker as exc:
-                    raise WorkerError(
-                        f"chunk {task.index} killed the workers that ran it ({exc}); "
-                        "completed chunks are kept, run the same command again to resume"
-                    ) from None
+                if fut.status == "error":
+                    _, exc, tb = result
+                    if isinstance(exc, dist.KilledWorker):
+                        raise WorkerError(
+                            f"chunk {task.index} killed the workers that ran it ({exc}); "
+                            "completed chunks are kept, run the same command again to resume"
+                        ) from None
+                    raise exc.with_traceback(tb)
+                report, parts = result
                 write_parts(task, parts)
                 fut.release()
-                top_up()
+                top_up(window)
                 yield report
         finally:
             # Ctrl-C, an error, or the consumer stopping: cancel what is still running;
