@@ -2,20 +2,31 @@
 
 The closed loop is integrated in ``(ln rho, bar_delta, bar_z, bar_v)``, like
 :func:`bikepark.simulate.simulate` (eq. polar_bicycle_singular with the law
-substituted, numerics notes trap 4), with Dormand-Prince 5(4) (``"RK45"``, the
-default, 4th-order dense output) or Dormand-Prince 8(5,3) (``"DOP853"``, 7th-order
-dense output), looping over the cases of a chunk in compiled code. Outputs on
-the case grid ``t = 0, dt, ..., T`` come from the dense output, not from stopping
-at each sample. The step-size controller, the error norms, the initial step and
-the dense output are scipy's (:mod:`scipy.integrate._ivp.rk`), and the Butcher
+substituted, numerics notes trap 4), looping over the cases of a chunk in
+compiled code, with one of three pairs: Tsitouras 5(4) (``"Tsit5"``, the
+default, free 4th-order dense output), Dormand-Prince 5(4) (``"RK45"``, same
+structure) or Dormand-Prince 8(5,3) (``"DOP853"``, 7th-order dense output).
+Outputs on the case grid ``t = 0, dt, ..., T`` come from the dense output, not
+from stopping at each sample. The step-size controller, the initial step and
+the dense output are scipy's (:mod:`scipy.integrate._ivp.rk`); the Dormand-Prince
 tableaus are read from scipy (once per machine, see :func:`_load_tableaus`), not
-retyped.
+retyped; Tsit5's is :func:`tsit5_tableau`, checked against the order conditions
+in ``tests/test_engine.py``.
 
-Why RK45 (measured, ``benchmarks/RESULTS.md``): on issue 6's workload the error
-of both pairs sits in the first tenth of a second (a violent start-up
-transient), where the dense output, not the step error, is what misses; at the
-1e-6 bar RK45 needs about 2,100 right-hand-side evaluations per case and DOP853
-about 3,600.
+Error norm: scipy's weighted RMS norm with weights ``atol + rtol |y_k|``, divided
+by ``max(1, rho)`` [m]. The stored outputs x, y, theta, v are, to first order,
+``rho`` times the errors of the normalized states (``theta = rho bar_z - ...``,
+``v = rho bar_v + ...``), so while the car is more than a metre from the target
+the steps are controlled in the units the user reads; closer in, the norm is
+scipy's. Without this factor the worst errors sat in the first tenth of a
+second of the start-up transient, at rho of 5 m, and jumped erratically with
+the tolerance; with it the same accuracy costs fewer steps.
+
+Why Tsit5 (measured, ``benchmarks/RESULTS.md``): at the 1e-6 bar on issue 6's
+workload it needs about 1,750 right-hand-side evaluations per case, RK45 about
+2,100 and DOP853 about 3,500 (both Dormand-Prince pairs pay for their dense
+output in the violent start-up transient, where the step error estimate is not
+what misses).
 
 Single source of truth for the law
 ----------------------------------
@@ -76,26 +87,27 @@ from .engines import (
 from .errors import ExcludedSetError, ParameterError
 from .simulate import TRAJECTORY_COLUMNS, Case, initial_state, parked_trajectory
 
-#: Default tolerances per method; they meet the 1e-6 bar on x, y, theta, v of
-#: issue 6's workload against DOP853 at rtol 1e-12, atol 1e-14 (see tests and
-#: ``benchmarks/RESULTS.md``).
-DEFAULT_TOLERANCES = {"RK45": (3e-9, 3e-9), "DOP853": (1e-11, 1e-11)}
-DEFAULT_METHOD = "RK45"
+#: Default tolerances per method. Each meets the 1e-6 bar on x, y, theta, v against
+#: DOP853 at rtol 1e-12, atol 1e-14 with a margin: on issue 6's workload (Tsit5: 2.0e-7)
+#: and on 600 seeded cases with winding starts, reverse gains, v0 != 0 and moved
+#: targets (Tsit5: 7.8e-7); see tests/test_engine.py and benchmarks/RESULTS.md.
+DEFAULT_TOLERANCES = {"Tsit5": (8e-9, 8e-9), "RK45": (4e-9, 4e-9), "DOP853": (3e-11, 3e-11)}
+DEFAULT_METHOD = "Tsit5"
 #: Default cap on the number of steps (accepted and rejected) per case.
 DEFAULT_MAX_STEPS = 200_000
 #: Default cap on the first step [s]. scipy's initial-step heuristic picks a step that
 #: the error estimate accepts but whose 4th-order dense output misses the violent
 #: start-up transient (v reaches 26 m/s by t = 0.4 s): on issue 6's workload the worst
 #: error sits at the first samples. Capping the first step at 1 ms (the controller then
-#: grows it by up to 10x per step) halves that error for the same tolerance, which buys
-#: 15% fewer right-hand-side evaluations at the 1e-6 bar (benchmarks/RESULTS.md).
+#: grows it by up to 10x per step) lowers that error for the same tolerance
+#: (benchmarks/RESULTS.md, "method choice").
 DEFAULT_FIRST_STEP = 1e-3
 
 # ---------------------------------------------------------------------------
 # Butcher tableaus (read from scipy, not retyped)
 # ---------------------------------------------------------------------------
 
-METHOD_CODES = {"RK45": 0, "DOP853": 1}
+METHOD_CODES = {"Tsit5": 2, "RK45": 0, "DOP853": 1}
 
 
 def _tableau(method: str):
@@ -125,7 +137,48 @@ def _tableau(method: str):
         C[:s] = cls.C
         return (0, cls.error_estimator_order, s, A, np.array(cls.B, float), C,
                 np.array(cls.E, float), np.zeros(s + 1), np.ascontiguousarray(cls.P, float))
+    if method == "Tsit5":
+        return tsit5_tableau()
     raise ParameterError("method", method, f"one of {', '.join(METHOD_CODES)}")
+
+
+def tsit5_tableau():
+    """Tsitouras' 5(4) pair with its free 4th-order interpolant, in RK45's layout.
+
+    Ch. Tsitouras, "Runge-Kutta pairs of order 5(4) satisfying only the first
+    column simplifying assumption", Comput. Math. Appl. 62 (2011) 770-775; the
+    float64 values as tabulated by OrdinaryDiffEq.jl (``Tsit5ConstantCacheActual``,
+    ``Tsit5Interp``). 7 stages, first same as last; the 5th-order solution uses
+    the last row of ``A`` (``a7j``), the error weights are ``b_hat - b``, and the
+    interpolant is ``y_old + h sum_i K_i b_i(x)`` with
+    ``b_i(x) = sum_r P[i, r] x^(r+1)``. ``tests/test_engine.py`` checks the order
+    conditions (5 for the step, 4 for the embedded pair and the interpolant).
+    """
+    s = 6
+    A = np.zeros((s + 1, s + 1))
+    A[1, 0] = 0.161
+    A[2, :2] = (-0.008480655492356989, 0.335480655492357)
+    A[3, :3] = (2.8971530571054935, -6.359448489975075, 4.3622954328695815)
+    A[4, :4] = (5.325864828439257, -11.748883564062828, 7.4955393428898365,
+                -0.09249506636175525)
+    A[5, :5] = (5.86145544294642, -12.92096931784711, 8.159367898576159, -0.071584973281401,
+                -0.028269050394068383)
+    B = np.array([0.09646076681806523, 0.01, 0.4798896504144996, 1.379008574103742,
+                  -3.290069515436081, 2.324710524099774])
+    C = np.array([0.0, 0.161, 0.327, 0.9, 0.9800255409045097, 1.0, 0.0])
+    E = np.array([-0.00178001105222577714, -0.0008164344596567469, 0.007880878010261995,
+                  -0.1447110071732629, 0.5823571654525552, -0.45808210592918697,
+                  0.015151515151515152])
+    P = np.array([
+        [1.0, -2.763706197274826, 2.9132554618219126, -1.0530884977290216],
+        [0.0, 0.13169999999999998, -0.2234, 0.1017],
+        [0.0, 3.9302962368947516, -5.941033872131505, 2.490627285651253],
+        [0.0, -12.411077166933676, 30.33818863028232, -16.548102889244902],
+        [0.0, 37.50931341651104, -88.1789048947664, 47.37952196281928],
+        [0.0, -27.896526289197286, 65.09189467479366, -34.87065786149661],
+        [0.0, 1.5, -4.0, 2.5],
+    ])
+    return (0, 4, s, A, B, C, E, np.zeros(s + 1), P)
 
 
 def _cache_dirs() -> list[Path]:
@@ -245,8 +298,16 @@ def _jit(func, **options):
 
     ``error_model="numpy"``: a division by zero gives inf/NaN, which the kernels
     detect and report as a failed case, instead of raising out of the chunk.
+
+    ``fastmath={"contract"}``: LLVM may fuse a multiply and an add into one FMA
+    (one rounding instead of two; 5% faster right-hand side on this machine
+    class). No other fast-math flag: no reassociation, no reciprocal or
+    approximate functions, NaN and inf kept, so the two-sum of
+    :func:`bikepark.law.psi` (additions only, of an exact product ``0.5 r``)
+    stays exact; ``tests/test_engine.py`` compares the compiled law with numpy's.
     """
     options.setdefault("error_model", "numpy")
+    options.setdefault("fastmath", {"contract"})
     dispatcher = numba.njit(**options)(func)
     dispatcher._cache = _BikeparkCache(func)
     return dispatcher
@@ -476,8 +537,10 @@ def _solve_one_py(i, y0, params, t_samples, rtol, atol, max_steps, first_step, o
             if not _rhs(y_new, k1, k2, k3, k4, L, K, n_stages):
                 nfev[i] = evals
                 return CODE_NONFINITE, t
+            # error weights in output units while rho > 1 m (see DEFAULT_TOLERANCES)
+            w = 1.0 / max(1.0, math.exp(max(y[0], y_new[0])))
             for k in range(n):
-                scale[k] = atol + max(abs(y[k]), abs(y_new[k])) * rtol
+                scale[k] = (atol + max(abs(y[k]), abs(y_new[k])) * rtol) * w
                 acc = 0.0
                 acc3 = 0.0
                 for q in range(n_stages + 1):

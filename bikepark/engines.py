@@ -13,7 +13,7 @@ Engines
     range-normalized closed loop) case by case.
 ``numba``
     :func:`bikepark.engine_numba.simulate_chunk_numba`: the same closed loop,
-    compiled from the same law source, with an adaptive Dormand-Prince pair
+    compiled from the same law source, with an adaptive Runge-Kutta pair (Tsit5)
     looping over the chunk in compiled code (about 100 times faster per core;
     see ``benchmarks/RESULTS.md``). numba is imported only when this engine runs.
 """

@@ -151,6 +151,77 @@ def test_dop853_option_meets_the_bar(sample):
             assert np.max(np.abs(out.columns[name][i] - ref[name])) <= BAR
 
 
+def test_default_tolerances_meet_the_bar_on_a_broad_sample():
+    """600 seeded cases (winding starts, reverse gains, v0 != 0, moved targets) against
+    the engine's DOP853 at rtol 1e-12, atol 1e-14, itself checked against scipy on a few."""
+    cases = sample_cases(n=300, seed=12) + sample_cases(n=300, seed=13)
+    y0, params, target, shift, kind, _ = en.prepare(cases)
+    active = np.array([k == "run" for k in kind])
+    t = cases[0].times
+    ref_states, ref_code, _, _ = en.integrate_normalized(y0, params, t, active, "DOP853",
+                                                         1e-12, 1e-14)
+    assert np.all(ref_code[active] == en.CODE_OK)
+    ref = en.outputs(ref_states, params, target, shift, ref_code == en.CODE_OK)
+    for i in (0, 55, 271, 313):  # the reference itself, against scipy's solve_ivp
+        traj = simulate.simulate(cases[i], rtol=1e-12, atol=1e-14)
+        for name in STATE_COLUMNS:
+            assert np.max(np.abs(ref[en.OUTPUT_COLUMNS.index(name), i] - traj[name])) < 1e-8
+    states, code, _, _ = en.integrate_normalized(y0, params, t, active)
+    assert np.all(code[active] == en.CODE_OK)
+    got = en.outputs(states, params, target, shift, code == en.CODE_OK)
+    rows = [en.OUTPUT_COLUMNS.index(name) for name in STATE_COLUMNS]
+    assert np.nanmax(np.abs(got[rows] - ref[rows])) <= BAR
+
+
+def _order_conditions(A, b, c, order):
+    """Residuals of the Runge-Kutta order conditions up to ``order`` (<= 5) for the
+    weights ``b`` (Butcher 1987; the trees as nested products of A, c)."""
+    Ac = A @ c
+    conds = [(b.sum(), 1.0), (b @ c, 1 / 2)]
+    if order >= 3:
+        conds += [(b @ c**2, 1 / 3), (b @ Ac, 1 / 6)]
+    if order >= 4:
+        conds += [(b @ c**3, 1 / 4), (b @ (c * Ac), 1 / 8), (b @ (A @ c**2), 1 / 12),
+                  (b @ (A @ Ac), 1 / 24)]
+    if order >= 5:
+        conds += [(b @ c**4, 1 / 5), (b @ (c**2 * Ac), 1 / 10), (b @ (c * (A @ c**2)), 1 / 15),
+                  (b @ (c * (A @ Ac)), 1 / 30), (b @ Ac**2, 1 / 20), (b @ (A @ c**3), 1 / 20),
+                  (b @ (A @ (c * Ac)), 1 / 40), (b @ (A @ (A @ c**2)), 1 / 60),
+                  (b @ (A @ (A @ Ac)), 1 / 120)]
+    return np.array([got - want for got, want in conds])
+
+
+@pytest.mark.parametrize("method", ["Tsit5", "RK45"])
+def test_tableau_satisfies_the_order_conditions(method):
+    _, order, s, A, B, C, E, _, P = en._tableau(method)
+    # stages 0..s-1, plus the first-same-as-last stage s evaluated at the new solution
+    full = np.zeros((s + 1, s + 1))
+    full[:s, :s] = A[:s, :s]
+    full[s, :s] = B
+    c = full.sum(axis=1)  # row-sum condition
+    np.testing.assert_allclose(c[:s], C[:s], rtol=0, atol=1e-15)  # the tabulated nodes
+    b = np.append(B, 0.0)
+    # float64 coefficients of magnitude up to 13 leave residuals of about 1e-14; any
+    # single coefficient off by 2e-11 or more fails (checked by perturbing each in turn)
+    assert np.max(np.abs(_order_conditions(full, b, c, 5))) < 1e-13
+    # the embedded pair: b_hat = b + E (up to the sign convention of E) is of order 4,
+    # and not of order 5 (else the error estimate would be zero)
+    b_hat = b + E if abs((b + E).sum() - 1) < 1e-13 else b - E
+    assert np.max(np.abs(_order_conditions(full, b_hat, c, order))) < 1e-13
+    assert np.max(np.abs(_order_conditions(full, b_hat, c, 5))) > 1e-6
+    # dense output: b_i(x) = sum_r P[i, r] x^(r+1) reproduces b at x = 1 and is a
+    # continuous extension of order 4: sum_i b_i(x) phi_i = x^k / gamma(tree) per tree
+    powers = np.arange(1, P.shape[1] + 1)
+    np.testing.assert_allclose(P.sum(axis=1), b, rtol=0, atol=1e-13)
+    for x in (0.1, 0.37, 0.5, 0.9):
+        bx = P @ x**powers
+        want = np.array([x, x**2 / 2, x**3 / 3, x**3 / 6, x**4 / 4, x**4 / 8, x**4 / 12,
+                         x**4 / 24])
+        got = _order_conditions(full, bx, c, 4) + np.array([1.0, 1 / 2, 1 / 3, 1 / 6, 1 / 4,
+                                                             1 / 8, 1 / 12, 1 / 24])
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-13)
+
+
 def test_parallel_kernel_gives_identical_results(sample):
     cases = sample[:6]
     serial = en.simulate_chunk_numba(cases)
