@@ -117,6 +117,30 @@ def _simulate_robust(cases, engine, rtol, atol) -> engines.ChunkResult:
     return out
 
 
+class _Background:
+    """``fn(*args)`` in a daemon thread; :meth:`result` joins it and re-raises its error."""
+
+    def __init__(self, fn, *args):
+        import threading
+
+        self._result = self._error = None
+
+        def target():
+            try:
+                self._result = fn(*args)
+            except BaseException as exc:  # noqa: BLE001 (re-raised in result())
+                self._error = exc
+
+        self._thread = threading.Thread(target=target, name="bikepark-writer", daemon=True)
+        self._thread.start()
+
+    def result(self):
+        self._thread.join()
+        if self._error is not None:
+            raise self._error
+        return self._result
+
+
 def run_chunk(index: int, cases: Sequence[CaseSpec], out_dir: str, engine: str,
               rtol: float | None, atol: float | None,
               write_trajectories: bool = True, writer=None) -> ChunkReport:
@@ -155,7 +179,7 @@ def run_chunk(index: int, cases: Sequence[CaseSpec], out_dir: str, engine: str,
     message = ["not simulated"] * n
     summary = {c: np.full(n, np.nan) for c in metrics.SUMMARY_COLUMNS}
     cusps: list[int | None] = [None] * n
-    traj_parts = []  # (chunk position of each case, its trajectory table) per sub-batch
+    batches = []  # (sub-batch cases, chunk positions of its ok cases, t, their columns)
 
     by_grid: dict[tuple[float, float], list[int]] = {}
     for i, cs in enumerate(cases):
@@ -173,28 +197,34 @@ def run_chunk(index: int, cases: Sequence[CaseSpec], out_dir: str, engine: str,
             status[i], message[i] = st, msg
             if st == engines.STATUS_OK:
                 ok.append(j)
-        if not ok:
-            continue
-        cols = (res.columns if len(ok) == len(idx)
-                else {c: a[ok] for c, a in res.columns.items()})
-        rates = np.array([sub[j].gains.rate for j in ok])
-        thetas = np.array([sub[j].target[2] for j in ok])
-        summ = metrics.summarize(res.t, cols, rates, thetas)
-        for k, j in enumerate(ok):
-            i = idx[j]
-            for c in metrics.SUMMARY_COLUMNS:
-                if c == "cusps":
-                    cusps[i] = int(summ[c][k])
-                else:
-                    summary[c][i] = summ[c][k]
-        if write_trajectories:
-            positions = [idx[j] for j in ok]
-            traj_parts.append((positions, store.trajectory_table(
-                [cases[i].case_id for i in positions], res.t, cols)))
+        if ok:
+            cols = (res.columns if len(ok) == len(idx)
+                    else {c: a[ok] for c, a in res.columns.items()})
+            batches.append(([sub[j] for j in ok], [idx[j] for j in ok], res.t, cols))
 
+    # The trajectory part is encoded, written and fsynced in a thread (pyarrow and
+    # fsync release the GIL) while the summaries are computed; the summary part is
+    # written only after it, so a summary part still implies its trajectory part.
+    traj_writer = None
     if write_trajectories:
-        (writer or store.write_table)(store.concat_trajectory_tables(traj_parts),
-                                      store.part_path(out_dir, index))
+        table = store.concat_trajectory_tables(
+            [(pos, store.trajectory_table([cases[i].case_id for i in pos], t, cols))
+             for _, pos, t, cols in batches])
+        traj_writer = _Background(writer or store.write_table, table,
+                                  store.part_path(out_dir, index))
+    try:
+        for sub, positions, t, cols in batches:
+            summ = metrics.summarize(t, cols, np.array([c.gains.rate for c in sub]),
+                                     np.array([c.target[2] for c in sub]))
+            for k, i in enumerate(positions):
+                for c in metrics.SUMMARY_COLUMNS:
+                    if c == "cusps":
+                        cusps[i] = int(summ[c][k])
+                    else:
+                        summary[c][i] = summ[c][k]
+    finally:
+        if traj_writer is not None:
+            traj_writer.result()
 
     rows = {
         "case_id": [c.case_id for c in cases], "group": [c.group for c in cases],
