@@ -111,7 +111,7 @@ METHOD_CODES = {"Tsit5": 2, "RK45": 0, "DOP853": 1}
 
 
 def _tableau(method: str):
-    """Arrays of ``method`` in the layout of :func:`_solve_one`.
+    """Arrays of ``method`` in the layout of :func:`_solve_range_py`.
 
     Returns ``(code, order, n_stages, A, B, C, E, E3, D)``: ``A`` holds the
     stages and, for DOP853, the three extra stages of the dense output,
@@ -395,98 +395,81 @@ _FAIL_REASONS = {
 }
 
 
-def _rhs_py(y, k1, k2, k3, k4, L, out, row):
-    """``out[row] = closed_loop_normalized(y)``; False if any component is not finite.
+#: Cases integrated side by side in one loop of the kernels, their stages interleaved.
+#: Each stage of a Runge-Kutta step waits for the previous one; two independent
+#: chains let the CPU overlap one case's right-hand side with the other's (one
+#: evaluation in a dependent chain: 72 ns alone, 53 ns with two chains, on this
+#: machine class; benchmarks/RESULTS.md). Every case still takes exactly the steps
+#: it would take alone, so results do not depend on the lanes (tests/test_engine.py).
+N_LANES = 2
+#: Cases per work item of the prange kernel.
+PARALLEL_BLOCK = 8
 
-    Scalars and a row index rather than an array view: numba reference-counts
-    views, and that cost per stage is comparable to the law itself.
+
+def _rhs_py(y, lane, p, out, row):
+    """``out[lane, row] = closed_loop_normalized(y[lane])`` with parameters ``p[lane]``;
+    False if any component is not finite.
+
+    Indices rather than array views: numba reference-counts views, and that cost
+    per stage is comparable to the law itself.
     """
-    a, b, c, d = _closed_loop(y[0], y[1], y[2], y[3], k1, k2, k3, k4, L)
-    out[row, 0] = a
-    out[row, 1] = b
-    out[row, 2] = c
-    out[row, 3] = d
+    a, b, c, d = _closed_loop(y[lane, 0], y[lane, 1], y[lane, 2], y[lane, 3],
+                              p[lane, 0], p[lane, 1], p[lane, 2], p[lane, 3], p[lane, 4])
+    out[lane, row, 0] = a
+    out[lane, row, 1] = b
+    out[lane, row, 2] = c
+    out[lane, row, 3] = d
     return math.isfinite(a + b + c + d)
 
 
 _rhs = _jit(_rhs_py, cache=True, inline="always")
 
 
-def _rms_py(v, n):
+def _rms_py(v, lane, n):
     acc = 0.0
-    for i in range(n):
-        acc += v[i] * v[i]
+    for k in range(n):
+        acc += v[lane, k] * v[lane, k]
     return math.sqrt(acc / n)
 
 
-_rms = _jit(_rms_py, cache=True)
+_rms = _jit(_rms_py, cache=True, inline="always")
 
 
-# Placeholders: _build_kernels binds the tableau of each method (and the matching
-# _solve_one) in a copy of this module's namespace, as compile-time constants.
-DENSE = ORDER = N_STAGES = N_EXT = N_DENSE = None
-A = B = E = E3 = D = None
-_solve_one = None
+def _start_py(i, lane, y0, p, order, rtol, atol, t_bound, first_step, y, f, ytmp, K, scale,
+              err, err3, out):
+    """Load case ``i`` into ``lane``: ``y``, ``f = rhs(y)`` and the first step.
 
-
-def _solve_one_py(i, y0, params, t_samples, rtol, atol, max_steps, first_step, out, nfev):
-    """Integrate case ``i`` and write its states at ``t_samples`` into ``out[:, i, :]``.
-
-    The tableau (``A``, ``B``, ``E``, ``E3``, ``D``, ``N_STAGES``, ``N_EXT``,
-    ``ORDER``, ``DENSE``) is a set of globals bound per method by
-    :func:`_build_kernels`, so numba compiles it as constants (unrolled stages).
-
-    Returns ``(status_code, t_reached)``.
+    scipy's ``select_initial_step``, then the cap ``first_step`` (if > 0).
+    Returns ``(status code, first step [s], right-hand-side evaluations)``.
     """
     n = 4
-    m = t_samples.shape[0]
-    k1, k2, k3, k4, L = params[i, 0], params[i, 1], params[i, 2], params[i, 3], params[i, 4]
-    n_stages = N_STAGES
-    n_ext = N_EXT
-    order = ORDER
-    K = np.empty((n_ext, n))
-    y = np.empty(n)
-    y_new = np.empty(n)
-    y_old = np.empty(n)
-    ytmp = np.empty(n)
-    f = np.empty(n)
-    scale = np.empty(n)
-    err = np.empty(n)
-    err3 = np.empty(n)
-    F = np.empty((7, n))
     for k in range(n):
-        y[k] = y0[i, k]
-        out[k, i, 0] = y[k]
-    t = 0.0
-    t_bound = t_samples[m - 1]
+        y[lane, k] = y0[i, k]
+        out[k, i, 0] = y0[i, k]
     evals = 1
-    if not _rhs(y, k1, k2, k3, k4, L, K, 0):
-        nfev[i] = evals
-        return CODE_NONFINITE, t
+    if not _rhs(y, lane, p, K, 0):
+        return CODE_NONFINITE, 0.0, evals
     for k in range(n):
-        f[k] = K[0, k]
-    error_exponent = -1.0 / (order + 1)
-    # scipy.integrate._ivp.common.select_initial_step
+        f[lane, k] = K[lane, 0, k]
     for k in range(n):
-        scale[k] = atol + abs(y[k]) * rtol
-        err[k] = y[k] / scale[k]
-        err3[k] = f[k] / scale[k]
-    d0 = _rms(err, n)
-    d1 = _rms(err3, n)
+        scale[lane, k] = atol + abs(y[lane, k]) * rtol
+        err[lane, k] = y[lane, k] / scale[lane, k]
+        err3[lane, k] = f[lane, k] / scale[lane, k]
+    d0 = _rms(err, lane, n)
+    d1 = _rms(err3, lane, n)
     if d0 < 1e-5 or d1 < 1e-5:
         h0 = 1e-6
     else:
         h0 = 0.01 * d0 / d1
     h0 = min(h0, t_bound)
     for k in range(n):
-        ytmp[k] = y[k] + h0 * f[k]
+        ytmp[lane, k] = y[lane, k] + h0 * f[lane, k]
     evals += 1
-    if not _rhs(ytmp, k1, k2, k3, k4, L, K, 1):
-        nfev[i] = evals
-        return CODE_NONFINITE, t
+    if not _rhs(ytmp, lane, p, K, 1):
+        return CODE_NONFINITE, 0.0, evals
     for k in range(n):
-        err[k] = (K[1, k] - f[k]) / scale[k]
-    d2 = _rms(err, n) / h0
+        err[lane, k] = (K[lane, 1, k] - f[lane, k]) / scale[lane, k]
+    d2 = _rms(err, lane, n) / h0
     if d1 <= 1e-15 and d2 <= 1e-15:
         h1 = max(1e-6, h0 * 1e-3)
     else:
@@ -494,176 +477,294 @@ def _solve_one_py(i, y0, params, t_samples, rtol, atol, max_steps, first_step, o
     h_abs = min(100.0 * h0, h1, t_bound)
     if first_step > 0.0:
         h_abs = min(h_abs, first_step)
+    return CODE_OK, h_abs, evals
 
-    j = 1
-    steps = 0
-    while j < m:
-        # one accepted step (scipy RungeKutta._step_impl)
-        min_step = 10.0 * abs(np.nextafter(t, np.inf) - t)
-        if h_abs < min_step:
-            h_abs = min_step
-        rejected = False
-        while True:
-            steps += 1
-            if steps > max_steps:
-                nfev[i] = evals
-                return CODE_MAX_STEPS, t
-            if h_abs < min_step:
-                nfev[i] = evals
-                return CODE_STEP_SMALL, t
-            t_new = t + h_abs
-            if t_new > t_bound:
-                t_new = t_bound
-            h = t_new - t
-            h_abs = abs(h)
+
+_start = _jit(_start_py, cache=True)
+
+
+def _finish_py(i, code, t, evals, out, m, status, t_reached, nfev):
+    """Record case ``i``'s end; an ``ok`` case with a non-finite sample is non-finite."""
+    if code == CODE_OK:
+        for k in range(4):
+            for jj in range(m):
+                if not math.isfinite(out[k, i, jj]):
+                    code = CODE_NONFINITE
+    status[i] = code
+    t_reached[i] = t
+    nfev[i] = evals
+
+
+_finish = _jit(_finish_py, cache=True, inline="always")
+
+
+# Placeholders: _build_kernels binds the tableau of each method (and the matching
+# _solve_range) in a copy of this module's namespace, as compile-time constants.
+DENSE = ORDER = N_STAGES = N_EXT = N_DENSE = None
+A = B = E = E3 = D = None
+_solve_range = None
+
+
+def _solve_range_py(lo, hi, y0, params, active, t_samples, rtol, atol, max_steps, first_step,
+                    out, status, t_reached, nfev):
+    """Integrate cases ``lo .. hi-1``, :data:`N_LANES` at a time; states into ``out[:, i, :]``.
+
+    scipy's ``RungeKutta._step_impl`` per case (error norm: see the module docstring),
+    with the stages of the cases in the lanes interleaved. The tableau (``A``, ``B``,
+    ``E``, ``E3``, ``D``, ``N_STAGES``, ``N_EXT``, ``ORDER``, ``DENSE``) is a set of
+    globals bound per method by :func:`_build_kernels`, so numba compiles it as
+    constants (unrolled stages). Fills ``status``, ``t_reached`` and ``nfev`` per case.
+    """
+    n = 4
+    m = t_samples.shape[0]
+    t_bound = t_samples[m - 1]
+    n_stages = N_STAGES
+    n_ext = N_EXT
+    error_exponent = -1.0 / (ORDER + 1)
+    K = np.empty((N_LANES, n_ext, n))
+    y = np.empty((N_LANES, n))
+    y_new = np.empty((N_LANES, n))
+    y_old = np.empty((N_LANES, n))
+    ytmp = np.empty((N_LANES, n))
+    f = np.empty((N_LANES, n))
+    scale = np.empty((N_LANES, n))
+    err = np.empty((N_LANES, n))
+    err3 = np.empty((N_LANES, n))
+    F = np.empty((7, n))
+    p = np.empty((N_LANES, 5))
+    case = np.zeros(N_LANES, dtype=np.int64)
+    busy = np.zeros(N_LANES, dtype=np.bool_)
+    fresh = np.zeros(N_LANES, dtype=np.bool_)  # the next attempt starts a new step
+    go = np.zeros(N_LANES, dtype=np.bool_)  # the lane attempts a step in this round
+    rejected = np.zeros(N_LANES, dtype=np.bool_)
+    t = np.zeros(N_LANES)
+    t_new = np.zeros(N_LANES)
+    h = np.zeros(N_LANES)
+    h_abs = np.zeros(N_LANES)
+    min_step = np.zeros(N_LANES)
+    j = np.zeros(N_LANES, dtype=np.int64)
+    steps = np.zeros(N_LANES, dtype=np.int64)
+    evals = np.zeros(N_LANES, dtype=np.int64)
+    nxt = lo
+    while True:
+        # every idle lane takes the next active case
+        n_busy = 0
+        for lane in range(N_LANES):
+            while not busy[lane] and nxt < hi:
+                i = nxt
+                nxt += 1
+                if not active[i]:
+                    status[i] = CODE_SKIP
+                    continue
+                for k in range(5):
+                    p[lane, k] = params[i, k]
+                code, h_first, ev = _start(i, lane, y0, p, ORDER, rtol, atol, t_bound,
+                                           first_step, y, f, ytmp, K, scale, err, err3, out)
+                if code != CODE_OK:
+                    _finish(i, code, 0.0, ev, out, m, status, t_reached, nfev)
+                    continue
+                case[lane] = i
+                busy[lane] = True
+                fresh[lane] = True
+                t[lane] = 0.0
+                h_abs[lane] = h_first
+                j[lane] = 1
+                steps[lane] = 0
+                evals[lane] = ev
+            if busy[lane]:
+                n_busy += 1
+        if n_busy == 0:
+            return
+        # the step size of each lane's attempt (scipy RungeKutta._step_impl)
+        for lane in range(N_LANES):
+            go[lane] = False
+            if not busy[lane]:
+                continue
+            if fresh[lane]:
+                min_step[lane] = 10.0 * abs(np.nextafter(t[lane], np.inf) - t[lane])
+                if h_abs[lane] < min_step[lane]:
+                    h_abs[lane] = min_step[lane]
+                rejected[lane] = False
+                fresh[lane] = False
+            steps[lane] += 1
+            if steps[lane] > max_steps:
+                _finish(case[lane], CODE_MAX_STEPS, t[lane], evals[lane], out, m, status,
+                        t_reached, nfev)
+                busy[lane] = False
+                continue
+            if h_abs[lane] < min_step[lane]:
+                _finish(case[lane], CODE_STEP_SMALL, t[lane], evals[lane], out, m, status,
+                        t_reached, nfev)
+                busy[lane] = False
+                continue
+            tn = t[lane] + h_abs[lane]
+            if tn > t_bound:
+                tn = t_bound
+            t_new[lane] = tn
+            h[lane] = tn - t[lane]
+            h_abs[lane] = abs(h[lane])
             for k in range(n):
-                K[0, k] = f[k]
-            for s in range(1, n_stages):
-                for k in range(n):
-                    acc = 0.0
-                    for q in range(s):
-                        acc += A[s, q] * K[q, k]
-                    ytmp[k] = y[k] + h * acc
-                evals += 1
-                if not _rhs(ytmp, k1, k2, k3, k4, L, K, s):
-                    nfev[i] = evals
-                    return CODE_NONFINITE, t
+                K[lane, 0, k] = f[lane, k]
+            go[lane] = True
+        # the stages, interleaved across lanes
+        for s in range(1, n_stages + 1):
+            for lane in range(N_LANES):
+                if not go[lane]:
+                    continue
+                if s < n_stages:
+                    for k in range(n):
+                        acc = 0.0
+                        for q in range(s):
+                            acc += A[s, q] * K[lane, q, k]
+                        ytmp[lane, k] = y[lane, k] + h[lane] * acc
+                    ok = _rhs(ytmp, lane, p, K, s)
+                else:
+                    for k in range(n):
+                        acc = 0.0
+                        for q in range(n_stages):
+                            acc += B[q] * K[lane, q, k]
+                        y_new[lane, k] = y[lane, k] + h[lane] * acc
+                    ok = _rhs(y_new, lane, p, K, n_stages)
+                evals[lane] += 1
+                if not ok:
+                    _finish(case[lane], CODE_NONFINITE, t[lane], evals[lane], out, m, status,
+                            t_reached, nfev)
+                    busy[lane] = False
+                    go[lane] = False
+        # error norm, step-size control, acceptance and dense output, lane by lane
+        for lane in range(N_LANES):
+            if not go[lane]:
+                continue
+            # error weights in output units while rho > 1 m (see the module docstring)
+            w = 1.0 / max(1.0, math.exp(max(y[lane, 0], y_new[lane, 0])))
             for k in range(n):
-                acc = 0.0
-                for q in range(n_stages):
-                    acc += B[q] * K[q, k]
-                y_new[k] = y[k] + h * acc
-            evals += 1
-            if not _rhs(y_new, k1, k2, k3, k4, L, K, n_stages):
-                nfev[i] = evals
-                return CODE_NONFINITE, t
-            # error weights in output units while rho > 1 m (see DEFAULT_TOLERANCES)
-            w = 1.0 / max(1.0, math.exp(max(y[0], y_new[0])))
-            for k in range(n):
-                scale[k] = (atol + max(abs(y[k]), abs(y_new[k])) * rtol) * w
+                scale[lane, k] = (atol + max(abs(y[lane, k]), abs(y_new[lane, k])) * rtol) * w
                 acc = 0.0
                 acc3 = 0.0
                 for q in range(n_stages + 1):
-                    acc += E[q] * K[q, k]
-                    acc3 += E3[q] * K[q, k]
-                err[k] = acc / scale[k]
-                err3[k] = acc3 / scale[k]
+                    acc += E[q] * K[lane, q, k]
+                    acc3 += E3[q] * K[lane, q, k]
+                err[lane, k] = acc / scale[lane, k]
+                err3[lane, k] = acc3 / scale[lane, k]
             if DENSE == 0:
-                error_norm = _rms(err, n) * h_abs
+                error_norm = _rms(err, lane, n) * h_abs[lane]
             else:
                 e5 = 0.0
                 e3 = 0.0
                 for k in range(n):
-                    e5 += err[k] * err[k]
-                    e3 += err3[k] * err3[k]
+                    e5 += err[lane, k] * err[lane, k]
+                    e3 += err3[lane, k] * err3[lane, k]
                 if e5 == 0.0 and e3 == 0.0:
                     error_norm = 0.0
                 else:
-                    error_norm = h_abs * e5 / math.sqrt((e5 + 0.01 * e3) * n)
-            if error_norm < 1.0:
-                if error_norm == 0.0:
-                    factor = 10.0
-                else:
-                    factor = min(10.0, 0.9 * error_norm ** error_exponent)
-                if rejected:
-                    factor = min(1.0, factor)
-                h_abs *= factor
-                break
-            h_abs *= max(0.2, 0.9 * error_norm ** error_exponent)
-            rejected = True
-        # accept
-        t_old = t
-        t = t_new
-        for k in range(n):
-            y_old[k] = y[k]
-            y[k] = y_new[k]
-            f[k] = K[n_stages, k]
-        if t_samples[j] > t:
-            continue
-        # dense output on (t_old, t]
-        if t_samples[j] == t and (j + 1 == m or t_samples[j + 1] > t):
+                    error_norm = h_abs[lane] * e5 / math.sqrt((e5 + 0.01 * e3) * n)
+            if error_norm >= 1.0:
+                h_abs[lane] *= max(0.2, 0.9 * error_norm ** error_exponent)
+                rejected[lane] = True
+                continue
+            if error_norm == 0.0:
+                factor = 10.0
+            else:
+                factor = min(10.0, 0.9 * error_norm ** error_exponent)
+            if rejected[lane]:
+                factor = min(1.0, factor)
+            h_abs[lane] *= factor
+            # accept
+            fresh[lane] = True
+            i = case[lane]
+            t_old = t[lane]
+            tl = t_new[lane]
+            t[lane] = tl
+            hl = h[lane]
             for k in range(n):
-                out[k, i, j] = y[k]
-            j += 1
-            continue
-        if DENSE == 0:
-            # RK45: Q = h K^T P, y = y_old + Q (x, x^2, x^3, x^4), by Horner
-            for k in range(n):
-                for r in range(N_DENSE):
-                    acc = 0.0
-                    for q in range(n_stages + 1):
-                        acc += K[q, k] * D[q, r]
-                    F[r, k] = h * acc
-            inv_h = 1.0 / h
-            while j < m and t_samples[j] <= t:
-                x = (t_samples[j] - t_old) * inv_h
+                y_old[lane, k] = y[lane, k]
+                y[lane, k] = y_new[lane, k]
+                f[lane, k] = K[lane, n_stages, k]
+            jj = j[lane]
+            if t_samples[jj] > tl:
+                continue
+            # dense output on (t_old, t]
+            if t_samples[jj] == tl and (jj + 1 == m or t_samples[jj + 1] > tl):
                 for k in range(n):
-                    acc = F[N_DENSE - 1, k]
-                    for r in range(N_DENSE - 2, -1, -1):
-                        acc = acc * x + F[r, k]
-                    out[k, i, j] = y_old[k] + acc * x
-                j += 1
-        else:
-            # DOP853: three extra stages, then the 7th-order interpolant
-            for s in range(n_stages + 1, n_ext):
+                    out[k, i, jj] = y[lane, k]
+                jj += 1
+            elif DENSE == 0:
+                # RK45 layout: Q = h K^T P, y = y_old + Q (x, x^2, x^3, x^4), by Horner
                 for k in range(n):
-                    acc = 0.0
-                    for q in range(s):
-                        acc += A[s, q] * K[q, k]
-                    ytmp[k] = y_old[k] + h * acc
-                evals += 1
-                if not _rhs(ytmp, k1, k2, k3, k4, L, K, s):
-                    nfev[i] = evals
-                    return CODE_NONFINITE, t
-            for k in range(n):
-                dy = y[k] - y_old[k]
-                F[0, k] = dy
-                F[1, k] = h * K[0, k] - dy
-                F[2, k] = 2.0 * dy - h * (f[k] + K[0, k])
-                for r in range(N_DENSE):
-                    acc = 0.0
-                    for q in range(n_ext):
-                        acc += D[r, q] * K[q, k]
-                    F[3 + r, k] = h * acc
-            while j < m and t_samples[j] <= t:
-                x = (t_samples[j] - t_old) / h
+                    for r in range(N_DENSE):
+                        acc = 0.0
+                        for q in range(n_stages + 1):
+                            acc += K[lane, q, k] * D[q, r]
+                        F[r, k] = hl * acc
+                inv_h = 1.0 / hl
+                while jj < m and t_samples[jj] <= tl:
+                    x = (t_samples[jj] - t_old) * inv_h
+                    for k in range(n):
+                        acc = F[N_DENSE - 1, k]
+                        for r in range(N_DENSE - 2, -1, -1):
+                            acc = acc * x + F[r, k]
+                        out[k, i, jj] = y_old[lane, k] + acc * x
+                    jj += 1
+            else:
+                # DOP853: three extra stages, then the 7th-order interpolant
+                bad = False
+                for s in range(n_stages + 1, n_ext):
+                    for k in range(n):
+                        acc = 0.0
+                        for q in range(s):
+                            acc += A[s, q] * K[lane, q, k]
+                        ytmp[lane, k] = y_old[lane, k] + hl * acc
+                    evals[lane] += 1
+                    if not _rhs(ytmp, lane, p, K, s):
+                        bad = True
+                        break
+                if bad:
+                    _finish(i, CODE_NONFINITE, tl, evals[lane], out, m, status, t_reached,
+                            nfev)
+                    busy[lane] = False
+                    continue
                 for k in range(n):
-                    acc = 0.0
-                    for r in range(6, -1, -1):
-                        acc += F[r, k]
-                        if (6 - r) % 2 == 0:
-                            acc *= x
-                        else:
-                            acc *= 1.0 - x
-                    out[k, i, j] = acc + y_old[k]
-                j += 1
-    for k in range(n):
-        for jj in range(m):
-            if not math.isfinite(out[k, i, jj]):
-                nfev[i] = evals
-                return CODE_NONFINITE, t
-    nfev[i] = evals
-    return CODE_OK, t
+                    dy = y[lane, k] - y_old[lane, k]
+                    F[0, k] = dy
+                    F[1, k] = hl * K[lane, 0, k] - dy
+                    F[2, k] = 2.0 * dy - hl * (f[lane, k] + K[lane, 0, k])
+                    for r in range(N_DENSE):
+                        acc = 0.0
+                        for q in range(n_ext):
+                            acc += D[r, q] * K[lane, q, k]
+                        F[3 + r, k] = hl * acc
+                while jj < m and t_samples[jj] <= tl:
+                    x = (t_samples[jj] - t_old) / hl
+                    for k in range(n):
+                        acc = 0.0
+                        for r in range(6, -1, -1):
+                            acc += F[r, k]
+                            if (6 - r) % 2 == 0:
+                                acc *= x
+                            else:
+                                acc *= 1.0 - x
+                        out[k, i, jj] = acc + y_old[lane, k]
+                    jj += 1
+            j[lane] = jj
+            if jj >= m:
+                _finish(i, CODE_OK, tl, evals[lane], out, m, status, t_reached, nfev)
+                busy[lane] = False
 
 
 def _solve_chunk_py(y0, params, active, t_samples, rtol, atol, max_steps, first_step, out,
                     status, t_reached, nfev):
-    for i in range(y0.shape[0]):
-        if active[i]:
-            status[i], t_reached[i] = _solve_one(i, y0, params, t_samples, rtol, atol,
-                                                 max_steps, first_step, out, nfev)
-        else:
-            status[i] = CODE_SKIP
+    _solve_range(0, y0.shape[0], y0, params, active, t_samples, rtol, atol, max_steps,
+                 first_step, out, status, t_reached, nfev)
 
 
 def _solve_chunk_parallel_py(y0, params, active, t_samples, rtol, atol, max_steps, first_step,
                              out, status, t_reached, nfev):
-    for i in numba.prange(y0.shape[0]):
-        if active[i]:
-            status[i], t_reached[i] = _solve_one(i, y0, params, t_samples, rtol, atol,
-                                                 max_steps, first_step, out, nfev)
-        else:
-            status[i] = CODE_SKIP
+    n = y0.shape[0]
+    n_blocks = (n + PARALLEL_BLOCK - 1) // PARALLEL_BLOCK
+    for b in numba.prange(n_blocks):
+        lo = b * PARALLEL_BLOCK
+        _solve_range(lo, min(n, lo + PARALLEL_BLOCK), y0, params, active, t_samples, rtol,
+                     atol, max_steps, first_step, out, status, t_reached, nfev)
 
 
 def _specialize(func, namespace, suffix, **options):
@@ -682,7 +783,7 @@ def _build_kernels(method: str) -> dict:
         DENSE=dense, ORDER=order, N_STAGES=n_stages, N_EXT=A.shape[0],
         N_DENSE=D.shape[0] if dense == 1 else D.shape[1], A=A, B=B, C=C, E=E, E3=E3, D=D,
     )
-    namespace["_solve_one"] = _specialize(_solve_one_py, namespace, method, cache=True)
+    namespace["_solve_range"] = _specialize(_solve_range_py, namespace, method, cache=True)
     return {
         "serial": _specialize(_solve_chunk_py, namespace, method, cache=True),
         "parallel": _specialize(_solve_chunk_parallel_py, namespace, method, cache=True,

@@ -222,6 +222,32 @@ def test_tableau_satisfies_the_order_conditions(method):
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-13)
 
 
+@pytest.mark.parametrize("method", list(en.METHOD_CODES))
+def test_results_do_not_depend_on_lanes_or_partners(sample, method):
+    """Cases share the kernel's lanes (en.N_LANES at a time, stages interleaved): alone,
+    in order, reversed or threaded, every case gets bit-identical states and nfev."""
+    cases = sample[:7]
+    y0, params, _, _, kind, _ = en.prepare(cases)
+    active = np.array([k == "run" for k in kind])
+    t = cases[0].times
+
+    def run(order, parallel=False):
+        st, code, t_end, nfev = en.integrate_normalized(y0[order], params[order], t,
+                                                        active[order], method,
+                                                        parallel=parallel)
+        back = np.argsort(order)
+        return st[:, back], code[back], t_end[back], nfev[back]
+
+    together = run(np.arange(len(cases)))
+    alone = [run(np.array([i])) for i in range(len(cases))]
+    one_by_one = (np.concatenate([r[0] for r in alone], axis=1),
+                  *(np.concatenate([r[k] for r in alone]) for k in (1, 2, 3)))
+    for other in (run(np.arange(len(cases))[::-1]), run(np.arange(len(cases)), True),
+                  one_by_one):
+        for a, b in zip(together, other, strict=True):
+            np.testing.assert_array_equal(a, b)
+
+
 def test_parallel_kernel_gives_identical_results(sample):
     cases = sample[:6]
     serial = en.simulate_chunk_numba(cases)
