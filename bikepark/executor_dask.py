@@ -138,7 +138,8 @@ def write_parts(task: ChunkTask, parts: list[tuple[str, bytes]]) -> None:
         if rel not in allowed:  # pragma: no cover (a worker running another bikepark)
             raise WorkerError(f"chunk {task.index}: a worker returned the unexpected part "
                               f"{rel!r}; are workers running the same bikepark version?")
-        store.atomic_write(out_dir / rel, lambda tmp, data=data: Path(tmp).write_bytes(data))
+        store.atomic_write(out_dir / rel, lambda tmp, data=data: Path(tmp).write_bytes(data),
+                           durable=False)  # made durable by the run's store.sync_chunks
 
 
 class DaskExecutor:

@@ -167,7 +167,7 @@ def run_chunk(index: int, cases: Sequence[CaseSpec], out_dir: str, engine: str,
         Write ``trajectories.parquet/part-<index>.parquet``.
     writer : callable, optional
         ``writer(table, path) -> path`` writes each part (default
-        :func:`bikepark.store.write_table`); the Dask executor passes one that
+        :func:`bikepark.store.write_part`); the Dask executor passes one that
         encodes the Parquet file in memory so the client writes it.
 
     Returns
@@ -210,7 +210,7 @@ def run_chunk(index: int, cases: Sequence[CaseSpec], out_dir: str, engine: str,
         table = store.concat_trajectory_tables(
             [(pos, store.trajectory_table([cases[i].case_id for i in pos], t, cols))
              for _, pos, t, cols in batches])
-        traj_writer = _Background(writer or store.write_table, table,
+        traj_writer = _Background(writer or store.write_part, table,
                                   store.part_path(out_dir, index))
     try:
         for sub, positions, t, cols in batches:
@@ -243,7 +243,7 @@ def run_chunk(index: int, cases: Sequence[CaseSpec], out_dir: str, engine: str,
         "cusps": cusps,
     }
     summary_table = store.cases_table(rows)
-    path = (writer or store.write_table)(summary_table, store.summary_path(out_dir, index))
+    path = (writer or store.write_part)(summary_table, store.summary_path(out_dir, index))
     flagged = int(np.sum(summary["bound_ratio"] > 1.0 + metrics.BOUND_TOLERANCE))
     return ChunkReport(index, n, status.count(engines.STATUS_OK),
                        status.count(engines.STATUS_FAILED),
@@ -664,7 +664,7 @@ def _run(spec, out_dir, executor, old, t0, started, spec_hash, workers, write_tr
     store.write_json({**base, "status": "running"}, out_dir / store.MANIFEST)
 
     todo = [i for i in range(len(chunks))
-            if not store.chunk_done(out_dir, i, write_trajectories)]
+            if not store.chunk_done(out_dir, i, write_trajectories, len(chunks[i]))]
     done_cases = len(cases) - sum(len(chunks[i]) for i in todo)
     prog = Progress(len(cases), done_cases, 0, progress, stream, bar_factory)
     tasks = (ChunkTask(i, tuple(chunks[i]), str(out_dir), opts.engine, opts.rtol, opts.atol,
@@ -679,7 +679,8 @@ def _run(spec, out_dir, executor, old, t0, started, spec_hash, workers, write_tr
             prog.update(report)
     except KeyboardInterrupt:
         prog.close()
-        n_done = sum(store.chunk_done(out_dir, i, write_trajectories)
+        store.sync_chunks(out_dir, len(chunks))  # what is complete stays on disk
+        n_done = sum(store.chunk_done(out_dir, i, write_trajectories, len(chunks[i]))
                      for i in range(len(chunks)))
         raise RunInterrupted(
             f"interrupted: {n_done} of {len(chunks)} chunks are complete and kept in "
@@ -689,6 +690,7 @@ def _run(spec, out_dir, executor, old, t0, started, spec_hash, workers, write_tr
         restore()
         prog.close()
 
+    store.sync_chunks(out_dir, len(chunks))  # every part durable before the run completes
     table = store.read_summaries(out_dir, len(chunks), fresh)
     store.write_table(table, out_dir / store.CASES)
     status = table.column("status").to_pylist()

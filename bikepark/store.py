@@ -8,10 +8,17 @@ Layout of a run directory ``RUN/`` (documented column by column in ``docs/data.m
     RUN/.chunks/summary-NNNNNN.parquet     per-chunk rows of cases.parquet (resume state)
 
 Atomicity: every file is written to a hidden temporary file in the same directory
-(``.<name>.<pid>.tmp``, ignored by pyarrow datasets and by ``*.parquet`` globs),
-flushed to disk and renamed over its final name with :func:`os.replace`, so a
-reader sees either no file or the whole file, and a killed run leaves only
-complete parts (and perhaps temporaries, removed by :func:`remove_temporaries`).
+(``.<name>.<pid>.tmp``, ignored by pyarrow datasets and by ``*.parquet`` globs)
+and renamed over its final name with :func:`os.replace`, so a reader sees either
+no file or the whole file, and a killed run leaves only complete parts (and
+perhaps temporaries, removed by :func:`remove_temporaries`).
+
+Durability: the manifest and ``cases.parquet`` are fsynced before their rename.
+The per-chunk parts are fsynced all together (:func:`sync_chunks`) when the run
+ends or is interrupted, not one by one as they are written (waiting for the disk
+after every part cost a run up to a quarter of its time); until then only a
+power loss or a kernel crash can tear one, and :func:`chunk_done` detects that,
+so a resume recomputes the chunk. See :func:`atomic_write`.
 """
 
 from __future__ import annotations
@@ -98,14 +105,21 @@ TRAJECTORY_FILE_SCHEMA = pa.schema(
 )
 
 
-def atomic_write(path, write) -> Path:
-    """Create ``path`` atomically: ``write(tmp_path)`` then fsync and rename.
+def atomic_write(path, write, durable: bool = True) -> Path:
+    """Create ``path`` atomically: ``write(tmp_path)``, then (fsync and) rename.
 
-    The file's content is on disk before its name appears, so a reader, a crash
-    or a power loss never shows a partial file. The directory entry itself is not
-    fsynced here (that costs ~1 ms a file): after a power loss a just-renamed part
-    may be missing, and a resume recomputes its chunk. :func:`sync_run_dirs`
-    makes the names durable once a run is complete.
+    A reader, a killed process or Ctrl-C never shows a partial file: the name
+    appears only once the content is complete.
+
+    ``durable=True`` (manifest, ``cases.parquet``): the content is fsynced before the
+    rename, so not even a power loss shows a partial file. ``durable=False`` (the
+    per-chunk parts, written by the hundred while a run computes): the kernel is
+    asked to start writing the file back now (``posix_fadvise(DONTNEED)``, which
+    does not wait), and :func:`sync_chunks` fsyncs every part once, before the run
+    writes ``cases.parquet`` and marks itself complete. Between the two only a
+    power loss or a kernel crash can tear a part; :func:`chunk_done` then reads it
+    as incomplete and a resume recomputes it. The directory entries are fsynced
+    once per run as well (:func:`sync_run_dirs`).
 
     Parameters
     ----------
@@ -113,6 +127,8 @@ def atomic_write(path, write) -> Path:
         Final file name; its directory is created if missing.
     write : callable
         Called with the temporary path (same directory); must create that file.
+    durable : bool
+        fsync before the rename (see above).
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -120,12 +136,32 @@ def atomic_write(path, write) -> Path:
     try:
         write(tmp)
         with open(tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
+            if durable:
+                os.fsync(fh.fileno())
+            else:
+                _start_writeback(fh.fileno())
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
     return path
+
+
+def _start_writeback(fd: int) -> None:
+    """Ask the kernel to start writing ``fd``'s dirty pages to disk, without waiting."""
+    if hasattr(os, "posix_fadvise"):
+        try:
+            os.posix_fadvise(fd, 0, 0, os.POSIX_FADV_DONTNEED)
+        except OSError:  # pragma: no cover (file systems that refuse the advice)
+            pass
+
+
+def _fsync_file(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 def sync_run_dirs(run_dir) -> None:
@@ -134,6 +170,23 @@ def sync_run_dirs(run_dir) -> None:
     for d in (run_dir / TRAJECTORIES, run_dir / CHUNKS, run_dir):
         if d.is_dir():
             _fsync_dir(d)
+
+
+def sync_chunks(run_dir, n_chunks: int) -> int:
+    """fsync every existing part of chunks ``0 .. n_chunks-1`` and their directories.
+
+    Parts are written with ``durable=False`` (see :func:`atomic_write`); this makes
+    them durable. Most pages are already on disk by then, so it is quick.
+    Returns the number of files synced.
+    """
+    n = 0
+    for i in range(n_chunks):
+        for path in (part_path(run_dir, i), summary_path(run_dir, i)):
+            if path.exists():
+                _fsync_file(path)
+                n += 1
+    sync_run_dirs(run_dir)
+    return n
 
 
 def parquet_options(table: pa.Table) -> dict:
@@ -161,9 +214,16 @@ def write_parquet(table: pa.Table, where) -> None:
     pq.write_table(table, where, **parquet_options(table))
 
 
-def write_table(table: pa.Table, path) -> Path:
-    """Write a pyarrow table to Parquet atomically (see :func:`parquet_options`)."""
-    return atomic_write(path, lambda tmp: write_parquet(table, tmp))
+def write_table(table: pa.Table, path, durable: bool = True) -> Path:
+    """Write a pyarrow table to Parquet atomically (see :func:`parquet_options` and
+    :func:`atomic_write`)."""
+    return atomic_write(path, lambda tmp: write_parquet(table, tmp), durable)
+
+
+def write_part(table: pa.Table, path) -> Path:
+    """Write a chunk's part: :func:`write_table` with ``durable=False``; the run makes
+    it durable with :func:`sync_chunks` before it completes."""
+    return write_table(table, path, durable=False)
 
 
 def write_json(obj, path) -> Path:
@@ -318,12 +378,25 @@ def read_summaries(run_dir, n_chunks: int, known=None) -> pa.Table:
     return pa.concat_tables(tables) if tables else CASES_SCHEMA.empty_table()
 
 
-def chunk_done(run_dir, index: int, trajectories: bool) -> bool:
+def chunk_done(run_dir, index: int, trajectories: bool, n_cases: int | None = None) -> bool:
     """Whether chunk ``index`` is complete (summary part, and trajectory part if wanted).
 
-    The trajectory part is written before the summary part, so a summary part
-    implies the chunk's trajectories were written if they were requested then.
+    The trajectory part is renamed into place before the summary part is written,
+    so a summary part implies the chunk's trajectories were written if they were
+    requested then. Each part must also read as a whole Parquet file (its footer
+    parses; the summary has ``n_cases`` rows when given): after a power loss or a
+    kernel crash an unsynced part can be torn (:func:`atomic_write`), and then the
+    chunk is computed again.
     """
-    if not summary_path(run_dir, index).exists():
+    summary = summary_path(run_dir, index)
+    if not summary.exists():
         return False
-    return not trajectories or part_path(run_dir, index).exists()
+    if trajectories and not part_path(run_dir, index).exists():
+        return False
+    try:
+        rows = pq.read_metadata(summary).num_rows
+        if trajectories:
+            pq.read_metadata(part_path(run_dir, index))
+    except (OSError, pa.ArrowInvalid):
+        return False
+    return n_cases is None or rows == n_cases

@@ -138,6 +138,48 @@ def test_resume_computes_only_missing_chunks(serial, tmp_path):
     assert manifest["status"] == "complete" and len(manifest["sessions"]) == 2
 
 
+@pytest.mark.parametrize("tear", ["empty summary", "truncated summary", "summary of other size",
+                                  "truncated trajectories"])
+def test_resume_recomputes_torn_parts(serial, tmp_path, tear):
+    """Parts are fsynced once per run, so a power loss mid-run can leave a renamed but
+    torn part; a resume must treat its chunk as not done and recompute it."""
+    import shutil
+
+    out, _ = serial
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    (copy / store.CASES).unlink()
+    summary, part = store.summary_path(copy, 2), store.part_path(copy, 2)
+    if tear == "empty summary":
+        summary.write_bytes(b"")
+    elif tear == "truncated summary":
+        summary.write_bytes(summary.read_bytes()[:-9])
+    elif tear == "summary of other size":
+        shutil.copy(store.summary_path(copy, 4), summary)  # the last chunk has 1 case, not 3
+    else:
+        part.write_bytes(part.read_bytes()[: part.stat().st_size // 2])
+    assert not store.chunk_done(copy, 2, True, 3)
+    r = runner.run(spec.loads_spec(SPEC), copy, workers=1, progress="quiet")
+    assert (r.chunks_computed, r.chunks_reused) == (1, 4)
+    assert_same_run(out, copy)
+
+
+def test_parts_are_synced_before_the_run_completes(tmp_path, monkeypatch):
+    synced = []
+    real = store.sync_chunks
+
+    def spy(run_dir, n):
+        state = (store.read_manifest(run_dir)["status"], (run_dir / store.CASES).exists())
+        synced.append((*state, real(run_dir, n)))
+        return synced[-1][-1]
+
+    monkeypatch.setattr(store, "sync_chunks", spy)
+    runner.run(spec.loads_spec(SPEC), tmp_path / "r", workers=1, progress="quiet")
+    # once, before cases.parquet and the complete manifest: 5 summary + 5 trajectory parts
+    assert synced == [("running", False, 10)]
+    assert store.read_manifest(tmp_path / "r")["status"] == "complete"
+
+
 def test_interrupt_keeps_completed_chunks(tmp_path):
     class InterruptAfterTwo(runner.SerialExecutor):
         def map_chunks(self, fn, tasks):
