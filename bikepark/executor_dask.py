@@ -9,7 +9,7 @@ Where the files are written
 ---------------------------
 By the client (the ``bikepark run`` process), as results arrive. A worker
 simulates a chunk and encodes its two Parquet parts in memory with the settings
-of :func:`bikepark.store.write_table` (zstd, one row group); it returns the
+of :func:`bikepark.store.write_table` (LZ4_RAW, one row group); it returns the
 encoded bytes with the :class:`~bikepark.runner.ChunkReport`, and the client
 writes them atomically into the run directory in the local pool's order
 (trajectory part, then summary part: a summary part still marks a complete
@@ -20,7 +20,7 @@ chunk). Consequences:
 - a worker killed mid-chunk leaves nothing on disk, and the scheduler's
   recomputation of its chunks is written once, by the client;
 - the client does the disk I/O, and the parts cross the network: about as many
-  bytes as the float64 trajectories (zstd barely compresses them; 2,000 cases of
+  bytes as the float64 trajectories (compression barely shrinks them; 2,000 cases of
   2,001 samples are 373 MiB). On a cluster, ``--no-trajectories`` (summaries
   only) sends a few hundred bytes per case.
 

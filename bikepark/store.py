@@ -39,7 +39,11 @@ MANIFEST = "manifest.json"
 CASES = "cases.parquet"
 TRAJECTORIES = "trajectories.parquet"
 CHUNKS = ".chunks"
-COMPRESSION = "zstd"
+#: Parquet codec of every table: LZ4_RAW (the interoperable LZ4 of the Parquet format,
+#: read by pyarrow, pandas, polars and duckdb). On BYTE_STREAM_SPLIT float64 trajectories
+#: it compresses within 2% of zstd at level 1 and encodes 20% faster; writing the parts
+#: is most of a dt = 0.01 run's work (benchmarks/RESULTS.md).
+COMPRESSION = "lz4_raw"
 TMP_SUFFIX = ".tmp"
 
 #: Case-parameter columns of cases.parquet, after ``case_id`` and ``group``.
@@ -192,9 +196,9 @@ def sync_chunks(run_dir, n_chunks: int) -> int:
 def parquet_options(table: pa.Table) -> dict:
     """Options of :func:`pyarrow.parquet.write_table` for a bikepark table.
 
-    zstd and one row group for every table. Trajectory parts (``case_id`` held as
-    a dictionary array) also store their float columns with the
-    ``BYTE_STREAM_SPLIT`` encoding, which zstd compresses far better than plain
+    :data:`COMPRESSION` and one row group for every table. Trajectory parts
+    (``case_id`` held as a dictionary array) also store their float columns with
+    the ``BYTE_STREAM_SPLIT`` encoding, which compresses far better than plain
     float64, and ``case_id`` dictionary-encoded; the Arrow schema is not
     embedded, so every reader sees ``case_id`` as a plain string column.
     Min/max statistics are kept for ``case_id`` and ``t`` (what readers filter

@@ -89,7 +89,8 @@ def test_trajectory_schema_and_order(run_dir):
         f = pq.ParquetFile(p)
         assert f.schema_arrow.equals(store.TRAJECTORY_FILE_SCHEMA)
         md = f.metadata.row_group(0)
-        assert all(md.column(i).compression == "ZSTD" for i in range(md.num_columns))
+        # pyarrow names the Parquet codec LZ4_RAW "LZ4" (see test_four_readers_agree)
+        assert all(md.column(i).compression == "LZ4" for i in range(md.num_columns))
         for i in range(1, md.num_columns):  # float64 columns: byte-stream-split encoded
             assert "BYTE_STREAM_SPLIT" in md.column(i).encodings
     t = pq.read_table(run_dir / store.TRAJECTORIES)
@@ -130,6 +131,9 @@ def test_four_readers_agree(run_dir):
     cases = duckdb.sql(f"select count(*) from read_parquet('{run_dir}/cases.parquet') "
                        "where status = 'ok'").fetchall()[0][0]
     assert cases == 4
+    codecs = duckdb.sql(f"select distinct compression from parquet_metadata('{d}/*.parquet')"
+                        ).fetchall()
+    assert codecs == [("LZ4_RAW",)]  # the interoperable LZ4, not Hadoop's framed one
 
 
 def test_chunk_done_requires_trajectory_part_when_wanted(run_dir, tmp_path):
