@@ -217,12 +217,15 @@ def bench_two_processes(cases, repeats: int, fn, chunk: int = 125):
 
 
 def rhs_floor(y0, params):
-    """ns per RHS evaluation: independent evaluations (throughput) and a dependent chain."""
+    """ns per RHS evaluation, compiled with the engine's options: independent evaluations
+    (throughput), one dependent chain (one case's stages), two interleaved chains (the
+    kernel's two lanes)."""
     import numba
 
     rhs = en._closed_loop
+    opts = {"error_model": "numpy", "fastmath": {"contract"}}
 
-    @numba.njit
+    @numba.njit(**opts)
     def throughput(y, p, reps):
         acc = 0.0
         for _ in range(reps):
@@ -232,7 +235,7 @@ def rhs_floor(y0, params):
                 acc += a + b + c + d
         return acc
 
-    @numba.njit
+    @numba.njit(**opts)
     def chain(y, p, reps):
         # y_{k+1} = y_k + 1e-4 f(y_k): each evaluation waits for the previous one,
         # as the stages of a Runge-Kutta step do.
@@ -248,13 +251,54 @@ def rhs_floor(y0, params):
             acc += s0 + s1 + s2 + s3
         return acc
 
-    throughput(y0[:2], params[:2], 1)
-    chain(y0[:2], params[:2], 1)
+    @numba.njit(**opts)
+    def chain2(y, p, reps):
+        # two such chains side by side (cases i and i + 1), as in the kernel's two lanes
+        acc = 0.0
+        for i in range(0, y.shape[0] - 1, 2):
+            s0, s1, s2, s3 = y[i, 0], y[i, 1], y[i, 2], y[i, 3]
+            q0, q1, q2, q3 = y[i + 1, 0], y[i + 1, 1], y[i + 1, 2], y[i + 1, 3]
+            for _ in range(reps):
+                a, b, c, d = rhs(s0, s1, s2, s3, p[i, 0], p[i, 1], p[i, 2], p[i, 3], p[i, 4])
+                e, f, g, h = rhs(q0, q1, q2, q3, p[i + 1, 0], p[i + 1, 1], p[i + 1, 2],
+                                 p[i + 1, 3], p[i + 1, 4])
+                s0 += 1e-4 * a
+                s1 += 1e-4 * b
+                s2 += 1e-4 * c
+                s3 += 1e-4 * d
+                q0 += 1e-4 * e
+                q1 += 1e-4 * f
+                q2 += 1e-4 * g
+                q3 += 1e-4 * h
+            acc += s0 + s1 + s2 + s3 + q0 + q1 + q2 + q3
+        return acc
+
+    y0 = y0[: y0.shape[0] // 2 * 2]
+    for fn in (throughput, chain, chain2):
+        fn(y0[:2], params[:2], 1)
     reps = 200
     n = y0.shape[0] * reps
-    thr = [timed(lambda: throughput(y0, params, reps), 1)[2] / n for _ in range(7)]
-    lat = [timed(lambda: chain(y0, params, reps), 1)[2] / n for _ in range(7)]
-    return statistics.median(thr) * 1e9, statistics.median(lat) * 1e9
+    return tuple(statistics.median(timed(lambda fn=fn: fn(y0, params, reps), 1)[2] / n
+                                   for _ in range(7)) * 1e9
+                 for fn in (throughput, chain, chain2))
+
+
+def broad_sample_error():
+    """Max error (x, y, theta, v) of the default engine settings on the 600 seeded cases of
+    tests/test_engine.py (winding starts, reverse gains, v0 != 0, moved targets) against the
+    engine's DOP853 at rtol 1e-12, atol 1e-14."""
+    sys.path.insert(0, str(ROOT / "tests"))
+    from test_engine import sample_cases
+
+    cases = sample_cases(n=300, seed=12) + sample_cases(n=300, seed=13)
+    y0, params, target, shift, kind, _ = en.prepare(cases)
+    active = np.array([k == "run" for k in kind])
+    t = cases[0].times
+    st, code, _, _ = en.integrate_normalized(y0, params, t, active, "DOP853", 1e-12, 1e-14)
+    ref = state_columns(st, params, target, shift, code == en.CODE_OK)
+    st, code, _, nfev = en.integrate_normalized(y0, params, t, active)
+    got = state_columns(st, params, target, shift, code == en.CODE_OK)
+    return len(cases), max_error(got, ref), float(nfev[active].mean())
 
 
 def compile_times():
@@ -594,21 +638,34 @@ def main(argv=None) -> int:
          f"{err_i:.1e} / {err_c:.1e}  (bar {BAR:g}: "
          f"{'met' if max(err_i, err_c) <= BAR else 'MISSED'})")
 
+    n_broad, err_broad, nfev_broad = broad_sample_error()
+    line(f"max error, default settings, broad sample ({n_broad} cases)",
+         f"{err_broad:.1e}  (nfev {nfev_broad:.0f}; bar {BAR:g}: "
+         f"{'met' if err_broad <= BAR else 'MISSED'})")
+
     print("\nright-hand-side floor:")
-    thr, lat = rhs_floor(y0, params)
+    thr, lat, lat2 = rhs_floor(y0, params)
     mean_nfev = float(nfev.mean())
     floor_thr = 1e9 / (mean_nfev * thr)
-    floor_lat = 1e9 / (mean_nfev * lat)
-    line("RHS evaluations per case (mean / max)", f"{mean_nfev:.0f} / {nfev.max()}")
-    line("one RHS, compiled: independent / dependent chain", f"{thr:.1f} ns / {lat:.1f} ns")
-    line("floor per core (independent / chain)", f"{floor_thr:.0f} / {floor_lat:.0f} cases/s")
-    line("integrate cpu time / floor (independent / chain)",
-         f"{cpu_i / n * floor_thr:.2f} / {cpu_i / n * floor_lat:.2f}")
+    _, _, _, (_, _, _, nfev_rk45) = timed(
+        lambda: en.integrate_normalized(y0, params, t, method="RK45"), 1)
+    floor_issue = 2e9 / (float(nfev_rk45.mean()) * thr)
+    line(f"RHS evaluations per case, {en.DEFAULT_METHOD} (mean / max)",
+         f"{mean_nfev:.0f} / {nfev.max()}")
+    line("one RHS, compiled: independent / 1 chain / 2 chains",
+         f"{thr:.1f} ns / {lat:.1f} ns / {lat2:.1f} ns")
+    line(f"floor per core at {en.DEFAULT_METHOD}'s evaluations (independent)",
+         f"{floor_thr:.0f} cases/s")
+    line("1-core integrate cpu time / that floor", f"{cpu_i / n * floor_thr:.2f}")
+    line(f"issue's floor: 2 cores at RK45's {nfev_rk45.mean():.0f} evaluations",
+         f"{floor_issue:.0f} cases/s = {floor_issue * w2i / n:.2f} x the 2-process rate "
+         "(goal <= 1.4)")
 
     print("\nmethod choice (integrate only, 1 core; first step capped at 1 ms unless 'auto'):")
-    variants = (("RK45", None, en.DEFAULT_FIRST_STEP), ("RK45", None, None),
-                ("RK45", 2e-9, None), ("RK45", 5e-9, en.DEFAULT_FIRST_STEP),
-                ("DOP853", None, en.DEFAULT_FIRST_STEP), ("DOP853", 1e-10, None))
+    fs = en.DEFAULT_FIRST_STEP
+    variants = (("Tsit5", None, fs), ("Tsit5", None, None), ("Tsit5", 5e-9, fs),
+                ("Tsit5", 1.5e-8, fs), ("RK45", None, fs), ("RK45", None, None),
+                ("RK45", 1e-8, fs), ("DOP853", None, fs), ("DOP853", 1e-10, fs))
     for method, tol, first in variants:
         w, _, c, (st, cd, _, nf) = timed(
             lambda m=method, tl=tol, fs=first: en.integrate_normalized(
