@@ -159,6 +159,8 @@ def report_cmd(run_dir, out_dir, fmt, check_file):
     except BikeparkError as exc:
         raise _BadInput(str(exc)) from None
     click.echo(f"{result.out}: {len(result.pages)} pages, {len(result.files)} files")
+    for note in result.notes:
+        click.echo(f"note: {note}", err=True)
     table = report.headline_table(report.read_metrics(result.out / "metrics.json"))
     if table:
         click.echo(table)

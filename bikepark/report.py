@@ -30,7 +30,7 @@ from __future__ import annotations
 import json
 import math
 import textwrap
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -87,6 +87,8 @@ class Run:
     cases: object  # pandas.DataFrame
     manifest: dict
     parts: list[Path] = field(default_factory=list)
+    #: Columns of the trajectory parts (``options.trajectory_columns`` may store fewer).
+    trajectory_columns: tuple[str, ...] = ()
 
     @property
     def name(self) -> str:
@@ -142,7 +144,26 @@ def load_run(run_dir) -> Run:
             raise ReportError(f"{str(mpath)!r} is not valid JSON: {exc}") from None
     tdir = path / "trajectories.parquet"
     parts = sorted(tdir.glob("part-*.parquet")) if tdir.is_dir() else []
-    return Run(path, cases, manifest, parts)
+    columns = ()
+    if parts:
+        import pyarrow.parquet as pq
+
+        try:
+            columns = tuple(pq.read_schema(parts[0]).names)
+        except Exception as exc:  # pyarrow raises several types for a corrupt file
+            raise ReportError(f"trajectory part {str(parts[0])!r} is unreadable: {exc}") \
+                from None
+    return Run(path, cases, manifest, parts, columns)
+
+
+def omitted_trajectory_columns(run: Run) -> list[str]:
+    """Trajectory columns the figures need that ``run`` does not store (see
+    ``options.trajectory_columns``); the report then leaves out the trajectory pages."""
+    from .simulate import TRAJECTORY_COLUMNS
+
+    if not run.parts:
+        return []
+    return [c for c in TRAJECTORY_COLUMNS if c not in run.trajectory_columns]
 
 
 def iter_parts(run: Run, columns):
@@ -753,6 +774,8 @@ class ReportResult:
     out: Path
     files: list[Path]
     pages: list[str]
+    #: What the report left out and why (printed by ``bikepark report``).
+    notes: list[str] = field(default_factory=list)
 
 
 def render_report(run_dir, out=None, fmt: str = "both", dpi: int = DPI) -> ReportResult:
@@ -788,6 +811,13 @@ def render_report(run_dir, out=None, fmt: str = "both", dpi: int = DPI) -> Repor
     if not dpi >= 200:
         raise ReportError(f"dpi = {dpi!r} violates dpi >= 200")
     run = load_run(run_dir)
+    notes = []
+    missing = omitted_trajectory_columns(run)
+    if missing:
+        stored = ", ".join(run.trajectory_columns[1:])
+        notes.append(f"trajectory pages left out: the run stores {stored} "
+                     f"(options.trajectory_columns) and they also need {', '.join(missing)}")
+        run = replace(run, parts=[])
     out = Path(out) if out is not None else run.path / "report"
     out.mkdir(parents=True, exist_ok=True)
     files = []
@@ -805,4 +835,4 @@ def render_report(run_dir, out=None, fmt: str = "both", dpi: int = DPI) -> Repor
                     pdf.savefig(fig)
             files.append(path)
     files.append(write_metrics(run, out / "metrics.json", scan.extrema))
-    return ReportResult(out, files, [name for name, _ in pages])
+    return ReportResult(out, files, [name for name, _ in pages], notes)

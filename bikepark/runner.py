@@ -79,6 +79,7 @@ class ChunkTask:
     rtol: float | None
     atol: float | None
     write_trajectories: bool
+    trajectory_columns: tuple[str, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -143,7 +144,8 @@ class _Background:
 
 def run_chunk(index: int, cases: Sequence[CaseSpec], out_dir: str, engine: str,
               rtol: float | None, atol: float | None,
-              write_trajectories: bool = True, writer=None) -> ChunkReport:
+              write_trajectories: bool = True, writer=None,
+              trajectory_columns: tuple[str, ...] | None = None) -> ChunkReport:
     """Simulate one chunk and write its parts atomically (trajectories first, then summary).
 
     Cases are simulated in sub-batches sharing ``(horizon, dt)`` (what engines
@@ -169,6 +171,8 @@ def run_chunk(index: int, cases: Sequence[CaseSpec], out_dir: str, engine: str,
         ``writer(table, path) -> path`` writes each part (default
         :func:`bikepark.store.write_part`); the Dask executor passes one that
         encodes the Parquet file in memory so the client writes it.
+    trajectory_columns : tuple of str, optional
+        The spec's ``options.trajectory_columns`` (None: every column is stored).
 
     Returns
     -------
@@ -207,9 +211,10 @@ def run_chunk(index: int, cases: Sequence[CaseSpec], out_dir: str, engine: str,
     # written only after it, so a summary part still implies its trajectory part.
     traj_writer = None
     if write_trajectories:
+        names = store.stored_columns(trajectory_columns)
         table = store.concat_trajectory_tables(
-            [(pos, store.trajectory_table([cases[i].case_id for i in pos], t, cols))
-             for _, pos, t, cols in batches])
+            [(pos, store.trajectory_table([cases[i].case_id for i in pos], t, cols, names))
+             for _, pos, t, cols in batches], names)
         traj_writer = _Background(writer or store.write_part, table,
                                   store.part_path(out_dir, index))
     try:
@@ -253,7 +258,7 @@ def run_chunk(index: int, cases: Sequence[CaseSpec], out_dir: str, engine: str,
 def run_task(task: ChunkTask, writer=None) -> ChunkReport:
     """:func:`run_chunk` on a :class:`ChunkTask` (the function executors map)."""
     return run_chunk(task.index, task.cases, task.out_dir, task.engine, task.rtol,
-                     task.atol, task.write_trajectories, writer)
+                     task.atol, task.write_trajectories, writer, task.trajectory_columns)
 
 
 # ---------------------------------------------------------------------------
@@ -668,7 +673,7 @@ def _run(spec, out_dir, executor, old, t0, started, spec_hash, workers, write_tr
     done_cases = len(cases) - sum(len(chunks[i]) for i in todo)
     prog = Progress(len(cases), done_cases, 0, progress, stream, bar_factory)
     tasks = (ChunkTask(i, tuple(chunks[i]), str(out_dir), opts.engine, opts.rtol, opts.atol,
-                       write_trajectories) for i in todo)
+                       write_trajectories, opts.trajectory_columns) for i in todo)
     computed = 0
     fresh = {}  # chunk index -> summary rows computed in this session
     restore = _sigterm_as_interrupt()

@@ -25,7 +25,11 @@ at the top level or in every group (no silent defaults).
 default :data:`bikepark.engines.DEFAULT_ENGINE`), ``rtol`` and ``atol`` (default
 ``null``: the engine's own tolerances), ``chunk_size`` (cases per work unit,
 default :data:`DEFAULT_CHUNK_SIZE`; fixed, never derived from the worker count,
-so results do not depend on it).
+so results do not depend on it), ``trajectory_columns`` (the columns of
+``trajectories.parquet`` besides ``case_id`` and ``t``, a non-empty list of names from
+:data:`STORABLE_COLUMNS`; default: all of them). Storing fewer columns is for large
+sweeps where the writer dominates; the summaries are computed from every column
+either way.
 
 Errors are :class:`SpecError`: one line naming the file, the key path (e.g.
 ``cases.forward.gains.k2``), the value and the rule, with a "did you mean" for
@@ -45,7 +49,7 @@ from pathlib import Path
 
 from . import engines, law
 from .errors import BikeparkError, ParameterError
-from .simulate import Case
+from .simulate import TRAJECTORY_COLUMNS, Case
 
 #: Cases per chunk (work unit) when the spec does not say.
 DEFAULT_CHUNK_SIZE = 64
@@ -56,7 +60,9 @@ OVERRIDABLE = ("wheelbase", "target", "horizon", "dt")
 GAIN_KEYS = ("k1", "k2", "k3", "k4")
 INITIAL_KEYS = ("x", "y", "theta", "v")
 TARGET_KEYS = ("x", "y", "theta")
-OPTION_KEYS = ("engine", "rtol", "atol", "chunk_size")
+OPTION_KEYS = ("engine", "rtol", "atol", "chunk_size", "trajectory_columns")
+#: Trajectory columns a spec may choose to store (``t`` is always stored).
+STORABLE_COLUMNS = tuple(c for c in TRAJECTORY_COLUMNS if c != "t")
 ANGLE_PATHS = ("initial.theta", "target.theta")
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 
@@ -130,16 +136,25 @@ def parse_yaml(text: str, source: str = "<string>"):
 
 @dataclass(frozen=True)
 class Options:
-    """Run options: engine, tolerances, chunk size."""
+    """Run options: engine, tolerances, chunk size, stored trajectory columns.
+
+    ``trajectory_columns`` is ``None`` (every column) or a tuple of names of
+    :data:`STORABLE_COLUMNS`, in that canonical order.
+    """
 
     engine: str = engines.DEFAULT_ENGINE
     rtol: float | None = None
     atol: float | None = None
     chunk_size: int = DEFAULT_CHUNK_SIZE
+    trajectory_columns: tuple[str, ...] | None = None
 
     def normalized(self) -> dict:
-        return {"engine": self.engine, "rtol": self.rtol, "atol": self.atol,
-                "chunk_size": self.chunk_size}
+        out = {"engine": self.engine, "rtol": self.rtol, "atol": self.atol,
+               "chunk_size": self.chunk_size}
+        # only when set, so the hash (and resume) of specs without it is unchanged
+        if self.trajectory_columns is not None:
+            out["trajectory_columns"] = list(self.trajectory_columns)
+        return out
 
 
 @dataclass(frozen=True)
@@ -451,7 +466,25 @@ def _options(ctx: _Ctx, value) -> Options:
         if isinstance(cs, bool) or not isinstance(cs, int) or cs < 1:
             raise ctx.error("options.chunk_size", "must be an integer >= 1", cs)
         kw["chunk_size"] = cs
+    if "trajectory_columns" in value:
+        kw["trajectory_columns"] = _trajectory_columns(ctx, value["trajectory_columns"])
     return Options(**kw)
+
+
+def _trajectory_columns(ctx: _Ctx, value) -> tuple[str, ...]:
+    path = "options.trajectory_columns"
+    rule = f"must be a non-empty list of distinct names from {', '.join(STORABLE_COLUMNS)}"
+    if not isinstance(value, list) or not value:
+        raise ctx.error(path, rule, value)
+    for k, name in enumerate(value):
+        if not isinstance(name, str) or name not in STORABLE_COLUMNS:
+            close = difflib.get_close_matches(str(name), STORABLE_COLUMNS, n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            why = "t is always stored" if name == "t" else f"unknown column{hint}"
+            raise ctx.error(f"{path}[{k}]", f"{why} ({rule})", name)
+    if len(set(value)) != len(value):
+        raise ctx.error(path, rule + " (found a duplicate)", value)
+    return tuple(c for c in STORABLE_COLUMNS if c in value)
 
 
 def _group(ctx: _Ctx, name: str, value, top: dict) -> Group:

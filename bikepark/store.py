@@ -59,12 +59,26 @@ CASES_SCHEMA = pa.schema(
     + [pa.field(c, pa.int64() if c == "cusps" else pa.float64()) for c in SUMMARY_COLUMNS]
 )
 
-#: In-memory schema of a trajectory part; on disk ``case_id`` is a plain string column
-#: (dictionary-encoded by Parquet), see :func:`parquet_options`.
-TRAJECTORY_SCHEMA = pa.schema(
-    [pa.field("case_id", pa.dictionary(pa.int32(), pa.string()), nullable=False)]
-    + [pa.field(c, pa.float64()) for c in TRAJECTORY_COLUMNS]
-)
+def trajectory_schema(columns=TRAJECTORY_COLUMNS) -> pa.Schema:
+    """In-memory schema of a trajectory part holding ``columns`` (``t`` first).
+
+    ``case_id`` is a dictionary array in memory; on disk it is a plain string column
+    (dictionary-encoded by Parquet), see :func:`parquet_options`.
+    """
+    return pa.schema(
+        [pa.field("case_id", pa.dictionary(pa.int32(), pa.string()), nullable=False)]
+        + [pa.field(c, pa.float64()) for c in columns]
+    )
+
+
+#: In-memory schema of a trajectory part with every column.
+TRAJECTORY_SCHEMA = trajectory_schema()
+
+
+def stored_columns(option) -> tuple[str, ...]:
+    """Trajectory columns written for a spec's ``options.trajectory_columns`` (``t`` first;
+    ``None`` means all of :data:`bikepark.simulate.TRAJECTORY_COLUMNS`)."""
+    return TRAJECTORY_COLUMNS if option is None else ("t", *option)
 
 
 def part_name(index: int) -> str:
@@ -205,9 +219,9 @@ def parquet_options(table: pa.Table) -> dict:
     row groups on), not for the state columns, which costs ~10% of the write.
     """
     opts = {"compression": COMPRESSION, "row_group_size": max(table.num_rows, 1)}
-    if table.schema.equals(TRAJECTORY_SCHEMA):
+    if table.schema.equals(trajectory_schema(table.column_names[1:])):
         opts.update(use_dictionary=["case_id"], store_schema=False,
-                    use_byte_stream_split=[c for c in TRAJECTORY_COLUMNS],
+                    use_byte_stream_split=table.column_names[1:],
                     write_statistics=["case_id", "t"])
     return opts
 
@@ -290,7 +304,8 @@ def _string_array(strings) -> pa.Array:
                                  [None, pa.py_buffer(offsets), pa.py_buffer(b"".join(encoded))])
 
 
-def trajectory_table(case_ids, t: np.ndarray, columns: dict[str, np.ndarray]) -> pa.Table:
+def trajectory_table(case_ids, t: np.ndarray, columns: dict[str, np.ndarray],
+                     names=TRAJECTORY_COLUMNS) -> pa.Table:
     """Long-format trajectory table of some cases sharing one time grid.
 
     Parameters
@@ -301,6 +316,8 @@ def trajectory_table(case_ids, t: np.ndarray, columns: dict[str, np.ndarray]) ->
         Times [s].
     columns : dict of str to ndarray, shape (n_cases, n_samples)
         Trajectory columns except ``t``.
+    names : sequence of str
+        Columns to store, ``t`` first (see :func:`stored_columns`).
     """
     n_cases, n_samples = len(case_ids), len(t)
     index = np.repeat(np.arange(n_cases, dtype=np.int32), n_samples)
@@ -309,12 +326,12 @@ def trajectory_table(case_ids, t: np.ndarray, columns: dict[str, np.ndarray]) ->
                                                   _string_array(case_ids)),
         "t": _numeric_array(np.tile(np.asarray(t, dtype=np.float64), n_cases), pa.float64()),
     }
-    for c in TRAJECTORY_COLUMNS[1:]:
+    for c in names[1:]:
         data[c] = _numeric_array(columns[c].reshape(-1), pa.float64())
-    return pa.table(data, schema=TRAJECTORY_SCHEMA)
+    return pa.table(data, schema=trajectory_schema(names))
 
 
-def concat_trajectory_tables(parts) -> pa.Table:
+def concat_trajectory_tables(parts, names=TRAJECTORY_COLUMNS) -> pa.Table:
     """One trajectory table from sub-batch tables, rows in the chunk's case order.
 
     Parameters
@@ -322,9 +339,11 @@ def concat_trajectory_tables(parts) -> pa.Table:
     parts : list of (sequence of int, pa.Table)
         For each sub-batch (cases sharing one time grid), the chunk positions of
         its cases in row order and its :func:`trajectory_table`.
+    names : sequence of str
+        The tables' columns (for the empty table when there are no parts).
     """
     if not parts:
-        return empty_trajectory_table()
+        return empty_trajectory_table(names)
     if len(parts) == 1:
         return parts[0][1]
     table = pa.concat_tables([t for _, t in parts]).unify_dictionaries().combine_chunks()
@@ -333,8 +352,8 @@ def concat_trajectory_tables(parts) -> pa.Table:
     return table.take(pa.array(np.argsort(row_pos, kind="stable")))
 
 
-def empty_trajectory_table() -> pa.Table:
-    return TRAJECTORY_SCHEMA.empty_table()
+def empty_trajectory_table(names=TRAJECTORY_COLUMNS) -> pa.Table:
+    return trajectory_schema(names).empty_table()
 
 
 def cases_table(rows: dict) -> pa.Table:

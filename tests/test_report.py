@@ -338,3 +338,27 @@ def test_end_to_end_with_the_runner(tmp_path):
     for cid, e in m["cases"].items():
         assert e["peak_abs_steer"] == cases.at[cid, "peak_abs_steer"]
     assert (tmp_path / "run" / "report" / "fig2_trajectories.png").is_file()
+
+
+def test_run_storing_fewer_columns_reports_without_trajectory_pages(tmp_path):
+    """options.trajectory_columns: the report keeps the summary (from cases.parquet), says
+    which pages it left out and why, and exits 0."""
+    spec = tmp_path / "subset.yaml"
+    spec.write_text(
+        "name: subset\nwheelbase: 4.5\ntarget: {x: 0.0, y: 0.0, theta: 0.0}\n"
+        "horizon: 2.0\ndt: 0.1\noptions: {trajectory_columns: [x, y]}\ncases:\n"
+        "  fwd:\n    gains: {k1: 0.6, k2: 1.4, k3: 1.0, k4: 2.0}\n"
+        "    initial: {x: 0.0, y: [1.0, -1.0], theta: 0.0, v: 0.0}\n")
+    runner = CliRunner()
+    res = runner.invoke(main, ["run", str(spec), "--out", str(tmp_path / "run"), "--workers",
+                               "1", "-q"])
+    assert res.exit_code == 0, res.output
+    res = runner.invoke(main, ["report", str(tmp_path / "run"), "--format", "png"])
+    assert res.exit_code == 0, res.output
+    assert ("note: trajectory pages left out: the run stores t, x, y "
+            "(options.trajectory_columns) and they also need theta, v, accel") in res.output
+    out = tmp_path / "run" / "report"
+    assert (out / "summary.png").is_file()
+    assert not (out / "fig2_trajectories.png").exists()
+    m = json.loads((out / "metrics.json").read_text())
+    assert len(m["cases"]) == 2

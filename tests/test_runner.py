@@ -180,6 +180,25 @@ def test_parts_are_synced_before_the_run_completes(tmp_path, monkeypatch):
     assert store.read_manifest(tmp_path / "r")["status"] == "complete"
 
 
+def test_trajectory_columns_store_a_subset_with_equal_values(serial, tmp_path):
+    out, _ = serial
+    text = SPEC.replace("options: {engine: scipy, chunk_size: 3}",
+                        "options: {engine: scipy, chunk_size: 3, "
+                        "trajectory_columns: [theta, x, v, y]}")
+    assert text != SPEC
+    sub = tmp_path / "subset"
+    runner.run(spec.loads_spec(text), sub, workers=1, progress="quiet")
+    full_cases, full_traj = read(out)
+    sub_cases, sub_traj = read(sub)
+    assert list(sub_traj.columns) == ["case_id", "t", "x", "y", "theta", "v"]
+    pd.testing.assert_frame_equal(sub_traj, full_traj[list(sub_traj.columns)])
+    # the summaries still come from every column (peaks of steer and accel, V0, bound)
+    pd.testing.assert_frame_equal(sub_cases, full_cases)
+    for i in range(5):
+        names = pq.read_schema(store.part_path(sub, i)).names
+        assert names == ["case_id", "t", "x", "y", "theta", "v"]
+
+
 def test_interrupt_keeps_completed_chunks(tmp_path):
     class InterruptAfterTwo(runner.SerialExecutor):
         def map_chunks(self, fn, tasks):

@@ -131,6 +131,30 @@ def test_options_defaults_and_values():
         "scipy", 1e-8, 1e-9, 3)
 
 
+def test_trajectory_columns_option():
+    s = loads_spec(BASE + "options: {trajectory_columns: [v, x, theta, y]}\n")
+    assert s.options.trajectory_columns == ("x", "y", "theta", "v")  # canonical order
+    assert s.normalized()["options"]["trajectory_columns"] == ["x", "y", "theta", "v"]
+    default = loads_spec(BASE)
+    assert default.options.trajectory_columns is None
+    # absent means every column, and leaves the normalized spec (and its hash) as before
+    assert "trajectory_columns" not in default.normalized()["options"]
+    assert s.hash != default.hash
+
+
+@pytest.mark.parametrize("value,path,rule", [
+    ("[x, yy]", "options.trajectory_columns[1]", "did you mean 'y'"),
+    ("[t, x]", "options.trajectory_columns[0]", "t is always stored"),
+    ("[]", "options.trajectory_columns", "non-empty list"),
+    ("x", "options.trajectory_columns", "non-empty list"),
+    ("[x, x]", "options.trajectory_columns", "duplicate"),
+    ("[x, 3]", "options.trajectory_columns[1]", "unknown column"),
+])
+def test_trajectory_columns_errors(value, path, rule):
+    msg = error_of(BASE + f"options: {{trajectory_columns: {value}}}\n")
+    assert f": {path}" in msg and rule in msg, msg
+
+
 def test_case_ids_deterministic_and_notation_independent():
     a = loads_spec(with_line(X0, X + "[0.0, 1.0]"))
     b = loads_spec(with_line(X0, X + "{linspace: [0, 1, 2]}"))
