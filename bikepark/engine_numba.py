@@ -320,7 +320,7 @@ def _jit(func, **options):
 #: Functions of :mod:`bikepark.law` compiled, in dependency order.
 LAW_FUNCTIONS = (
     "N", "sinc", "psi", "polar_to_normalized", "normalized_to_polar",
-    "feedback_normalized", "feedback_polar", "steering_angle",
+    "feedback_normalized", "feedback_from_normalized", "feedback_polar", "steering_angle",
     "closed_loop_normalized", "clf", "clf_derivative",
 )
 
@@ -377,7 +377,7 @@ JIT = jit_law()
 _closed_loop = JIT.closed_loop_normalized
 _normalized_to_polar = JIT.normalized_to_polar
 _polar_to_cartesian = JIT.polar_to_cartesian
-_feedback_polar = JIT.feedback_polar
+_feedback_from_normalized = JIT.feedback_from_normalized
 _steering_angle = JIT.steering_angle
 _clf = JIT.clf
 
@@ -813,7 +813,7 @@ def _outputs_py(states, params, target, theta_shift, ok, cols):
             rho = np.exp(states[0, i, j])
             rho, delta, gamma, v = _normalized_to_polar(rho, bd, bz, bv, k1, k2)
             x, y, theta = _polar_to_cartesian(rho, delta, gamma, tgt)
-            accel, varphi = _feedback_polar(rho, delta, gamma, v, k1, k2, k3, k4, L)
+            accel, varphi = _feedback_from_normalized(rho, bd, bz, bv, k1, k2, k3, k4, L)
             cols[0, i, j] = x
             cols[1, i, j] = y
             cols[2, i, j] = theta - theta_shift[i]

@@ -204,9 +204,11 @@ def normalized_to_polar(rho, bar_delta, bar_z, bar_v, k1, k2):
         ``delta = rho bar_delta``, ``gamma = rho bar_z - arctan(k2 rho bar_delta)``,
         ``v = rho bar_v + k1 rho N(k2 rho bar_delta)``.
     """
+    # k2 * rho * bar_delta, not k2 * delta: the same expression (and rounding) as in
+    # feedback_normalized, so a compiler shares the arctan and the square root
     delta = rho * bar_delta
-    gamma = rho * bar_z - np.arctan(k2 * delta)
-    v = rho * bar_v + k1 * rho * N(k2 * delta)
+    gamma = rho * bar_z - np.arctan(k2 * rho * bar_delta)
+    v = rho * bar_v + k1 * rho * N(k2 * rho * bar_delta)
     return rho, delta, gamma, v
 
 
@@ -285,7 +287,7 @@ def feedback_polar(rho, delta, gamma, v, k1, k2, k3, k4, wheelbase):
     Order of evaluation (numerics notes): ``z, bar_delta, bar_z, bar_v`` ->
     ``tilde_varphi`` (eq. varphi_thm) -> ``varphi`` (eq. steering_1) ->
     ``hat_a`` (eq. hat_a_thm) -> ``tilde_a`` (eq. acceleration_second) ->
-    ``a`` (eq. acceleration_first).
+    ``a`` (eq. acceleration_first); the last four in :func:`feedback_from_normalized`.
 
     Parameters
     ----------
@@ -310,11 +312,46 @@ def feedback_polar(rho, delta, gamma, v, k1, k2, k3, k4, wheelbase):
         Auxiliary steering input ``tan(phi)`` (eq. steering_1) [-].
     """
     z = gamma + np.arctan(k2 * delta)
-    n = N(k2 * delta)
-    hat_v = v - k1 * n * rho
-    bar_delta = delta / rho
-    bar_z = z / rho
-    bar_v = hat_v / rho
+    hat_v = v - k1 * N(k2 * delta) * rho
+    return feedback_from_normalized(rho, delta / rho, z / rho, hat_v / rho, k1, k2, k3, k4,
+                                    wheelbase)
+
+
+def feedback_from_normalized(rho, bar_delta, bar_z, bar_v, k1, k2, k3, k4, wheelbase):
+    """The law's physical inputs ``a`` and ``varphi`` from the range-normalized state.
+
+    ``varphi`` and ``hat_a`` from :func:`feedback_normalized`, then ``tilde_a``
+    (eq. acceleration_second) and ``a`` (eq. acceleration_first), with
+    ``delta = rho bar_delta``, ``z = rho bar_z``, ``hat_v = rho bar_v`` and
+    ``gamma`` from eq. gamma_from_X. This is what the simulators evaluate along a
+    trajectory (they integrate the normalized state), without a round trip
+    through the polar state.
+
+    Parameters
+    ----------
+    rho : float or ndarray
+        Distance to the target [m], > 0.
+    bar_delta, bar_z : float or ndarray
+        Range-normalized angles [1/m].
+    bar_v : float or ndarray
+        Range-normalized velocity [1/s].
+    k1, k2, k3, k4 : float or ndarray
+        Gains [1/s], [-], [1/s], [1/s].
+    wheelbase : float or ndarray
+        Wheelbase L [m].
+
+    Returns
+    -------
+    a : float or ndarray
+        Longitudinal acceleration (eq. acceleration_first) [m/s^2].
+    varphi : float or ndarray
+        Auxiliary steering input ``tan(phi)`` (eq. steering_1) [-].
+    """
+    delta = rho * bar_delta
+    z = rho * bar_z
+    n = N(k2 * rho * bar_delta)
+    gamma = z - np.arctan(k2 * rho * bar_delta)
+    hat_v = rho * bar_v
     _, varphi, hat_a = feedback_normalized(rho, bar_delta, bar_z, bar_v, k1, k2, k3, k4, wheelbase)
     p1, p2 = psi(z, gamma)
     # eq. acceleration_second

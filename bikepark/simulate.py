@@ -201,7 +201,7 @@ def outputs_from_normalized(case: Case, t, log_rho, bar_delta, bar_z, bar_v, the
     rho = np.exp(log_rho)
     rho, delta, gamma, v = law.normalized_to_polar(rho, bar_delta, bar_z, bar_v, k1, k2)
     x, y, theta = model.polar_to_cartesian(rho, delta, gamma, case.target)
-    accel, varphi = law.feedback_polar(rho, delta, gamma, v, k1, k2, k3, k4, L)
+    accel, varphi = law.feedback_from_normalized(rho, bar_delta, bar_z, bar_v, k1, k2, k3, k4, L)
     cols = {
         "t": np.asarray(t, dtype=float),
         "x": x, "y": y, "theta": theta - theta_shift, "v": v,
