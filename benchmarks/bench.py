@@ -356,7 +356,7 @@ wheelbase: 4.5
 target: {{x: 0.0, y: 0.0, theta: 0.0}}
 horizon: 20.0
 dt: {dt}
-cases:
+{options}cases:
   forward:
     gains: {{k1: 0.6, k2: 1.4, k3: 1.0, k4: 2.0}}
     initial:
@@ -438,18 +438,22 @@ def run_end_to_end(spec_path: Path, out_dir: Path, extra: tuple[str, ...] = ()):
     return wall, rss.peak, rss.largest
 
 
-def bench_end_to_end(repeats: int, workdir: Path, dts=(0.05, 0.01)):
+def bench_end_to_end(repeats: int, workdir: Path, dts=(0.05, 0.01), subset_dt=0.01):
     """End-to-end figures of issue 6 (10,000-case grid at each dt; the paper spec).
 
     Returns a list of ``(label, n_cases, median wall, min wall, peak tree RSS, largest RSS)``.
     Hook for the lead: call with the repeats wanted; needs ``bikepark run`` (runner.py).
     """
     rows = []
-    for dt in dts:
-        spec = workdir / f"grid_dt{dt:g}.yaml"
-        spec.write_text(GRID_SPEC.format(dt=dt))
-        res = [run_end_to_end(spec, workdir / f"run_dt{dt:g}") for _ in range(repeats)]
-        rows.append((f"10,000-case grid, dt = {dt:g} s", 10_000, res))
+    runs = [(dt, "", f"10,000-case grid, dt = {dt:g} s") for dt in dts]
+    if subset_dt is not None:
+        runs.append((subset_dt, "options: {trajectory_columns: [x, y, theta, v]}\n",
+                     f"same, dt = {subset_dt:g} s, trajectory_columns [x, y, theta, v]"))
+    for k, (dt, options, label) in enumerate(runs):
+        spec = workdir / f"grid_{k}.yaml"
+        spec.write_text(GRID_SPEC.format(dt=dt, options=options))
+        res = [run_end_to_end(spec, workdir / f"run_{k}") for _ in range(repeats)]
+        rows.append((label, 10_000, res))
     paper = ROOT / "experiments" / "paper.yaml"
     res = [run_end_to_end(paper, workdir / "run_paper") for _ in range(max(repeats, 3))]
     rows.append(("experiments/paper.yaml", 4, res))
