@@ -319,12 +319,14 @@ def test_cli_report_exit_codes(paper_dir, tmp_path, monkeypatch):
     assert res.exit_code == 2 and "does not exist" in res.output
 
 
-def test_end_to_end_with_the_runner(tmp_path):
-    """A real `bikepark run` of a tiny spec, then `bikepark report` on it."""
+def _run_and_report(tmp_path, options: str = ""):
+    """A real `bikepark run` of a tiny spec, then `bikepark report`; returns the report's
+    CliRunner result (both commands must exit 0)."""
     spec = tmp_path / "tiny.yaml"
     spec.write_text(
         "name: tiny\nwheelbase: 4.5\ntarget: {x: 0.0, y: 0.0, theta: 0.0}\n"
-        "horizon: 2.0\ndt: 0.1\ncases:\n  fwd:\n    gains: {k1: 0.6, k2: 1.4, k3: 1.0, k4: 2.0}\n"
+        f"horizon: 2.0\ndt: 0.1\n{options}cases:\n"
+        "  fwd:\n    gains: {k1: 0.6, k2: 1.4, k3: 1.0, k4: 2.0}\n"
         "    initial: {x: 0.0, y: [1.0, -1.0], theta: 0.0, v: 0.0}\n")
     runner = CliRunner()
     res = runner.invoke(main, ["run", str(spec), "--out", str(tmp_path / "run"), "--workers",
@@ -332,6 +334,12 @@ def test_end_to_end_with_the_runner(tmp_path):
     assert res.exit_code == 0, res.output
     res = runner.invoke(main, ["report", str(tmp_path / "run"), "--format", "png"])
     assert res.exit_code == 0, res.output
+    return res
+
+
+def test_end_to_end_with_the_runner(tmp_path):
+    """A real `bikepark run` of a tiny spec, then `bikepark report` on it."""
+    _run_and_report(tmp_path)
     m = json.loads((tmp_path / "run" / "report" / "metrics.json").read_text())
     cases = pd.read_parquet(tmp_path / "run" / "cases.parquet").set_index("case_id")
     assert set(m["cases"]) == set(cases.index)
@@ -343,18 +351,7 @@ def test_end_to_end_with_the_runner(tmp_path):
 def test_run_storing_fewer_columns_reports_without_trajectory_pages(tmp_path):
     """options.trajectory_columns: the report keeps the summary (from cases.parquet), says
     which pages it left out and why, and exits 0."""
-    spec = tmp_path / "subset.yaml"
-    spec.write_text(
-        "name: subset\nwheelbase: 4.5\ntarget: {x: 0.0, y: 0.0, theta: 0.0}\n"
-        "horizon: 2.0\ndt: 0.1\noptions: {trajectory_columns: [x, y]}\ncases:\n"
-        "  fwd:\n    gains: {k1: 0.6, k2: 1.4, k3: 1.0, k4: 2.0}\n"
-        "    initial: {x: 0.0, y: [1.0, -1.0], theta: 0.0, v: 0.0}\n")
-    runner = CliRunner()
-    res = runner.invoke(main, ["run", str(spec), "--out", str(tmp_path / "run"), "--workers",
-                               "1", "-q"])
-    assert res.exit_code == 0, res.output
-    res = runner.invoke(main, ["report", str(tmp_path / "run"), "--format", "png"])
-    assert res.exit_code == 0, res.output
+    res = _run_and_report(tmp_path, "options: {trajectory_columns: [x, y]}\n")
     assert ("note: trajectory pages left out: the run stores t, x, y "
             "(options.trajectory_columns) and they also need theta, v, accel") in res.output
     out = tmp_path / "run" / "report"
