@@ -22,11 +22,11 @@ scipy's. Without this factor the worst errors sat in the first tenth of a
 second of the start-up transient, at rho of 5 m, and jumped erratically with
 the tolerance; with it the same accuracy costs fewer steps.
 
-Why Tsit5 (measured, ``benchmarks/RESULTS.md``): at the 1e-6 bar on issue 6's
-workload it needs about 1,750 right-hand-side evaluations per case, RK45 about
-2,100 and DOP853 about 3,500 (both Dormand-Prince pairs pay for their dense
-output in the violent start-up transient, where the step error estimate is not
-what misses).
+Why Tsit5 (measured, ``benchmarks/RESULTS.md``): at their defaults, which meet
+the 1e-6 bar on issue 6's workload with a margin, Tsit5 needs about 1,750
+right-hand-side evaluations per case, RK45 about 2,300 and DOP853 about 3,500
+(both Dormand-Prince pairs lose in the violent start-up transient, where their
+dense output, not the step error estimate, is what misses).
 
 Single source of truth for the law
 ----------------------------------
@@ -914,7 +914,7 @@ def integrate_normalized(y0, params, t, active=None, method: str = DEFAULT_METHO
         Sample times ``0 = t_0 < ... < t_{m-1} = T`` [s].
     active : ndarray of bool, shape (n,), optional
         Cases to integrate (others get code :data:`CODE_SKIP`).
-    method : {"DOP853", "RK45"}
+    method : {"Tsit5", "RK45", "DOP853"}
     rtol, atol : float, optional
         Tolerances; :data:`DEFAULT_TOLERANCES` when omitted.
     max_steps : int
@@ -981,7 +981,7 @@ def simulate_chunk_numba(cases: Sequence[Case], rtol: float | None = None,
         Cases sharing ``horizon`` and ``dt``.
     rtol, atol : float, optional
         Tolerances of ``method``; :data:`DEFAULT_TOLERANCES` when omitted.
-    method : {"DOP853", "RK45"}
+    method : {"Tsit5", "RK45", "DOP853"}
         Runge-Kutta pair.
     max_steps : int
         Cap on attempted steps per case; a case that needs more fails.

@@ -206,8 +206,8 @@ def run_chunk(index: int, cases: Sequence[CaseSpec], out_dir: str, engine: str,
                     else {c: a[ok] for c, a in res.columns.items()})
             batches.append(([sub[j] for j in ok], [idx[j] for j in ok], res.t, cols))
 
-    # The trajectory part is encoded, written and fsynced in a thread (pyarrow and
-    # fsync release the GIL) while the summaries are computed; the summary part is
+    # The trajectory part is encoded and written in a thread (pyarrow's writer releases
+    # the GIL) while the summaries are computed; the summary part is
     # written only after it, so a summary part still implies its trajectory part.
     traj_writer = None
     if write_trajectories:
