@@ -84,8 +84,8 @@ from .engines import (
     ChunkResult,
     check_chunk,
 )
-from .errors import ExcludedSetError, ParameterError
-from .simulate import TRAJECTORY_COLUMNS, Case, initial_state, parked_trajectory
+from .errors import ParameterError
+from .simulate import TRAJECTORY_COLUMNS, Case, excluded_message, parked_trajectory
 
 #: Default tolerances per method. Each meets the 1e-6 bar on x, y, theta, v against
 #: DOP853 at rtol 1e-12, atol 1e-14 with a margin: on issue 6's workload (Tsit5: 2.0e-7)
@@ -325,14 +325,18 @@ LAW_FUNCTIONS = (
 )
 
 
+#: Functions of :mod:`bikepark.model` compiled after the law, in dependency order.
+MODEL_FUNCTIONS = ("wrap_angle", "cartesian_to_polar", "polar_to_cartesian", "initial_polar")
+
+
 def jit_law() -> types.SimpleNamespace:
-    """Compile :mod:`bikepark.law` (and ``model.polar_to_cartesian``) with numba.
+    """Compile :mod:`bikepark.law` (and :data:`MODEL_FUNCTIONS`) with numba.
 
     Each function is rebuilt from its own code object in a namespace where
     ``np`` is numpy and every other global name is the jitted version of the
-    law function of that name, then wrapped in :func:`numba.njit`. A global
-    name that is neither is an error (the law would no longer be compiled from
-    one source).
+    law function of that name (or an integer constant of its module), then
+    wrapped in :func:`numba.njit`. A global name that is none of these is an
+    error (the law would no longer be compiled from one source).
 
     Returns
     -------
@@ -341,10 +345,14 @@ def jit_law() -> types.SimpleNamespace:
     """
     namespace: dict[str, object] = {"np": np}
     compiled = {}
-    sources = [(law, name) for name in LAW_FUNCTIONS] + [(model, "polar_to_cartesian")]
+    sources = ([(law, name) for name in LAW_FUNCTIONS]
+               + [(model, name) for name in MODEL_FUNCTIONS])
     for module, name in sources:
         func = getattr(module, name)
         code = func.__code__
+        for g in code.co_names:  # module-level integer constants (model.KIND_RUN, ...)
+            if g not in namespace and type(getattr(module, g, None)) is int:
+                namespace[g] = getattr(module, g)
         missing = [g for g in code.co_names if g not in namespace and not _is_attribute(code, g)]
         if missing:
             raise RuntimeError(f"{module.__name__}.{name} uses globals {missing} that are not "
@@ -377,6 +385,8 @@ JIT = jit_law()
 _closed_loop = JIT.closed_loop_normalized
 _normalized_to_polar = JIT.normalized_to_polar
 _polar_to_cartesian = JIT.polar_to_cartesian
+_initial_polar = JIT.initial_polar
+_polar_to_normalized = JIT.polar_to_normalized
 _feedback_from_normalized = JIT.feedback_from_normalized
 _steering_angle = JIT.steering_angle
 _clf = JIT.clf
@@ -859,6 +869,31 @@ def _resolve(method: str, rtol, atol):
     return rtol, atol
 
 
+def _prepare_py(start, params, target, y0, theta_shift, kind):
+    """Compiled :func:`bikepark.simulate.initial_state` over a chunk (same source:
+    ``model.initial_polar`` and ``law.polar_to_normalized``); ``start`` rows are
+    ``x0, y0, theta0, v0``."""
+    for i in range(start.shape[0]):
+        k, rho, delta, gamma, shift = _initial_polar(
+            start[i, 0], start[i, 1], start[i, 2], start[i, 3],
+            (target[i, 0], target[i, 1], target[i, 2]))
+        kind[i] = k
+        if k != model.KIND_EXCLUDED:
+            theta_shift[i] = shift
+        if k == model.KIND_RUN:
+            _, bd, bz, bv = _polar_to_normalized(rho, delta, gamma, start[i, 3], params[i, 0],
+                                                 params[i, 1])
+            y0[i, 0] = math.log(rho)
+            y0[i, 1] = bd
+            y0[i, 2] = bz
+            y0[i, 3] = bv
+
+
+_prepare = _jit(_prepare_py, cache=True)
+_KIND_NAMES = {model.KIND_RUN: "run", model.KIND_PARKED: "parked",
+               model.KIND_EXCLUDED: "skipped"}
+
+
 def prepare(cases: Sequence[Case]):
     """Initial states and parameters of a chunk, as arrays for the kernels.
 
@@ -877,24 +912,17 @@ def prepare(cases: Sequence[Case]):
     """
     n = len(cases)
     y0 = np.full((n, 4), np.nan)
-    params = np.empty((n, 5))
-    target = np.empty((n, 3))
+    start = np.array([(c.x0, c.y0, c.theta0, c.v0) for c in cases], dtype=float).reshape(n, 4)
+    params = np.array([(*c.gains.as_tuple(), c.wheelbase) for c in cases],
+                      dtype=float).reshape(n, 5)
+    target = np.array([c.target for c in cases], dtype=float).reshape(n, 3)
     theta_shift = np.zeros(n)
-    kind = ["run"] * n
-    message = [""] * n
-    for i, case in enumerate(cases):
-        params[i] = (*case.gains.as_tuple(), case.wheelbase)
-        target[i] = case.target
-        try:
-            init = initial_state(case)
-        except ExcludedSetError as exc:
-            kind[i], message[i] = "skipped", str(exc)
-            continue
-        theta_shift[i] = init.theta_shift
-        if init.parked:
-            kind[i] = "parked"
-            continue
-        y0[i] = (math.log(init.rho), init.bar_delta, init.bar_z, init.bar_v)
+    codes = np.zeros(n, dtype=np.int64)
+    if n:
+        _prepare(start, params, target, y0, theta_shift, codes)
+    kind = [_KIND_NAMES[int(k)] for k in codes]
+    message = [excluded_message(c) if k == "skipped" else "" for c, k in zip(cases, kind,
+                                                                              strict=True)]
     return y0, params, target, theta_shift, kind, message
 
 

@@ -16,9 +16,13 @@ INPUTS = ("accel", "steer")
 
 
 def wrap_angle(angle):
-    """Wrap an angle to ``(-pi, pi]`` [rad]."""
+    """Wrap an angle to ``(-pi, pi]`` [rad].
+
+    Branch-free arithmetic (``-pi`` moves to ``pi`` by adding exactly ``2 pi``), so
+    a scalar stays a scalar and :mod:`bikepark.engine_numba` compiles the same code.
+    """
     wrapped = np.mod(angle + np.pi, 2.0 * np.pi) - np.pi
-    return np.where(wrapped == -np.pi, np.pi, wrapped)
+    return wrapped + 2.0 * np.pi * (wrapped == -np.pi)
 
 
 def bicycle_cartesian(t, state, u, params):
@@ -127,3 +131,45 @@ def polar_to_cartesian(rho, delta, gamma, target=(0.0, 0.0, 0.0)):
     xs, ys, ths = target
     direction = delta + ths
     return xs - rho * np.cos(direction), ys - rho * np.sin(direction), delta - gamma + ths
+
+
+#: ``kind`` codes of :func:`initial_polar`.
+KIND_RUN, KIND_PARKED, KIND_EXCLUDED = 0, 1, 2
+
+
+def initial_polar(x0, y0, theta0, v0, target=(0.0, 0.0, 0.0)):
+    """Polar initial state of a start and where it lies with respect to the excluded set.
+
+    Parameters
+    ----------
+    x0, y0 : float
+        Initial position [m].
+    theta0 : float
+        Initial heading [rad].
+    v0 : float
+        Initial velocity [m/s].
+    target : tuple of float
+        ``(x*, y*, theta*)`` [m, m, rad].
+
+    Returns
+    -------
+    kind : int
+        :data:`KIND_RUN`; :data:`KIND_PARKED` (``rho0 = 0``, aligned and at rest: the
+        car stays put); :data:`KIND_EXCLUDED` (``rho0 = 0`` otherwise: the law is
+        undefined there).
+    rho, delta, gamma : float
+        :func:`cartesian_to_polar` of the start [m], [rad], [rad].
+    theta_shift : float
+        The multiple of 2 pi to subtract from ``delta - gamma + theta*`` so that the
+        output theta starts at ``theta0`` [rad].
+    """
+    ths = target[2]
+    rho, delta, gamma = cartesian_to_polar(x0, y0, theta0, target)
+    shift = (delta - gamma + ths) - theta0
+    shift = 2.0 * np.pi * np.rint(shift / (2.0 * np.pi))
+    kind = KIND_RUN
+    if rho == 0.0:
+        kind = KIND_EXCLUDED
+        if wrap_angle(theta0 - ths) == 0.0 and v0 == 0.0:
+            kind = KIND_PARKED
+    return kind, rho, delta, gamma, shift

@@ -125,6 +125,14 @@ class InitialState:
     theta_shift: float
 
 
+def excluded_message(case: Case) -> str:
+    """Why ``case`` starts on the excluded set (the message of :class:`ExcludedSetError`)."""
+    return ("initial condition on the excluded set {rho = 0}: the car is on the target "
+            f"(x0={case.x0}, y0={case.y0}) but not aligned and at rest "
+            f"(theta0={case.theta0}, theta*={case.target[2]}, v0={case.v0}); the law is "
+            "undefined there")
+
+
 def initial_state(case: Case) -> InitialState:
     """Polar and range-normalized initial state of ``case``.
 
@@ -133,22 +141,13 @@ def initial_state(case: Case) -> InitialState:
     ExcludedSetError
         If ``rho0 = 0`` and the car is not aligned and at rest.
     """
-    xs, ys, ths = case.target
-    rho, delta, gamma = (float(c) for c in model.cartesian_to_polar(
-        case.x0, case.y0, case.theta0, case.target
-    ))
-    shift = (delta - gamma + ths) - case.theta0
-    shift = 2.0 * math.pi * round(shift / (2.0 * math.pi))
-    if rho == 0.0:
-        aligned = float(model.wrap_angle(case.theta0 - ths)) == 0.0
-        if aligned and case.v0 == 0.0:
-            nan = float("nan")
-            return InitialState(0.0, 0.0, 0.0, 0.0, nan, nan, nan, True, shift)
-        raise ExcludedSetError(
-            "initial condition on the excluded set {rho = 0}: the car is on the target "
-            f"(x0={case.x0}, y0={case.y0}) but not aligned and at rest "
-            f"(theta0={case.theta0}, theta*={ths}, v0={case.v0}); the law is undefined there"
-        )
+    kind, *polar = model.initial_polar(case.x0, case.y0, case.theta0, case.v0, case.target)
+    rho, delta, gamma, shift = (float(c) for c in polar)
+    if kind == model.KIND_PARKED:
+        nan = float("nan")
+        return InitialState(0.0, 0.0, 0.0, 0.0, nan, nan, nan, True, shift)
+    if kind == model.KIND_EXCLUDED:
+        raise ExcludedSetError(excluded_message(case))
     k1, k2 = case.gains.k1, case.gains.k2
     _, bd, bz, bv = law.polar_to_normalized(rho, delta, gamma, case.v0, k1, k2)
     return InitialState(rho, delta, gamma, case.v0, float(bd), float(bz), float(bv), False, shift)

@@ -97,6 +97,37 @@ def test_output_kernel_equals_outputs_from_normalized(numba_result, sample):
         np.testing.assert_allclose(cols[k, 0], ref[name], rtol=1e-12, atol=1e-12)
 
 
+def test_compiled_prepare_equals_initial_state():
+    """prepare() runs model.initial_polar and law.polar_to_normalized compiled; it must
+    agree with simulate.initial_state (numpy) case by case, statuses and messages too."""
+    rng = np.random.default_rng(3)
+    cases = sample_cases(40, seed=3)
+    cases += [Case(0.0, 0.0, 0.0, 0.0, FORWARD, 4.5, (0.0, 0.0, 0.0), 2.0, 0.1),  # parked
+              Case(0.5, -0.3, 0.4 + 2 * math.pi, 0.0, FORWARD, 4.5, (0.5, -0.3, 0.4), 2.0,
+                   0.1),  # parked, heading one turn off
+              Case(0.0, 0.0, 1.0, 0.0, FORWARD, 4.5, (0.0, 0.0, 0.0), 2.0, 0.1),  # excluded
+              Case(0.0, 0.0, 0.0, 0.5, REVERSE, 4.5, (0.0, 0.0, 0.0), 2.0, 0.1),  # excluded
+              Case(-2.0, 0.0, math.pi, 0.0, FORWARD, 4.5, (0.0, 0.0, 0.0), 2.0, 0.1)]
+    cases += [Case(*rng.uniform(-9, 9, 2), rng.uniform(-12, 12), rng.uniform(-5, 5), FORWARD,
+                   4.5, (0.0, 0.0, 0.0), 2.0, 0.1) for _ in range(200)]
+    y0, _, _, shift, kind, message = en.prepare(cases)
+    for i, case in enumerate(cases):
+        try:
+            init = simulate.initial_state(case)
+        except simulate.ExcludedSetError as exc:
+            assert (kind[i], message[i], shift[i]) == ("skipped", str(exc), 0.0)
+            assert np.all(np.isnan(y0[i]))
+            continue
+        assert shift[i] == init.theta_shift
+        if init.parked:
+            assert kind[i] == "parked" and np.all(np.isnan(y0[i]))
+            continue
+        assert kind[i] == "run"
+        want = (math.log(init.rho), init.bar_delta, init.bar_z, init.bar_v)
+        np.testing.assert_allclose(y0[i], want, rtol=1e-14, atol=1e-15)
+    assert kind.count("parked") == 2 and kind.count("skipped") == 2
+
+
 def test_cache_stamp_covers_law_model_and_engine(tmp_path, monkeypatch):
     assert en.JIT.psi._cache._impl.locator.get_source_stamp() == en._SOURCE_STAMP
     assert en._KERNELS["RK45"]["serial"]._cache._impl.locator.get_source_stamp() == \
