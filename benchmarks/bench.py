@@ -287,10 +287,15 @@ def broad_sample_error():
     """Max error (x, y, theta, v) of the default engine settings on the 600 seeded cases of
     tests/test_engine.py (winding starts, reverse gains, v0 != 0, moved targets) against the
     engine's DOP853 at rtol 1e-12, atol 1e-14."""
-    sys.path.insert(0, str(ROOT / "tests"))
-    from test_engine import sample_cases
+    import importlib.util
 
-    cases = sample_cases(n=300, seed=12) + sample_cases(n=300, seed=13)
+    # the test module's own generator, loaded by file path (no sys.path change), so the
+    # bench and the test measure the same 600 cases
+    spec = importlib.util.spec_from_file_location("_bikepark_test_engine",
+                                                  ROOT / "tests" / "test_engine.py")
+    tests = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tests)
+    cases = tests.sample_cases(n=300, seed=12) + tests.sample_cases(n=300, seed=13)
     y0, params, target, shift, kind, _ = en.prepare(cases)
     active = np.array([k == "run" for k in kind])
     t = cases[0].times

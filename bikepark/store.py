@@ -71,9 +71,6 @@ def trajectory_schema(columns=TRAJECTORY_COLUMNS) -> pa.Schema:
     )
 
 
-#: In-memory schema of a trajectory part with every column.
-TRAJECTORY_SCHEMA = trajectory_schema()
-
 
 def stored_columns(option) -> tuple[str, ...]:
     """Trajectory columns written for a spec's ``options.trajectory_columns`` (``t`` first;
