@@ -45,7 +45,8 @@ a function it calls. The kernels here call the law, so with plain
 ``cache=True`` an edit of ``law.py`` would leave a stale compiled law inside the
 cached kernels. Every dispatcher here therefore gets a :class:`_BikeparkCache`:
 numba's own :class:`numba.core.caching.FunctionCache`, with a locator whose
-source stamp is the SHA-256 of ``law.py``, ``model.py`` and this file together
+source stamp is the SHA-256 of ``law.py``, ``model.py``, ``metrics.py`` (whose thresholds
+the summary kernel compiles in) and this file together
 (any edit of any of them recompiles everything), stored in a ``numba``
 subdirectory of ``bikepark/__pycache__`` (or of ``$NUMBA_CACHE_DIR`` when set,
 or of the user cache directory when the package directory is read-only). The
@@ -76,7 +77,7 @@ import numba
 import numpy as np
 from numba.core import caching
 
-from . import law, model
+from . import law, metrics, model
 from .engines import (
     STATUS_FAILED,
     STATUS_OK,
@@ -85,6 +86,7 @@ from .engines import (
     check_chunk,
 )
 from .errors import ParameterError
+from .metrics import CUSP_HYSTERESIS, PARK_RHO, PARK_THETA, PARK_V, RHO_PARKED
 from .simulate import TRAJECTORY_COLUMNS, Case, excluded_message, parked_trajectory
 
 #: Default tolerances per method. Each meets the 1e-6 bar on x, y, theta, v against
@@ -244,7 +246,8 @@ _TABLEAUS = _load_tableaus()
 # Compile cache keyed on every source file the kernels compile
 # ---------------------------------------------------------------------------
 
-_SOURCES = (Path(law.__file__), Path(model.__file__), Path(__file__))
+_SOURCES = (Path(law.__file__), Path(model.__file__), Path(metrics.__file__),
+            Path(__file__))
 
 
 def _source_stamp() -> str:
@@ -851,6 +854,137 @@ _outputs_parallel = _jit(_outputs_parallel_py, cache=True, parallel=True)
 
 #: Output column order of the ``cols`` array of the output kernel.
 OUTPUT_COLUMNS = tuple(c for c in TRAJECTORY_COLUMNS if c != "t")
+
+
+# ---------------------------------------------------------------------------
+# Summary metrics, compiled (same definitions as bikepark.metrics)
+# ---------------------------------------------------------------------------
+
+#: Row order of the ``out`` array of the summary kernel (:data:`metrics.SUMMARY_COLUMNS`).
+SUMMARY_COLUMNS = metrics.SUMMARY_COLUMNS
+
+
+def _summarize_py(t, x, y, theta, v, accel, steer, rho, delta, gamma, V, rate, theta_target,
+                  rows, out, finite):
+    """Summary metrics and finiteness of the rows ``rows`` of a chunk, in one pass each.
+
+    The compiled twin of :func:`bikepark.metrics.summarize` (same thresholds, read
+    from :mod:`bikepark.metrics`): ``out[k, i]`` is metric ``SUMMARY_COLUMNS[k]`` of
+    row ``i`` (NaN for rows not in ``rows`` or not finite); ``finite[i]`` is true if
+    every one of the ten columns of row ``i`` is finite.
+    """
+    m = t.shape[0]
+    two_pi = 2.0 * np.pi
+    growth = np.empty(m)
+    growth_rate = np.nan
+    for i in range(x.shape[0]):
+        finite[i] = False
+        for k in range(out.shape[0]):
+            out[k, i] = np.nan
+        if not rows[i]:
+            continue
+        ok = True
+        for j in range(m):
+            if not (np.isfinite(x[i, j]) and np.isfinite(y[i, j]) and np.isfinite(theta[i, j])
+                    and np.isfinite(v[i, j]) and np.isfinite(accel[i, j])
+                    and np.isfinite(steer[i, j]) and np.isfinite(rho[i, j])
+                    and np.isfinite(delta[i, j]) and np.isfinite(gamma[i, j])
+                    and np.isfinite(V[i, j])):
+                ok = False
+                break
+        if not ok:
+            continue
+        finite[i] = True
+        last_bad_park = -1
+        last_bad_rho = -1
+        peak_steer = 0.0
+        peak_accel = 0.0
+        path = 0.0
+        cusps = 0
+        last_sign = 0
+        V0 = V[i, 0]
+        ratio_max = -np.inf
+        if rate[i] != growth_rate:  # exp(2 lambda t), shared by the cases of one gain set
+            growth_rate = rate[i]
+            for j in range(m):
+                growth[j] = np.exp(2.0 * growth_rate * t[j])
+        for j in range(m):
+            r = rho[i, j]
+            vj = v[i, j]
+            if not (r < PARK_RHO and abs(vj) < PARK_V and abs(
+                    np.mod(theta[i, j] - theta_target[i] + np.pi, two_pi) - np.pi) < PARK_THETA):
+                last_bad_park = j
+            if not r < RHO_PARKED:
+                last_bad_rho = j
+            a = abs(steer[i, j])
+            if a > peak_steer:
+                peak_steer = a
+            a = abs(accel[i, j])
+            if a > peak_accel:
+                peak_accel = a
+            if j > 0:
+                path += 0.5 * (abs(vj) + abs(v[i, j - 1])) * (t[j] - t[j - 1])
+            sign = 1 if vj > CUSP_HYSTERESIS else (-1 if vj < -CUSP_HYSTERESIS else 0)
+            if sign != 0:
+                if last_sign != 0 and sign != last_sign:
+                    cusps += 1
+                last_sign = sign
+            ratio = V[i, j] * growth[j] / V0
+            if np.isfinite(ratio) and ratio > ratio_max:
+                ratio_max = ratio
+        out[0, i] = x[i, m - 1]
+        out[1, i] = y[i, m - 1]
+        out[2, i] = theta[i, m - 1]
+        out[3, i] = v[i, m - 1]
+        out[4, i] = rho[i, m - 1]
+        out[5, i] = t[last_bad_park + 1] if last_bad_park + 1 < m else np.nan
+        out[6, i] = t[last_bad_rho + 1] if last_bad_rho + 1 < m else np.nan
+        out[7, i] = peak_steer
+        out[8, i] = peak_accel
+        out[9, i] = path
+        out[10, i] = cusps
+        out[11, i] = V0
+        out[12, i] = ratio_max if V0 > 0 else np.nan
+
+
+_summarize_kernel = _jit(_summarize_py, cache=True)
+
+
+def summarize(t, columns, rate, theta_target, rows=None):
+    """:func:`bikepark.metrics.summarize` compiled, plus the rows' finiteness.
+
+    Parameters
+    ----------
+    t : ndarray, shape (n_samples,)
+        Times [s].
+    columns : dict of str to ndarray, shape (n_cases, n_samples)
+        The ten output columns :data:`OUTPUT_COLUMNS`.
+    rate : array_like, shape (n_cases,)
+        Theorem 1's lambda per case [1/s].
+    theta_target : array_like, shape (n_cases,)
+        Target heading theta* per case [rad].
+    rows : array_like of bool, shape (n_cases,), optional
+        Rows to summarize (default all); the others get NaN and ``finite`` false.
+
+    Returns
+    -------
+    summary : dict of str to ndarray, shape (n_cases,)
+        Keys :data:`bikepark.metrics.SUMMARY_COLUMNS` (``cusps`` as float); NaN
+        for rows not summarized or not finite.
+    finite : ndarray of bool, shape (n_cases,)
+        Every column of the row is finite (false for rows not summarized).
+    """
+    n = len(rate)
+    cols = [np.ascontiguousarray(columns[c], dtype=float).reshape(n, len(t))
+            for c in OUTPUT_COLUMNS]
+    rows = np.ones(n, dtype=np.bool_) if rows is None else np.asarray(rows, dtype=np.bool_)
+    out = np.empty((len(SUMMARY_COLUMNS), n))
+    finite = np.empty(n, dtype=np.bool_)
+    _summarize_kernel(np.ascontiguousarray(t, dtype=float), *cols,
+                      np.ascontiguousarray(rate, dtype=float),
+                      np.ascontiguousarray(theta_target, dtype=float),
+                      np.ascontiguousarray(rows), out, finite)
+    return dict(zip(SUMMARY_COLUMNS, out, strict=True)), finite
 
 # ---------------------------------------------------------------------------
 # Python driver

@@ -129,6 +129,54 @@ def simulate_chunk(cases: Sequence[Case], engine: str = DEFAULT_ENGINE,
     raise ParameterError("engine", engine, f"one of {', '.join(ENGINES)}")
 
 
+def summarize_chunk(result: ChunkResult, rate, theta_target, engine: str = DEFAULT_ENGINE):
+    """Summary metrics of a chunk's ``ok`` cases, and which of them are finite.
+
+    ``numba``: :func:`bikepark.engine_numba.summarize` (one compiled pass per case);
+    otherwise the numpy reference :func:`bikepark.metrics.summarize`, which
+    ``tests/test_engine.py`` checks the compiled one against.
+
+    Parameters
+    ----------
+    result : ChunkResult
+        The engine's output.
+    rate : array_like, shape (n_cases,)
+        Theorem 1's lambda per case [1/s].
+    theta_target : array_like, shape (n_cases,)
+        Target heading theta* per case [rad].
+    engine : str
+        One of :data:`ENGINES`.
+
+    Returns
+    -------
+    summary : dict of str to ndarray, shape (n_cases,)
+        Keys :data:`bikepark.metrics.SUMMARY_COLUMNS`; NaN where a case is not
+        ``ok`` or not finite.
+    finite : ndarray of bool, shape (n_cases,)
+        The case is ``ok`` and every value of its trajectory is finite.
+    """
+    rows = np.array([st == STATUS_OK for st in result.status], dtype=bool)
+    if engine == "numba":
+        from .engine_numba import summarize
+
+        return summarize(result.t, result.columns, rate, theta_target, rows)
+    if engine not in ENGINES:
+        raise ParameterError("engine", engine, f"one of {', '.join(ENGINES)}")
+    from . import metrics
+
+    n = len(result)
+    finite = rows & np.logical_and.reduce([np.isfinite(a).all(axis=1)
+                                           for a in result.columns.values()])
+    summary = {c: np.full(n, np.nan) for c in metrics.SUMMARY_COLUMNS}
+    if finite.any():
+        part = metrics.summarize(result.t, {c: a[finite] for c, a in result.columns.items()},
+                                 np.asarray(rate, dtype=float)[finite],
+                                 np.asarray(theta_target, dtype=float)[finite])
+        for c, values in part.items():
+            summary[c][finite] = values
+    return summary, finite
+
+
 def warm_up(engine: str = DEFAULT_ENGINE) -> None:
     """Load ``engine``'s compiled code now (a pool worker calls this as it starts).
 

@@ -118,30 +118,6 @@ def _simulate_robust(cases, engine, rtol, atol) -> engines.ChunkResult:
     return out
 
 
-class _Background:
-    """``fn(*args)`` in a daemon thread; :meth:`result` joins it and re-raises its error."""
-
-    def __init__(self, fn, *args):
-        import threading
-
-        self._result = self._error = None
-
-        def target():
-            try:
-                self._result = fn(*args)
-            except BaseException as exc:  # noqa: BLE001 (re-raised in result())
-                self._error = exc
-
-        self._thread = threading.Thread(target=target, name="bikepark-writer", daemon=True)
-        self._thread.start()
-
-    def result(self):
-        self._thread.join()
-        if self._error is not None:
-            raise self._error
-        return self._result
-
-
 def run_chunk(index: int, cases: Sequence[CaseSpec], out_dir: str, engine: str,
               rtol: float | None, atol: float | None,
               write_trajectories: bool = True, writer=None,
@@ -183,7 +159,7 @@ def run_chunk(index: int, cases: Sequence[CaseSpec], out_dir: str, engine: str,
     message = ["not simulated"] * n
     summary = {c: np.full(n, np.nan) for c in metrics.SUMMARY_COLUMNS}
     cusps: list[int | None] = [None] * n
-    batches = []  # (sub-batch cases, chunk positions of its ok cases, t, their columns)
+    batches = []  # (chunk positions of a sub-batch's ok cases, t, their columns)
 
     by_grid: dict[tuple[float, float], list[int]] = {}
     for i, cs in enumerate(cases):
@@ -191,8 +167,8 @@ def run_chunk(index: int, cases: Sequence[CaseSpec], out_dir: str, engine: str,
     for idx in by_grid.values():
         sub = [cases[i].case for i in idx]
         res = _simulate_robust(sub, engine, rtol, atol)
-        finite = np.logical_and.reduce([np.isfinite(a).all(axis=1)
-                                        for a in res.columns.values()])
+        summ, finite = engines.summarize_chunk(res, [c.gains.rate for c in sub],
+                                               [c.target[2] for c in sub], engine)
         ok = []
         for j, i in enumerate(idx):
             st, msg = res.status[j], res.message[j]
@@ -201,35 +177,22 @@ def run_chunk(index: int, cases: Sequence[CaseSpec], out_dir: str, engine: str,
             status[i], message[i] = st, msg
             if st == engines.STATUS_OK:
                 ok.append(j)
-        if ok:
+                for c in metrics.SUMMARY_COLUMNS:
+                    summary[c][i] = summ[c][j]
+                cusps[i] = int(summ["cusps"][j])
+        if ok and write_trajectories:
             cols = (res.columns if len(ok) == len(idx)
                     else {c: a[ok] for c, a in res.columns.items()})
-            batches.append(([sub[j] for j in ok], [idx[j] for j in ok], res.t, cols))
+            batches.append(([idx[j] for j in ok], res.t, cols))
 
-    # The trajectory part is encoded and written in a thread (pyarrow's writer releases
-    # the GIL) while the summaries are computed; the summary part is
-    # written only after it, so a summary part still implies its trajectory part.
-    traj_writer = None
+    # The summary part is written only after the trajectory part, so a summary part
+    # implies its trajectory part.
     if write_trajectories:
         names = store.stored_columns(trajectory_columns)
         table = store.concat_trajectory_tables(
             [(pos, store.trajectory_table([cases[i].case_id for i in pos], t, cols, names))
-             for _, pos, t, cols in batches], names)
-        traj_writer = _Background(writer or store.write_part, table,
-                                  store.part_path(out_dir, index))
-    try:
-        for sub, positions, t, cols in batches:
-            summ = metrics.summarize(t, cols, np.array([c.gains.rate for c in sub]),
-                                     np.array([c.target[2] for c in sub]))
-            for k, i in enumerate(positions):
-                for c in metrics.SUMMARY_COLUMNS:
-                    if c == "cusps":
-                        cusps[i] = int(summ[c][k])
-                    else:
-                        summary[c][i] = summ[c][k]
-    finally:
-        if traj_writer is not None:
-            traj_writer.result()
+             for pos, t, cols in batches], names)
+        (writer or store.write_part)(table, store.part_path(out_dir, index))
 
     rows = {
         "case_id": [c.case_id for c in cases], "group": [c.group for c in cases],

@@ -360,3 +360,97 @@ def test_warm_up_loads_the_engine_and_rejects_unknown_names():
     engines.warm_up("scipy")
     with pytest.raises(ParameterError, match="engine"):
         engines.warm_up("euler")
+
+
+# ---------------------------------------------------------------------------
+# Compiled summary metrics equal the numpy reference (bikepark.metrics)
+# ---------------------------------------------------------------------------
+
+
+def _compare_summaries(result, rate, theta_target):
+    """The compiled summaries of ``result`` against metrics.summarize on its ok rows."""
+    from bikepark import metrics
+
+    rows = np.array([s == "ok" for s in result.status])
+    got, finite = en.summarize(result.t, result.columns, rate, theta_target, rows)
+    np.testing.assert_array_equal(finite, rows)
+    want = metrics.summarize(result.t, {c: a[rows] for c, a in result.columns.items()},
+                             np.asarray(rate)[rows], np.asarray(theta_target)[rows])
+    for c in metrics.SUMMARY_COLUMNS:
+        assert np.all(np.isnan(got[c][~rows])), c
+        np.testing.assert_allclose(got[c][rows], want[c], rtol=1e-12, atol=0, err_msg=c)
+        np.testing.assert_array_equal(np.isnan(got[c][rows]), np.isnan(want[c]), err_msg=c)
+    return got
+
+
+def test_compiled_summaries_equal_numpy_metrics(numba_result, sample):
+    rate = [c.gains.rate for c in sample]
+    got = _compare_summaries(numba_result, rate, [c.target[2] for c in sample])
+    # the sample exercises the branches: reversals, parked and not-yet-parked ends
+    assert np.nanmax(got["cusps"]) >= 1
+    assert np.isfinite(got["t_park"]).any()
+    short = sample_cases(horizon=2.0, dt=0.05)
+    mixed = short + _grid((0.0, 0.0, 0.0, 0.0, FORWARD), (0.0, 0.0, 0.3, 0.0, FORWARD),
+                          (1.0, 2.0, 0.0, 1e300, FORWARD))
+    res = engines.simulate_chunk(mixed, engine="numba")
+    assert res.status[-3:] == ["ok", "skipped", "failed"]
+    got = _compare_summaries(res, [c.gains.rate for c in mixed], [c.target[2] for c in mixed])
+    assert np.isnan(got["t_park"][: len(short)]).any()
+    assert np.isnan(got["bound_ratio"][len(short)])  # parked start: V(0) = 0
+
+
+def _synthetic(m=6):
+    t = np.linspace(0.0, 0.5, m)
+    cols = {c: np.zeros((1, m)) for c in en.OUTPUT_COLUMNS}
+    cols["rho"][:] = 1.0
+    cols["V"][:] = 1.0
+    return t, cols
+
+
+def test_compiled_summaries_hand_cases():
+    from bikepark import metrics
+
+    # hysteresis: +0.5 -> +-0.5 mm/s (inside the band, ignored) -> -0.5 -> 0 -> +0.5: 2 cusps
+    t, cols = _synthetic()
+    cols["v"][0] = [0.5, 0.0005, -0.0005, -0.5, 0.0, 0.5]
+    got, finite = en.summarize(t, cols, [1.0], [0.0])
+    assert finite[0] and got["cusps"][0] == 2 == metrics.count_cusps(cols["v"])[0]
+    # path: trapezoid of |v| by hand, dt = 0.1
+    speeds = np.abs(cols["v"][0])
+    assert got["path_length"][0] == pytest.approx(0.1 * (speeds[1:] + speeds[:-1]).sum() / 2,
+                                                  rel=1e-15)
+
+    # parked from the 4th sample on, with theta = 2 pi + 0.001 against theta* = 0 (wrapped)
+    t, cols = _synthetic()
+    cols["rho"][0] = [1.0, 1.0, 0.5, 0.005, 0.001, 0.0]
+    cols["theta"][0] = 2 * math.pi + 0.001
+    cols["v"][0, :3] = 1.0
+    got, _ = en.summarize(t, cols, [1.0], [0.0])
+    assert got["t_park"][0] == t[3] == got["t_rho_1cm"][0]
+    cols["rho"][0, -1] = 0.02  # not parked at the end: NaN
+    got, _ = en.summarize(t, cols, [1.0], [0.0])
+    assert np.isnan(got["t_park"][0]) and np.isnan(got["t_rho_1cm"][0])
+
+    # bound ratio of V = exp(-t): max_t exp((2 lambda - 1) t), at t = 0 for lambda = 0.25
+    # (ratio 1) and at t = T = 0.5 for lambda = 1 (ratio e^0.5, a violated bound)
+    t, cols = _synthetic()
+    cols["V"][0] = np.exp(-t)
+    got, _ = en.summarize(t, cols, [0.25], [0.0])
+    assert got["bound_ratio"][0] == 1.0
+    got, _ = en.summarize(t, cols, [1.0], [0.0])
+    assert got["bound_ratio"][0] == pytest.approx(np.exp(0.5), rel=1e-14)
+    cols["V"][0] = 0.0
+    got, _ = en.summarize(t, cols, [0.25], [0.0])
+    assert np.isnan(got["bound_ratio"][0]) and got["V0"][0] == 0.0
+
+
+@pytest.mark.parametrize("column", en.OUTPUT_COLUMNS)
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_compiled_summaries_flag_any_non_finite_value(column, bad):
+    t, cols = _synthetic()
+    cols[column][0, 4] = bad
+    got, finite = en.summarize(t, cols, [1.0], [0.0])
+    assert not finite[0]
+    assert all(np.isnan(v[0]) for v in got.values())
+    _, finite = en.summarize(t, cols, [1.0], [0.0], rows=[False])
+    assert not finite[0]

@@ -76,6 +76,25 @@ def test_summary_equals_independent_computation(serial):
             np.testing.assert_equal(float(got), float(expect[c][0]), err_msg=c)
 
 
+def test_numba_run_summaries_equal_numpy_metrics_of_its_stored_trajectories(serial, tmp_path):
+    """The numba engine's compiled summaries against bikepark.metrics on what it stored."""
+    text = SPEC.replace("engine: scipy", "engine: numba")
+    assert text != SPEC
+    out = tmp_path / "numba"
+    runner.run(spec.loads_spec(text), out, workers=1, progress="quiet")
+    cases, traj = read(out)
+    assert list(cases.status) == list(read(serial[0])[0].status)
+    ok = cases[cases.status == "ok"]
+    assert len(ok) == 9
+    for row in ok.itertuples():
+        tr = traj[traj.case_id == row.case_id]
+        cols = {c: tr[c].to_numpy()[None, :] for c in tr.columns if c not in ("case_id", "t")}
+        expect = metrics.summarize(tr["t"].to_numpy(), cols, [row.rate], [row.target_theta])
+        for c in metrics.SUMMARY_COLUMNS:
+            np.testing.assert_allclose(float(getattr(row, c)), float(expect[c][0]),
+                                       rtol=1e-12, atol=0, err_msg=c)
+
+
 def test_theorem_bound_holds_and_is_counted(serial):
     out, result = serial
     cases, _ = read(out)
