@@ -63,13 +63,15 @@ def trajectory_schema(columns=TRAJECTORY_COLUMNS) -> pa.Schema:
     """In-memory schema of a trajectory part holding ``columns`` (``t`` first).
 
     ``case_id`` is a dictionary array in memory; on disk it is a plain string column
-    (dictionary-encoded by Parquet), see :func:`parquet_options`.
+    (dictionary-encoded by Parquet), see :func:`parquet_options`. Every column is
+    non-nullable (Parquet ``REQUIRED``): a part holds rows of ``ok`` cases only, all
+    finite, so there is nothing to mark missing, and no definition levels to encode
+    (15% of a part's encoding time, ``benchmarks/RESULTS.md``).
     """
     return pa.schema(
         [pa.field("case_id", pa.dictionary(pa.int32(), pa.string()), nullable=False)]
-        + [pa.field(c, pa.float64()) for c in columns]
+        + [pa.field(c, pa.float64(), nullable=False) for c in columns]
     )
-
 
 
 def stored_columns(option) -> tuple[str, ...]:
@@ -116,7 +118,7 @@ def _fsync_dir(directory: Path) -> None:
 #: Schema every reader sees in a trajectory part file.
 TRAJECTORY_FILE_SCHEMA = pa.schema(
     [pa.field("case_id", pa.string(), nullable=False)]
-    + [pa.field(c, pa.float64()) for c in TRAJECTORY_COLUMNS]
+    + [pa.field(c, pa.float64(), nullable=False) for c in TRAJECTORY_COLUMNS]
 )
 
 

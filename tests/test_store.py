@@ -93,6 +93,8 @@ def test_trajectory_schema_and_order(run_dir):
         assert all(md.column(i).compression == "LZ4" for i in range(md.num_columns))
         for i in range(1, md.num_columns):  # float64 columns: byte-stream-split encoded
             assert "BYTE_STREAM_SPLIT" in md.column(i).encodings
+        # REQUIRED columns: no definition levels (a part holds only finite rows of ok cases)
+        assert all(f.schema.column(i).max_definition_level == 0 for i in range(md.num_columns))
     t = pq.read_table(run_dir / store.TRAJECTORIES)
     assert t.column_names == ["case_id", *TRAJECTORY_COLUMNS]
     assert all(t.schema.field(c).type == pa.float64() for c in TRAJECTORY_COLUMNS)
