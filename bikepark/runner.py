@@ -20,6 +20,7 @@ multiprocessing start method (``fork``, ``spawn``, ``forkserver``);
 
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import sys
@@ -260,6 +261,13 @@ def _worker_init(warm_engine: str | None = None) -> None:
             engines.warm_up(warm_engine)
         except Exception:  # noqa: BLE001 (the first real chunk reports the engine's error)
             pass
+    # The worker's long-lived objects (numpy, pyarrow, numba's dispatchers and type
+    # caches: about 116,000 tracked objects) move to the permanent generation, so the
+    # cyclic collector stops re-scanning them while the worker runs chunks (6-7% of a
+    # worker's steady-state CPU time at dt = 0.01 before, by perf; benchmarks/RESULTS.md).
+    # Only in pool workers: the library never freezes its caller's heap.
+    gc.collect()
+    gc.freeze()
 
 
 def _noop() -> None:

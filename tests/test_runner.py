@@ -334,3 +334,24 @@ def test_bar_progress_goes_through_the_callers_factory(tmp_path):
     with pytest.raises(BikeparkError, match="bar_factory"):
         runner.run(spec.loads_spec(SPEC), tmp_path / "nobar", workers=1, progress="bar")
     assert not (tmp_path / "nobar").exists()  # refused before anything was written
+
+
+def _gc_state(task):
+    import gc
+    import types
+
+    return types.SimpleNamespace(index=task, frozen=gc.get_freeze_count(),
+                                 tracked=len(gc.get_objects()))
+
+
+def test_pool_workers_freeze_their_start_up_heap():
+    """Workers move their start-up objects out of the cyclic collector's reach (gc.freeze);
+    the parent's heap is left alone."""
+    import gc
+
+    before = gc.get_freeze_count()
+    ex = runner.LocalPoolExecutor(1, warm_engine="numba")
+    (state,) = list(ex.map_chunks(_gc_state, [0]))
+    assert state.frozen > 10_000  # numpy, pyarrow, numba: tens of thousands of objects
+    assert state.tracked < state.frozen / 10
+    assert gc.get_freeze_count() == before
