@@ -283,6 +283,56 @@ def rhs_floor(y0, params):
                  for fn in (throughput, chain, chain2))
 
 
+_CAPACITY: dict = {}
+
+
+def _capacity_job(reps: int) -> float:
+    """Pool job of :func:`rhs_capacity`: wait for the other worker, then time the loop."""
+    fn, y, p, barrier = (_CAPACITY[k] for k in ("fn", "y", "p", "barrier"))
+    barrier.wait()
+    t0 = time.perf_counter()
+    fn(y, p, reps)
+    return time.perf_counter() - t0
+
+
+def rhs_capacity(y0, params, repeats: int = 7, reps: int = 400):
+    """How many cores' worth of compiled right-hand sides this machine delivers to two
+    processes at once.
+
+    The independent-evaluation loop of :func:`rhs_floor` runs in this process alone,
+    then in two forked processes started together (a barrier); the result is the
+    two-process throughput over the one-process throughput (2.0: two free cores),
+    each a median over ``repeats``, alternated so both see the same phases of a
+    shared VM.
+    """
+    import numba
+
+    rhs = en._closed_loop
+
+    @numba.njit(error_model="numpy", fastmath={"contract"})
+    def throughput(y, p, reps):
+        acc = 0.0
+        for _ in range(reps):
+            for i in range(y.shape[0]):
+                a, b, c, d = rhs(y[i, 0], y[i, 1], y[i, 2], y[i, 3],
+                                 p[i, 0], p[i, 1], p[i, 2], p[i, 3], p[i, 4])
+                acc += a + b + c + d
+        return acc
+
+    throughput(y0[:2], params[:2], 1)
+    ctx = multiprocessing.get_context("fork")
+    _CAPACITY.update(fn=throughput, y=y0, p=params, barrier=ctx.Barrier(2))
+    alone, together = [], []
+    with ProcessPoolExecutor(2, mp_context=ctx) as pool:
+        list(pool.map(_capacity_job, [1, 1]))  # start both workers
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            throughput(y0, params, reps)
+            alone.append(time.perf_counter() - t0)
+            together.append(max(pool.map(_capacity_job, [reps, reps])))
+    return 2 * statistics.median(alone) / statistics.median(together)
+
+
 def broad_sample_error():
     """Max error (x, y, theta, v) of the default engine settings on the 600 seeded cases of
     tests/test_engine.py (winding starts, reverse gains, v0 != 0, moved targets) against the
@@ -669,6 +719,11 @@ def main(argv=None) -> int:
     line(f"issue's floor: 2 cores at RK45's {nfev_rk45.mean():.0f} evaluations",
          f"{floor_issue:.0f} cases/s = {floor_issue * w2i / n:.2f} x the 2-process rate "
          "(goal <= 1.4)")
+    cores = rhs_capacity(y0, params, repeats)
+    line("cores delivered: 2 processes' RHS throughput / 1 process's",
+         f"{cores:.2f} (2.00 = two free cores)")
+    line("same floor on the cores delivered / 2-process rate",
+         f"{floor_issue * cores / 2:.0f} cases/s = {floor_issue * cores / 2 * w2i / n:.2f} x")
 
     print("\nmethod choice (integrate only, 1 core; first step capped at 1 ms unless 'auto'):")
     fs = en.DEFAULT_FIRST_STEP
