@@ -50,7 +50,7 @@ the summary kernel compiles in) and this file together
 (any edit of any of them recompiles everything), stored in a ``numba``
 subdirectory of ``bikepark/__pycache__`` (or of ``$NUMBA_CACHE_DIR`` when set,
 or of the user cache directory when the package directory is read-only). The
-cost of compiling (5-10 s) is thus paid once per machine and source version;
+cost of compiling (8-12 s) is thus paid once per machine and source version;
 a warm process loads the kernels from disk in about 0.3 s, numba's own start-up
 cost (see ``benchmarks/RESULTS.md``). This relies on numba's caching classes
 (``FunctionCache``, ``CompileResultCacheImpl``, the ``*CacheLocator`` classes and
