@@ -21,6 +21,7 @@ Usage: ``python benchmarks/bench.py [--quick] [--scipy-reference] [--no-e2e]``.
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import multiprocessing
 import os
@@ -216,6 +217,27 @@ def bench_two_processes(cases, repeats: int, fn, chunk: int = 125):
     return wall, low, statistics.median(cpus)
 
 
+@functools.cache
+def _throughput_kernel():
+    """Independent right-hand-side evaluations over the rows of ``y``, ``reps`` times,
+    compiled with the engine's options (:func:`rhs_floor`, :func:`rhs_capacity`)."""
+    import numba
+
+    rhs = en._closed_loop
+
+    @numba.njit(error_model="numpy", fastmath={"contract"})
+    def throughput(y, p, reps):
+        acc = 0.0
+        for _ in range(reps):
+            for i in range(y.shape[0]):
+                a, b, c, d = rhs(y[i, 0], y[i, 1], y[i, 2], y[i, 3],
+                                 p[i, 0], p[i, 1], p[i, 2], p[i, 3], p[i, 4])
+                acc += a + b + c + d
+        return acc
+
+    return throughput
+
+
 def rhs_floor(y0, params):
     """ns per RHS evaluation, compiled with the engine's options: independent evaluations
     (throughput), one dependent chain (one case's stages), two interleaved chains (the
@@ -225,15 +247,7 @@ def rhs_floor(y0, params):
     rhs = en._closed_loop
     opts = {"error_model": "numpy", "fastmath": {"contract"}}
 
-    @numba.njit(**opts)
-    def throughput(y, p, reps):
-        acc = 0.0
-        for _ in range(reps):
-            for i in range(y.shape[0]):
-                a, b, c, d = rhs(y[i, 0], y[i, 1], y[i, 2], y[i, 3],
-                                 p[i, 0], p[i, 1], p[i, 2], p[i, 3], p[i, 4])
-                acc += a + b + c + d
-        return acc
+    throughput = _throughput_kernel()
 
     @numba.njit(**opts)
     def chain(y, p, reps):
@@ -305,20 +319,8 @@ def rhs_capacity(y0, params, repeats: int = 7, reps: int = 400):
     each a median over ``repeats``, alternated so both see the same phases of a
     shared VM.
     """
-    import numba
 
-    rhs = en._closed_loop
-
-    @numba.njit(error_model="numpy", fastmath={"contract"})
-    def throughput(y, p, reps):
-        acc = 0.0
-        for _ in range(reps):
-            for i in range(y.shape[0]):
-                a, b, c, d = rhs(y[i, 0], y[i, 1], y[i, 2], y[i, 3],
-                                 p[i, 0], p[i, 1], p[i, 2], p[i, 3], p[i, 4])
-                acc += a + b + c + d
-        return acc
-
+    throughput = _throughput_kernel()
     throughput(y0[:2], params[:2], 1)
     ctx = multiprocessing.get_context("fork")
     _CAPACITY.update(fn=throughput, y=y0, p=params, barrier=ctx.Barrier(2))
