@@ -393,6 +393,7 @@ _polar_to_normalized = JIT.polar_to_normalized
 _feedback_from_normalized = JIT.feedback_from_normalized
 _steering_angle = JIT.steering_angle
 _clf = JIT.clf
+_wrap_angle = JIT.wrap_angle
 
 
 # ---------------------------------------------------------------------------
@@ -874,7 +875,6 @@ def _summarize_py(t, x, y, theta, v, accel, steer, rho, delta, gamma, V, rate, t
     every one of the ten columns of row ``i`` is finite.
     """
     m = t.shape[0]
-    two_pi = 2.0 * np.pi
     growth = np.empty(m)
     growth_rate = np.nan
     for i in range(x.shape[0]):
@@ -911,8 +911,8 @@ def _summarize_py(t, x, y, theta, v, accel, steer, rho, delta, gamma, V, rate, t
         for j in range(m):
             r = rho[i, j]
             vj = v[i, j]
-            if not (r < PARK_RHO and abs(vj) < PARK_V and abs(
-                    np.mod(theta[i, j] - theta_target[i] + np.pi, two_pi) - np.pi) < PARK_THETA):
+            if not (r < PARK_RHO and abs(vj) < PARK_V
+                    and abs(_wrap_angle(theta[i, j] - theta_target[i])) < PARK_THETA):
                 last_bad_park = j
             if not r < RHO_PARKED:
                 last_bad_rho = j
