@@ -1,6 +1,6 @@
-"""make bench: issue 6's workload, engines side by side, end-to-end ``bikepark run``.
+"""make bench: the benchmark workload, engines side by side, end-to-end ``bikepark run``.
 
-Workload (issue 6): 1,000 initial conditions, x0 in 25 values and y0 in 10 values
+Workload: 1,000 initial conditions, x0 in 25 values and y0 in 10 values
 over [-5, 5] m, theta0 in {-pi, -pi/2, 0, pi/2}, v0 = 0, forward gains
 0.6/1.4/1/2, L = 4.5 m, T = 20 s, dt = 0.01 s (2,001 samples). Accuracy bar:
 max error in x, y, theta, v over all samples <= 1e-6 against DOP853 at
@@ -38,12 +38,17 @@ from pathlib import Path
 
 import numpy as np
 
-from bikepark import engine_numba as en
-from bikepark import law, simulate
-from bikepark.simulate import Case
+from bikepark.controllers import PolarBicycle
+from bikepark.controllers import polar_bicycle as law
+from bikepark.sim import reference as simulate
+from bikepark.sim.case import Case, initial_state
+from bikepark.sim.engines.numba import engine as en
+from bikepark.sim.engines.numba.compiler import compiled
+from bikepark.sim.engines.numba.integrator import CODE_OK
+from bikepark.sim.trajectory import OUTPUT_COLUMNS
 
 ROOT = Path(__file__).resolve().parent.parent
-FORWARD = law.Gains(0.6, 1.4, 1.0, 2.0)
+FORWARD = PolarBicycle(0.6, 1.4, 1.0, 2.0, 4.5)
 BAR = 1e-6
 STATE = ("x", "y", "theta", "v")
 
@@ -54,9 +59,9 @@ STATE = ("x", "y", "theta", "v")
 
 
 def workload(dt: float = 0.01) -> list[Case]:
-    """Issue 6's 1,000 cases."""
+    """The benchmark's 1,000 cases."""
     thetas = (-math.pi, -math.pi / 2, 0.0, math.pi / 2)
-    return [Case(float(x), float(y), th, 0.0, FORWARD, 4.5, (0.0, 0.0, 0.0), 20.0, dt)
+    return [Case(float(x), float(y), th, 0.0, FORWARD, horizon=20.0, dt=dt)
             for x in np.linspace(-5, 5, 25) for y in np.linspace(-5, 5, 10) for th in thetas]
 
 
@@ -77,7 +82,7 @@ def line(label: str, value: str) -> None:
 
 def state_columns(states, params, target, shift, ok):
     cols = en.outputs(states, params, target, shift, ok)
-    return {name: cols[en.OUTPUT_COLUMNS.index(name)] for name in STATE}
+    return {name: cols[OUTPUT_COLUMNS.index(name)] for name in STATE}
 
 
 def max_error(result_columns, ref_columns, rows=None) -> float:
@@ -103,11 +108,11 @@ def reference(cases, scipy_all: bool, n_check: int):
     those tolerances on all cases, checked against ``simulate.simulate`` (scipy)
     on ``n_check`` cases; ``--scipy-reference``: scipy on every case (2 processes).
     """
-    y0, params, target, shift, _, _ = en.prepare(cases)
+    y0, params, target, shift, _ = en.prepare(cases)
     t = cases[0].times
     states, code, _, _ = en.integrate_normalized(y0, params, t, method="DOP853",
                                                  rtol=1e-12, atol=1e-14)
-    ref = state_columns(states, params, target, shift, code == en.CODE_OK)
+    ref = state_columns(states, params, target, shift, code == CODE_OK)
     idx = np.linspace(0, len(cases) - 1, n_check).astype(int)
     if scipy_all:
         idx = np.arange(len(cases))
@@ -158,7 +163,7 @@ def bench_control(cases, n: int):
     def run():
         outs = []
         for i in idx:
-            init = simulate.initial_state(cases[i])
+            init = initial_state(cases[i])
             x0 = [math.log(init.rho), init.bar_delta, init.bar_z, init.bar_v]
             resp = control.input_output_response(
                 sys_cl, t, 0.0, x0, solve_ivp_method="DOP853",
@@ -191,9 +196,9 @@ def _worker_chunk(bounds):
 def _worker_integrate(bounds):
     lo, hi = bounds
     c0 = time.process_time()
-    y0, params, _, _, kind, _ = en.prepare(_WORKLOAD[lo:hi])
+    y0, params, _, _, kind = en.prepare(_WORKLOAD[lo:hi])
     _, code, _, _ = en.integrate_normalized(y0, params, _WORKLOAD[0].times)
-    return int(np.sum(code == en.CODE_OK)), time.process_time() - c0
+    return int(np.sum(code == CODE_OK)), time.process_time() - c0
 
 
 def bench_two_processes(cases, repeats: int, fn, chunk: int = 125):
@@ -223,7 +228,7 @@ def _throughput_kernel():
     compiled with the engine's options (:func:`rhs_floor`, :func:`rhs_capacity`)."""
     import numba
 
-    rhs = en._closed_loop
+    rhs = compiled(law.closed_loop_normalized)
 
     @numba.njit(error_model="numpy", fastmath={"contract"})
     def throughput(y, p, reps):
@@ -244,7 +249,7 @@ def rhs_floor(y0, params):
     kernel's two lanes)."""
     import numba
 
-    rhs = en._closed_loop
+    rhs = compiled(law.closed_loop_normalized)
     opts = {"error_model": "numpy", "fastmath": {"contract"}}
 
     throughput = _throughput_kernel()
@@ -341,20 +346,22 @@ def broad_sample_error():
     engine's DOP853 at rtol 1e-12, atol 1e-14."""
     import importlib.util
 
-    # the test module's own generator, loaded by file path (no sys.path change), so the
+    from bikepark.plant.bicycle import KIND_RUN
+
+    # the test suite's own generator, loaded by file path (no sys.path change), so the
     # bench and the test measure the same 600 cases
-    spec = importlib.util.spec_from_file_location("_bikepark_test_engine",
-                                                  ROOT / "tests" / "test_engine.py")
+    spec = importlib.util.spec_from_file_location("_bikepark_conftest",
+                                                  ROOT / "tests" / "conftest.py")
     tests = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(tests)
-    cases = tests.sample_cases(n=300, seed=12) + tests.sample_cases(n=300, seed=13)
-    y0, params, target, shift, kind, _ = en.prepare(cases)
-    active = np.array([k == "run" for k in kind])
+    cases = tests.engine_sample(n=300, seed=12) + tests.engine_sample(n=300, seed=13)
+    y0, params, target, shift, kind = en.prepare(cases)
+    active = kind == KIND_RUN
     t = cases[0].times
     st, code, _, _ = en.integrate_normalized(y0, params, t, active, "DOP853", 1e-12, 1e-14)
-    ref = state_columns(st, params, target, shift, code == en.CODE_OK)
+    ref = state_columns(st, params, target, shift, code == CODE_OK)
     st, code, _, nfev = en.integrate_normalized(y0, params, t, active)
-    got = state_columns(st, params, target, shift, code == en.CODE_OK)
+    got = state_columns(st, params, target, shift, code == CODE_OK)
     return len(cases), max_error(got, ref), float(nfev[active].mean())
 
 
@@ -363,9 +370,10 @@ def compile_times():
     code = textwrap.dedent("""
         import time
         t0 = time.perf_counter()
-        from bikepark import engine_numba as en, simulate
+        from bikepark.sim.engines.numba import engine as en
+        from bikepark.sim.case import paper_cases
         t1 = time.perf_counter()
-        en.simulate_chunk_numba(list(simulate.paper_cases().values()))
+        en.simulate_chunk_numba(list(paper_cases().values()))
         t2 = time.perf_counter()
         print(t1 - t0, t2 - t1)
     """)
@@ -496,7 +504,7 @@ def run_end_to_end(spec_path: Path, out_dir: Path, extra: tuple[str, ...] = ()):
 
 
 def bench_end_to_end(repeats: int, workdir: Path, dts=(0.05, 0.01), subset_dt=0.01):
-    """End-to-end figures of issue 6 (10,000-case grid at each dt; the paper spec).
+    """End-to-end figures (10,000-case grid at each dt; the paper spec).
 
     Returns a list of ``(label, n_cases, median wall, min wall, peak tree RSS, largest RSS)``.
     Hook for the lead: call with the repeats wanted; needs ``bikepark run`` (runner.py).
@@ -523,7 +531,7 @@ def bench_end_to_end(repeats: int, workdir: Path, dts=(0.05, 0.01), subset_dt=0.
 
 
 # ---------------------------------------------------------------------------
-# Dask executor vs the local pool (issue 7)
+# Dask executor vs the local pool
 # ---------------------------------------------------------------------------
 
 DASK_SPEC = """\
@@ -564,8 +572,9 @@ def bench_dask(repeats: int = 3, workers: int = 2, dt: float = 0.05, chunk_size:
 
     import distributed
 
-    from bikepark import executor_dask, runner
-    from bikepark import spec as spec_mod
+    from bikepark.experiment import runner
+    from bikepark.experiment import spec as spec_mod
+    from bikepark.experiment.executors import dask as executor_dask
 
     s = spec_mod.loads_spec(DASK_SPEC.format(dt=dt, chunk_size=chunk_size))
     n = s.n_cases
@@ -623,7 +632,7 @@ def main(argv=None) -> int:
 
     cases = workload()
     n = len(cases)
-    print(f"bikepark bench: issue 6 workload, {n} cases, T = 20 s, {cases[0].n_samples} samples;"
+    print(f"bikepark bench: workload of {n} cases, T = 20 s, {cases[0].n_samples} samples;"
           f" {os.cpu_count()} CPUs (shared with other jobs: medians over repeats)")
     print(f"  load average at start: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     print(f"  numpy {np.__version__}, numba {numba.__version__}, python "
@@ -662,14 +671,14 @@ def main(argv=None) -> int:
          f"err {err_ctl:.1e}")
 
     print(f"\nnumba engine ({en.DEFAULT_METHOD}), {n} cases, median of {repeats}:")
-    y0, params, target, shift, _, _ = en.prepare(cases)
+    y0, params, target, shift, _ = en.prepare(cases)
     t = cases[0].times
 
     def integrate():
         return en.integrate_normalized(y0, params, t)
 
     wall_i, low_i, cpu_i, (states, code, _, nfev) = timed(integrate, repeats)
-    ok = code == en.CODE_OK
+    ok = code == CODE_OK
     err_i = max_error(state_columns(states, params, target, shift, ok), ref)
     wall_c, low_c, cpu_c, chunk = timed(lambda: en.simulate_chunk_numba(cases), repeats)
     err_c = max_error(chunk.columns, ref)
@@ -677,7 +686,7 @@ def main(argv=None) -> int:
     line("1 core, integrate only (states at the 2,001 samples)",
          f"{n / wall_i:8.0f} cases/s  [min-wall {n / low_i:.0f}/s, cpu {n / cpu_i:.0f}/s]  "
          f"x{n / wall_i / ivp_rate:.0f}")
-    line("1 core, simulate_chunk (ChunkResult, all 10 columns)",
+    line("1 core, simulate_chunk (ChunkResult, all 12 columns)",
          f"{n / wall_c:8.0f} cases/s  [min-wall {n / low_c:.0f}/s, cpu {n / cpu_c:.0f}/s]  "
          f"x{n / wall_c / ivp_rate:.0f}")
     w2i, l2i, c2i = bench_two_processes(cases, repeats, _worker_integrate)
@@ -736,19 +745,20 @@ def main(argv=None) -> int:
         w, _, c, (st, cd, _, nf) = timed(
             lambda m=method, tl=tol, fs=first: en.integrate_normalized(
                 y0, params, t, method=m, rtol=tl, atol=tl, first_step=fs), 3)
-        e = max_error(state_columns(st, params, target, shift, cd == en.CODE_OK), ref)
+        e = max_error(state_columns(st, params, target, shift, cd == CODE_OK), ref)
         tl = en.DEFAULT_TOLERANCES[method][0] if tol is None else tol
         label = f"{method} rtol=atol={tl:g}, first step {'auto' if first is None else first}"
         line(label, f"nfev {nf.mean():5.0f}  {n / c:6.0f} cases/s cpu  err {e:.1e}")
 
     print("\noutput columns from normalized states (1,000 x 2,001 samples):")
-    ok = code == en.CODE_OK
+    ok = code == CODE_OK
     w_jit, _, _, _ = timed(lambda: en.outputs(states, params, target, shift, ok), repeats)
     import types
 
     proxy = types.SimpleNamespace(
-        gains=types.SimpleNamespace(as_tuple=lambda: tuple(params[:, k:k + 1] for k in range(4))),
-        wheelbase=params[:, 4:5], target=tuple(target[:, k:k + 1] for k in range(3)))
+        controller=types.SimpleNamespace(as_array=lambda: tuple(params[:, k:k + 1]
+                                                                for k in range(5))),
+        target=tuple(target[:, k:k + 1] for k in range(3)))
     w_np, _, _, _ = timed(lambda: simulate.outputs_from_normalized(
         proxy, t, *states, theta_shift=shift[:, None]), 2)
     line("jitted (engine) / numpy simulate.outputs_from_normalized",
@@ -770,7 +780,7 @@ def main(argv=None) -> int:
                 line(label, f"{wall:6.2f} s (min {low:.2f})  {nc / wall:7.0f} cases/s  "
                      f"x{nc / wall / ivp_rate:.0f}  peak RSS tree {tree / 2**20:.0f} MiB, "
                      f"largest process {largest / 2**20:.0f} MiB")
-    try:  # issue 7: needs the optional extra bikepark[dask]
+    try:  # needs the optional extra bikepark[dask]
         rows = bench_dask(2 if args.quick else 3)
         print(f"\ndask executor vs local pool ({rows[0][1]} cases, T = 20 s, dt = 0.05 s, "
               "2 workers, fresh run directories):")

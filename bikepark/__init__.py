@@ -1,11 +1,23 @@
 """bikepark: batch experiments and reports for the polar-coordinate parking law of the
 kinematic bicycle (Todorovski, Kim, Astolfi, Krstic).
 
-Layers import one way: the numerical core (:mod:`bikepark.law`, :mod:`bikepark.model`,
-:mod:`bikepark.simulate`, :mod:`bikepark.engines`, :mod:`bikepark.metrics`) knows nothing
-of YAML, Parquet, matplotlib or click; specs and storage sit above it; figures and
-reports above that; the CLI (:mod:`bikepark.cli`) on top. Importing this package
-imports nothing heavy.
+The package is layered; each layer imports only the layers below it (a test walks the
+import graph and fails on an upward import or a cycle), and ``docs/architecture.md``
+tours them. Importing this package imports nothing heavy.
 """
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
+
+#: The layers, bottom first: subpackages or modules of ``bikepark`` per layer.
+LAYERS = (
+    ("errors",),                        # exceptions and value checks
+    ("plant",),                         # the bicycle, its configuration, its actuators
+    ("controllers",),                   # the controller interface and its implementations
+    ("sim",),                           # cases, trajectories, metrics, engines
+    ("analysis",),                      # python-control analyses
+    ("iotools",),                       # the run-directory format
+    ("experiment",),                    # specs, the runner, executors
+    ("plotting",),                      # figures (matplotlib, no pyplot)
+    ("report", "analyze"),              # what the commands produce
+    ("cli", "__main__"),                # the command line
+)

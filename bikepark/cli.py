@@ -16,11 +16,11 @@ def main() -> None:
     kinematic bicycle (Todorovski, Kim, Astolfi, Krstic)."""
 
 
-from . import engines as _engines  # noqa: E402 (light: numpy only; for --engine choices)
+from .sim import engines as _engines  # noqa: E402 (light: numpy only; for --engine choices)
 
 
 class _ClickBar:
-    """A click progress bar for :func:`bikepark.runner.run` (``bar_factory``)."""
+    """A click progress bar for :func:`bikepark.experiment.runner.run` (``bar_factory``)."""
 
     def __init__(self, total: int, done: int, info):
         import sys
@@ -48,8 +48,8 @@ class _BadInput(click.ClickException):
 @click.argument("spec_file", metavar="SPEC", type=click.Path(dir_okay=True))
 def validate_cmd(spec_file: str) -> None:
     """Check the experiment spec SPEC and print how many cases it expands to."""
-    from . import spec as spec_mod
     from .errors import BikeparkError
+    from .experiment import spec as spec_mod
 
     try:
         s = spec_mod.load_spec(spec_file)
@@ -89,9 +89,9 @@ def run_cmd(ctx, spec_file, out_dir, workers, engine, force, no_trajectories, qu
     """Simulate every case of the experiment spec SPEC into a run directory (resumable)."""
     import sys
 
-    from . import runner
-    from . import spec as spec_mod
     from .errors import BikeparkError
+    from .experiment import runner
+    from .experiment import spec as spec_mod
 
     try:
         s = spec_mod.load_spec(spec_file)
@@ -125,7 +125,7 @@ def run_cmd(ctx, spec_file, out_dir, workers, engine, force, no_trajectories, qu
 def analyze_cmd(spec_file, out_dir):
     """Linearization, eigenvalues, rates and controllability (python-control) of the gain
     sets of the run spec SPEC (only gains and wheelbase matter)."""
-    from . import analysis_io
+    from . import analyze as analysis_io
     from .errors import BikeparkError
 
     try:

@@ -6,6 +6,22 @@ The library never imports click; the CLI turns these into ``click`` errors
 
 from __future__ import annotations
 
+import reprlib
+
+_REPR = reprlib.Repr()
+_REPR.maxstring = 60
+_REPR.maxother = 60
+_REPR.maxlong = 40
+_REPR.maxlist = _REPR.maxtuple = _REPR.maxdict = _REPR.maxset = 4
+_REPR.maxlevel = 2
+
+
+def short_repr(value: object) -> str:
+    """``repr(value)``, truncated while it is built (a huge or deeply nested value from a
+    malformed spec costs no more than a small one)."""
+    text = _REPR.repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
 
 class BikeparkError(Exception):
     """Base class of every error bikepark raises on purpose."""
@@ -28,7 +44,7 @@ class ParameterError(BikeparkError, ValueError):
         self.name = name
         self.value = value
         self.rule = rule
-        super().__init__(f"{name} = {value!r} violates {rule}")
+        super().__init__(f"{name} = {short_repr(value)} violates {rule}")
 
 
 class ExcludedSetError(BikeparkError, ValueError):
@@ -42,3 +58,22 @@ class ExcludedSetError(BikeparkError, ValueError):
 
 class SimulationError(BikeparkError, RuntimeError):
     """The integrator failed or produced non-finite values."""
+
+
+def check_finite(name: str, value: object) -> float:
+    """Return ``value`` as a float, or raise :class:`ParameterError` naming ``name``.
+
+    Booleans are refused (``True`` is not a gain), and so are values outside the float
+    range (an integer with 400 digits).
+    """
+    import math
+
+    if isinstance(value, bool):
+        raise ParameterError(name, value, "must be a real number")
+    try:
+        value = float(value)
+    except (TypeError, ValueError, OverflowError):
+        raise ParameterError(name, value, "must be a real number") from None
+    if not math.isfinite(value):
+        raise ParameterError(name, value, "must be finite")
+    return value

@@ -36,6 +36,8 @@ from pathlib import Path
 import numpy as np
 
 from .errors import BikeparkError
+from .iotools.rundir import Run, iter_parts, open_run
+from .sim.engines.base import STATUSES
 
 #: Runs with at most this many cases get the paper's figures with every case drawn.
 PAPER_MAX_CASES = 8
@@ -57,151 +59,28 @@ PNG_METADATA = {"Software": None}
 
 #: cases.parquet columns copied into metrics.json per case.
 HEADLINE_COLUMNS = ("x_final", "y_final", "theta_final", "v_final", "rho_final",
-                    "peak_abs_steer", "peak_abs_accel", "t_park", "t_rho_1cm", "path_length",
+                    "peak_abs_steer", "peak_abs_accel", "t_park", "t_rho", "path_length",
                     "cusps")
 #: Trajectory extrema added per case (computed while streaming the parts).
 EXTREMA_COLUMNS = ("x_min", "x_max", "y_min", "y_max")
 #: Default tolerances of :func:`check_metrics` (see there).
 METRICS_RTOL = 1e-6
 METRICS_ATOL = 1e-6
-METRICS_SCHEMA = 1
-
-REQUIRED_CASE_COLUMNS = (
-    "case_id", "group", "x0", "y0", "theta0", "v0", "k1", "k2", "k3", "k4", "wheelbase",
-    "target_x", "target_y", "target_theta", "horizon", "dt", "rate", "status", "message",
-    "x_final", "y_final", "theta_final", "v_final", "rho_final", "t_park", "t_rho_1cm",
-    "peak_abs_steer", "peak_abs_accel", "path_length", "cusps", "V0", "bound_ratio",
-)
+METRICS_SCHEMA = 2
 
 
 class ReportError(BikeparkError):
-    """The run directory cannot be reported (missing or malformed files)."""
-
-
-@dataclass
-class Run:
-    """A run directory, read lazily: ``cases`` and ``manifest`` in memory,
-    trajectories as a sorted list of part files."""
-
-    path: Path
-    cases: object  # pandas.DataFrame
-    manifest: dict
-    parts: list[Path] = field(default_factory=list)
-    #: Columns of the trajectory parts (``options.trajectory_columns`` may store fewer).
-    trajectory_columns: tuple[str, ...] = ()
-
-    @property
-    def name(self) -> str:
-        spec = self.manifest.get("spec") if isinstance(self.manifest, dict) else None
-        if isinstance(spec, dict) and spec.get("name"):
-            return str(spec["name"])
-        return self.manifest.get("name") or self.path.name
-
-
-def load_run(run_dir) -> Run:
-    """Open a run directory.
-
-    Parameters
-    ----------
-    run_dir : str or Path
-
-    Returns
-    -------
-    Run
-
-    Raises
-    ------
-    ReportError
-        If the directory, ``cases.parquet`` or one of its columns is missing, or
-        ``manifest.json`` is not valid JSON.
-    """
-    import pandas as pd
-
-    path = Path(run_dir)
-    if not path.is_dir():
-        raise ReportError(f"run directory {str(path)!r} does not exist or is not a directory")
-    cases_path = path / "cases.parquet"
-    if not cases_path.is_file():
-        raise ReportError(f"{str(cases_path)!r} is missing: not a bikepark run directory "
-                          "(run `bikepark run SPEC` first)")
-    try:
-        cases = pd.read_parquet(cases_path)
-    except Exception as exc:  # pyarrow raises several types for a corrupt file
-        raise ReportError(f"{str(cases_path)!r} is not a readable Parquet file: {exc}") from None
-    missing = [c for c in REQUIRED_CASE_COLUMNS if c not in cases.columns]
-    if missing:
-        raise ReportError(f"{str(cases_path)!r} lacks columns {missing} required by the "
-                          "data contract (docs/data.md)")
-    if len(cases) == 0:
-        raise ReportError(f"{str(cases_path)!r} has no cases")
-    cases = cases.sort_values("case_id", kind="stable").reset_index(drop=True)
-    manifest = {}
-    mpath = path / "manifest.json"
-    if mpath.is_file():
-        try:
-            manifest = json.loads(mpath.read_text(encoding="utf-8"))
-        except json.JSONDecodeError as exc:
-            raise ReportError(f"{str(mpath)!r} is not valid JSON: {exc}") from None
-    tdir = path / "trajectories.parquet"
-    parts = sorted(tdir.glob("part-*.parquet")) if tdir.is_dir() else []
-    columns = ()
-    if parts:
-        import pyarrow.parquet as pq
-
-        try:
-            columns = tuple(pq.read_schema(parts[0]).names)
-        except Exception as exc:  # pyarrow raises several types for a corrupt file
-            raise ReportError(f"trajectory part {str(parts[0])!r} is unreadable: {exc}") \
-                from None
-    return Run(path, cases, manifest, parts, columns)
+    """The report cannot be made (a bad option, a malformed metrics file)."""
 
 
 def omitted_trajectory_columns(run: Run) -> list[str]:
     """Trajectory columns the figures need that ``run`` does not store (see
     ``options.trajectory_columns``); the report then leaves out the trajectory pages."""
-    from .simulate import TRAJECTORY_COLUMNS
+    from .sim.trajectory import IDEAL_COLUMNS
 
     if not run.parts:
         return []
-    return [c for c in TRAJECTORY_COLUMNS if c not in run.trajectory_columns]
-
-
-def iter_parts(run: Run, columns):
-    """Yield the trajectory parts one at a time, as dicts of numpy arrays.
-
-    Parameters
-    ----------
-    run : Run
-    columns : sequence of str
-        Trajectory columns to read besides ``case_id``.
-
-    Yields
-    ------
-    case_ids : list of str
-        Ids of the cases in the part, in stored order.
-    bounds : ndarray of int, shape (n_cases + 1,)
-        Row offsets of each case's samples.
-    data : dict of str to ndarray
-        The requested columns (float64), for the part's rows.
-    """
-    import pyarrow.compute as pc
-    import pyarrow.parquet as pq
-
-    for part in run.parts:
-        try:
-            table = pq.read_table(part, columns=["case_id", *columns])
-        except Exception as exc:
-            raise ReportError(f"trajectory part {str(part)!r} is unreadable: {exc}") from None
-        if table.num_rows == 0:
-            continue
-        ids = pc.dictionary_encode(table.column("case_id").combine_chunks())
-        codes = ids.indices.to_numpy(zero_copy_only=False)
-        change = np.flatnonzero(np.diff(codes)) + 1
-        bounds = np.concatenate([[0], change, [len(codes)]])
-        names = ids.dictionary.to_pylist()
-        case_ids = [names[codes[b]] for b in bounds[:-1]]
-        data = {c: table.column(c).to_numpy() for c in columns}
-        yield case_ids, bounds, data
+    return [c for c in IDEAL_COLUMNS if c not in run.trajectory_columns]
 
 
 def band_times(cases) -> np.ndarray:
@@ -277,8 +156,6 @@ def scan_trajectories(run: Run, keep_ids=()) -> Scan:
     import pandas as pd
     import pyarrow.parquet as pq
 
-    from .simulate import TRAJECTORY_COLUMNS
-
     tp = band_times(run.cases)
     keep = set(keep_ids)
     ids, lv, lr, ext, kept = [], [], [], [], []
@@ -308,12 +185,12 @@ def scan_trajectories(run: Run, keep_ids=()) -> Scan:
         wanted = keep.intersection(case_ids)
         if wanted:
             table = pq.read_table(run.parts[part_index],
-                                  columns=["case_id", *TRAJECTORY_COLUMNS]).to_pandas()
+                                  columns=list(run.trajectory_columns)).to_pandas()
             kept.append(table[table["case_id"].isin(wanted)])
     n = len(tp)
     extrema = pd.DataFrame(ext, columns=["case_id", *EXTREMA_COLUMNS])
     kept_df = (pd.concat(kept, ignore_index=True) if kept
-               else pd.DataFrame(columns=["case_id", *TRAJECTORY_COLUMNS]))
+               else pd.DataFrame(columns=list(run.trajectory_columns)))
     return Scan(tp, ids, np.array(lv).reshape(-1, n), np.array(lr).reshape(-1, n),
                 extrema, kept_df)
 
@@ -327,7 +204,7 @@ def band_sets(cases):
     dict of str to str
         ``case_id -> set label``.
     """
-    from .figures import gains_label
+    from .plotting.figures import gains_label
 
     keys = cases[["k1", "k2", "k3", "k4"]].drop_duplicates()
     if len(keys) > BAND_MAX_SETS:
@@ -346,7 +223,7 @@ def trajectory_band(run: Run, scan: Scan | None = None):
     -------
     DataFrame
         Columns ``quantity`` (``"V_ratio"``, ``"bound_ratio"``, ``"rho"``), ``set``,
-        ``rate`` and ``rate_max`` (smallest and largest lambda of the set [1/s]), ``n``
+        ``lam`` and ``lam_max`` (smallest and largest lambda of the set [1/s]), ``n``
         (cases), ``t`` [s] and the log10 quantiles over cases named in :data:`QUANTILES`.
     """
     import pandas as pd
@@ -357,7 +234,7 @@ def trajectory_band(run: Run, scan: Scan | None = None):
     sets = band_sets(run.cases)
     ids = np.array(scan.case_ids, dtype=object)
     status = cases.loc[ids, "status"].to_numpy() if len(ids) else np.array([])
-    rate = cases.loc[ids, "rate"].to_numpy(dtype=float) if len(ids) else np.array([])
+    rate = cases.loc[ids, "lam"].to_numpy(dtype=float) if len(ids) else np.array([])
     set_of = np.array([sets[c] for c in ids], dtype=object)
     frames = []
     tp = scan.t
@@ -373,7 +250,7 @@ def trajectory_band(run: Run, scan: Scan | None = None):
             valid = np.isfinite(arr).any(axis=1)
             sub = arr[valid]
             frame = {"quantity": quantity, "set": name,
-                     "rate": float(rate[sel].min()), "rate_max": float(rate[sel].max()),
+                     "lam": float(rate[sel].min()), "lam_max": float(rate[sel].max()),
                      "n": int(valid.sum()), "t": tp}
             with np.errstate(all="ignore"):
                 import warnings
@@ -386,7 +263,7 @@ def trajectory_band(run: Run, scan: Scan | None = None):
                 frame[k] = row
             frames.append(pd.DataFrame(frame))
     if not frames:
-        return pd.DataFrame(columns=["quantity", "set", "rate", "rate_max", "n", "t",
+        return pd.DataFrame(columns=["quantity", "set", "lam", "lam_max", "n", "t",
                                      *QUANTILES])
     return pd.concat(frames, ignore_index=True)
 
@@ -394,7 +271,7 @@ def trajectory_band(run: Run, scan: Scan | None = None):
 def extreme_cases(cases, per_metric: int = 1) -> list[str]:
     """Ids of the extreme ``ok`` cases: the largest of each map metric, the longest
     parking time, unparked cases first; in a stable order."""
-    from .figures import MAP_METRICS
+    from .plotting.figures import MAP_METRICS
 
     ok = cases[cases["status"] == "ok"]
     chosen: list[str] = []
@@ -437,7 +314,7 @@ def headline_metrics(run: Run, extrema=None) -> dict:
     -------
     dict
     """
-    from .figures import case_label
+    from .plotting.figures import case_label
 
     if extrema is None:
         extrema = scan_trajectories(run).extrema
@@ -461,7 +338,7 @@ def headline_metrics(run: Run, extrema=None) -> dict:
         "run": run.name,
         "spec_hash": run.manifest.get("spec_hash") if isinstance(run.manifest, dict) else None,
         "n_cases": len(run.cases),
-        "status": {s: int(counts.get(s, 0)) for s in ("ok", "failed", "skipped")},
+        "status": {s: int(counts.get(s, 0)) for s in STATUSES},
         "tolerance": {"rtol": METRICS_RTOL, "atol": METRICS_ATOL,
                       "t_park": "atol + one sample (dt)", "cusps": "exact"},
         "cases": out,
@@ -486,8 +363,8 @@ def headline_table(metrics: dict) -> str:
     """A plain-text table of :func:`headline_metrics`, one line per case.
 
     Columns: label, final ``x, y`` [m], ``theta`` [rad], ``v`` [m/s], peak
-    ``|steer|`` [deg], peak ``|accel|`` [m/s^2], ``t_rho_1cm`` (time after which
-    rho stays below 1 cm) [s] and ``t_park`` [s]. Empty for runs of more than
+    ``|steer|`` [deg], peak ``|accel|`` [m/s^2], ``t_rho`` (time after which rho
+    stays within the park tolerance) [s] and ``t_park`` [s]. Empty for runs of more than
     :data:`HEADLINE_TABLE_MAX_CASES` cases.
     """
     cases = metrics["cases"]
@@ -498,7 +375,7 @@ def headline_table(metrics: dict) -> str:
         return "-" if v is None else format(v, fmt)
 
     head = (f"{'case':<34} {'x(T)':>10} {'y(T)':>10} {'theta(T)':>10} {'v(T)':>10} "
-            f"{'|steer|max':>10} {'|a|max':>9} {'t_rho<1cm':>9} {'t_park':>7}")
+            f"{'|steer|max':>10} {'|a|max':>9} {'t_rho':>9} {'t_park':>7}")
     units = (f"{'':<34} {'[m]':>10} {'[m]':>10} {'[rad]':>10} {'[m/s]':>10} "
              f"{'[deg]':>10} {'[m/s2]':>9} {'[s]':>9} {'[s]':>7}")
     lines = [head, units]
@@ -508,7 +385,7 @@ def headline_table(metrics: dict) -> str:
             f"{c['label'].split(';')[0][:34]:<34} {num(c['x_final'], '10.2e')} "
             f"{num(c['y_final'], '10.2e')} {num(c['theta_final'], '10.2e')} "
             f"{num(c['v_final'], '10.2e')} {num(steer, '10.2f')} "
-            f"{num(c['peak_abs_accel'], '9.3f')} {num(c['t_rho_1cm'], '9.2f')} "
+            f"{num(c['peak_abs_accel'], '9.3f')} {num(c['t_rho'], '9.2f')} "
             f"{num(c['t_park'], '7.2f')}"
         )
     return "\n".join(lines)
@@ -603,7 +480,7 @@ def case_table(cases):
     """The cases formatted for the summary table (strings, units in headers)."""
     import pandas as pd
 
-    from .figures import case_label
+    from .plotting.figures import case_label
 
     rows = []
     for r in cases.itertuples():
@@ -643,7 +520,7 @@ def summary_figure(run: Run):
     """The summary page: spec, counts by status, cases or extremes."""
     import pandas as pd
 
-    from .figures import plot_text_page
+    from .plotting.figures import plot_text_page
 
     cases = run.cases
     counts = cases["status"].value_counts()
@@ -658,8 +535,8 @@ def summary_figure(run: Run):
             info.append(f"{key:<14}: {lines[0]}")
             info.extend(f"{'':16}{rest}" for rest in lines[1:])
     status = pd.DataFrame({
-        "status": ["ok", "failed", "skipped"],
-        "cases": [int(counts.get(s, 0)) for s in ("ok", "failed", "skipped")],
+        "status": list(STATUSES),
+        "cases": [int(counts.get(s, 0)) for s in STATUSES],
     })
     bad = cases[cases["status"] != "ok"]
     viol = cases[cases["bound_ratio"] > 1 + 1e-6]
@@ -680,8 +557,8 @@ def summary_figure(run: Run):
                  for r in bad.head(8).itertuples()]
         if len(bad) > 8:
             lines.append(f"... and {len(bad) - 8} more")
-        blocks.append(("Failed and skipped cases", "\n".join(lines)))
-    blocks.append(("Spec (normalized, from manifest.json)", _spec_text(m)))
+        blocks.append(("Failed and excluded cases", "\n".join(lines)))
+    blocks.append(("Spec (canonical, from manifest.json)", _spec_text(m)))
     return plot_text_page(f"bikepark run report: {run.name}", blocks)
 
 
@@ -690,7 +567,7 @@ def _analysis_pages(run: Run):
     import matplotlib.image as mpimg
     import pandas as pd
 
-    from .figures import plot_image, plot_text_page
+    from .plotting.figures import plot_image, plot_text_page
 
     adir = run.path / "analysis"
     if not adir.is_dir():
@@ -717,7 +594,7 @@ def _analysis_pages(run: Run):
 def ordered_cases(cases):
     """The cases in display order: the paper's (forward y0 = +1, -1, reverse y0 = +1,
     -1) for the paper's benchmark, else by case_id."""
-    from .figures import is_paper_run
+    from .plotting.figures import is_paper_run
 
     if not is_paper_run(cases):
         return cases
@@ -735,7 +612,7 @@ def build_figures(run: Run):
     scan : Scan
         The streaming pass (its extrema feed ``metrics.json``).
     """
-    from . import figures as F
+    from .plotting import figures as F
 
     cases = run.cases
     small = len(cases) <= PAPER_MAX_CASES
@@ -804,13 +681,13 @@ def render_report(run_dir, out=None, fmt: str = "both", dpi: int = DPI) -> Repor
     import matplotlib as mpl
     from matplotlib.backends.backend_pdf import PdfPages
 
-    from .figures import STYLE
+    from .plotting.figures import STYLE
 
     if fmt not in FORMATS:
         raise ReportError(f"format {fmt!r} is not one of {list(FORMATS)}")
     if not dpi >= 200:
         raise ReportError(f"dpi = {dpi!r} violates dpi >= 200")
-    run = load_run(run_dir)
+    run = open_run(run_dir)
     notes = []
     missing = omitted_trajectory_columns(run)
     if missing:

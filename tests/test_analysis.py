@@ -18,8 +18,12 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from bikepark import analysis, law, simulate
+from bikepark import analyze as analysis_io
+from bikepark.analysis import linearization as analysis
+from bikepark.controllers import PolarBicycle
+from bikepark.controllers import polar_bicycle as law
 from bikepark.errors import ParameterError
+from bikepark.sim.case import paper_cases
 
 pytest.importorskip("control")
 
@@ -30,12 +34,13 @@ def _random_gains(seed: int, n: int):
     for _ in range(n):
         k1, k3, k4 = rng.uniform(0.05, 4.0, size=3)
         k2 = 1.0 + rng.uniform(0.01, 3.0)
-        out.append((law.Gains(k1, k2, k3, k4), float(rng.uniform(0.5, 8.0))))
+        out.append(PolarBicycle(k1, k2, k3, k4, float(rng.uniform(0.5, 8.0))))
     return out
 
 
 RANDOM = _random_gains(20240605, 12)
-PAPER = {"forward": law.Gains(0.6, 1.4, 1.0, 2.0), "reverse": law.Gains(1.2, 1.5, 0.4, 0.8)}
+PAPER = {"forward": PolarBicycle(0.6, 1.4, 1.0, 2.0, 4.5),
+         "reverse": PolarBicycle(1.2, 1.5, 0.4, 0.8, 4.5)}
 
 
 # ---------------------------------------------------------------------------
@@ -43,36 +48,37 @@ PAPER = {"forward": law.Gains(0.6, 1.4, 1.0, 2.0), "reverse": law.Gains(1.2, 1.5
 # ---------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("gains, wheelbase", RANDOM)
-def test_hand_jacobian_matches_control_linearize(gains, wheelbase):
-    A_lin = np.asarray(analysis.linearize_normalized(gains, wheelbase).A)
-    A_hand = analysis.normalized_jacobian(gains, wheelbase)
+@pytest.mark.parametrize("gains", RANDOM)
+def test_hand_jacobian_matches_control_linearize(gains):
+    A_lin = np.asarray(analysis.linearize_normalized(gains).A)
+    A_hand = analysis.normalized_jacobian(gains)
     np.testing.assert_allclose(A_lin, A_hand, rtol=0, atol=1e-6)
 
 
-@pytest.mark.parametrize("gains, wheelbase", RANDOM[:4])
-def test_symmetric_part_is_theorem_1s_dV_dt(gains, wheelbase):
+@pytest.mark.parametrize("gains", RANDOM[:4])
+def test_symmetric_part_is_theorem_1s_dV_dt(gains):
     """dV/dt = -k1 rho^2 - k1(k2-1) bar_delta^2 - k3 bar_z^2 - k4 bar_v^2 (eq. dot_V_exp_sing)
     is quadratic, so x^T A x must equal it: sym(A) = -diag(k1, k1(k2-1), k3, k4). Checked
     on python-control's matrix, independently of the hand derivation."""
-    A = np.asarray(analysis.linearize_normalized(gains, wheelbase).A)
-    k1, k2, k3, k4 = gains.as_tuple()
+    A = np.asarray(analysis.linearize_normalized(gains).A)
+    k1, k2, k3, k4 = gains.gains()
     np.testing.assert_allclose(0.5 * (A + A.T), -np.diag([k1, k1 * (k2 - 1), k3, k4]),
                                atol=1e-6)
 
 
 def test_wheelbase_does_not_enter_the_linearization():
     g = PAPER["reverse"]
-    A1 = np.asarray(analysis.linearize_normalized(g, 0.7).A)
-    A2 = np.asarray(analysis.linearize_normalized(g, 12.0).A)
+    A1 = np.asarray(analysis.linearize_normalized(PolarBicycle(*g.gains(), 0.7)).A)
+    A2 = np.asarray(analysis.linearize_normalized(PolarBicycle(*g.gains(), 12.0)).A)
     np.testing.assert_allclose(A1, A2, atol=1e-6)
 
 
 def test_extension_to_negative_rho_is_smooth():
     """Central differences straddle rho = 0 (using the S-equivariant extension) and must
     agree with the hand Jacobian far better than forward differences could."""
-    gains, L = RANDOM[0]
-    params = {"k1": gains.k1, "k2": gains.k2, "k3": gains.k3, "k4": gains.k4, "wheelbase": L}
+    gains = RANDOM[0]
+    params = {"k1": gains.k1, "k2": gains.k2, "k3": gains.k3, "k4": gains.k4,
+              "wheelbase": gains.wheelbase}
     h = 1e-5
     J = np.empty((4, 4))
     for i in range(4):
@@ -80,7 +86,7 @@ def test_extension_to_negative_rho_is_smooth():
         e[i] = h
         J[:, i] = (analysis.normalized_rhs(0, e, [], params)
                    - analysis.normalized_rhs(0, -e, [], params)) / (2 * h)
-    np.testing.assert_allclose(J, analysis.normalized_jacobian(gains, L), atol=1e-8)
+    np.testing.assert_allclose(J, analysis.normalized_jacobian(gains), atol=1e-8)
 
 
 def test_law_parity_behind_the_extension():
@@ -88,8 +94,8 @@ def test_law_parity_behind_the_extension():
     (rho, bar_delta, bar_z, bar_v) -> (-rho, -bar_delta, -bar_z, bar_v)."""
     rng = np.random.default_rng(3)
     rho, bd, bz, bv = rng.normal(size=(4, 50))
-    gains, L = RANDOM[1]
-    k = gains.as_tuple()
+    gains = RANDOM[1]
+    k, L = gains.gains(), gains.wheelbase
     tv, vp, ha = law.feedback_normalized(rho, bd, bz, bv, *k, L)
     tv_s, vp_s, ha_s = law.feedback_normalized(-rho, -bd, -bz, bv, *k, L)
     np.testing.assert_allclose(tv_s, -tv, rtol=1e-12, atol=1e-12)
@@ -106,8 +112,9 @@ def test_law_parity_behind_the_extension():
 def test_varphi_is_first_order_as_derived():
     """docs/linearization.md: varphi/L = (2 + k2 + k3/k1) bar_z + (1 - k2 - k2^2) bar_delta
     + O(e^2)."""
-    gains, L = RANDOM[2]
-    k1, k2, k3, k4 = gains.as_tuple()
+    gains = RANDOM[2]
+    k1, k2, k3, k4 = gains.gains()
+    L = gains.wheelbase
     d = np.array([0.3, -0.5, 0.8, 0.4])
     for e in (1e-3, 1e-4):
         rho, bd, bz, bv = e * d
@@ -116,23 +123,23 @@ def test_varphi_is_first_order_as_derived():
         assert abs(vp / L - linear) < 50 * e * e * (1 + k2 * k2 + k3 / k1)
 
 
-@pytest.mark.parametrize("gains, wheelbase", RANDOM)
-def test_eigenvalues_closed_form_and_above_guarantee(gains, wheelbase):
-    k1, k2, k3, k4 = gains.as_tuple()
+@pytest.mark.parametrize("gains", RANDOM)
+def test_eigenvalues_closed_form_and_above_guarantee(gains):
+    k1, k2, k3, k4 = gains.gains()
     a = k1 * (k2 - 1)
     disc = complex(((a - k3) / 2) ** 2 - k1 * k1) ** 0.5
     expected = [-k1, -k4, -(a + k3) / 2 + disc, -(a + k3) / 2 - disc]
-    got = analysis.sorted_eigenvalues(analysis.normalized_jacobian(gains, wheelbase))
+    got = analysis.sorted_eigenvalues(analysis.normalized_jacobian(gains))
     np.testing.assert_allclose(got, sorted(expected, key=lambda s: (s.real, s.imag)),
                                atol=1e-12)
     sigma = -max(got.real)
-    assert sigma >= gains.rate - 1e-12
-    if gains.rate in (k1, k4):
-        assert sigma == pytest.approx(gains.rate, rel=1e-12)
+    assert sigma >= gains.lam - 1e-12
+    if gains.lam in (k1, k4):
+        assert sigma == pytest.approx(gains.lam, rel=1e-12)
 
 
 def test_damp_matches_pole_geometry():
-    A = analysis.normalized_jacobian(PAPER["reverse"], 4.5)
+    A = analysis.normalized_jacobian(PAPER["reverse"])
     wn, zeta, poles = analysis.damp(A)
     np.testing.assert_allclose(poles, analysis.sorted_eigenvalues(A), atol=1e-12)
     np.testing.assert_allclose(wn, np.abs(poles), rtol=1e-12)
@@ -168,8 +175,8 @@ def test_below_guarantee_flag():
 @pytest.mark.parametrize("name", ["forward", "reverse"])
 def test_rates_of_the_paper_gains(name):
     g = PAPER[name]
-    r = analysis.rates(g, 4.5)
-    assert r.guarantee == pytest.approx(g.rate)
+    r = analysis.rates(g)
+    assert r.guarantee == pytest.approx(g.lam)
     assert r.slowest_eigenvalue == pytest.approx({"forward": 0.6, "reverse": 0.5}[name])
     # the nonlinear tail decays at the linearization's slowest rate (a few % of fitting
     # error from the oscillatory pair), well above the guarantee
@@ -222,7 +229,7 @@ def test_controllability_unknown_operating_point():
 def test_interconnection_signals_are_named():
     sys_ = analysis.closed_loop_cartesian(PAPER["forward"], 4.5)
     assert sys_.state_labels == ["bicycle_x", "bicycle_y", "bicycle_theta", "bicycle_v",
-                                 "law_delta"]
+                                 "law_delta", "law_theta_shift"]
     assert sys_.ninputs == 0 and sys_.noutputs == 6
 
 
@@ -232,7 +239,7 @@ def paper_checks():
 
 
 def test_input_output_response_agrees_on_the_paper_cases(paper_checks):
-    assert [c.label for c in paper_checks] == list(simulate.paper_cases())
+    assert [c.label for c in paper_checks] == list(paper_cases())
     for c in paper_checks:
         assert c.worst < 1e-5, c
 
@@ -265,11 +272,9 @@ def _read(path):
 
 @pytest.fixture(scope="module")
 def written(tmp_path_factory, paper_checks):
-    from bikepark import analysis_io
-
-    result = analysis.analyze("tiny", [("forward", PAPER["forward"], 4.5),
-                                       ("reverse", PAPER["reverse"], 4.5),
-                                       ("forward", PAPER["forward"], 4.5)])
+    result = analysis.analyze("tiny", [("forward", PAPER["forward"]),
+                                       ("reverse", PAPER["reverse"]),
+                                       ("forward", PAPER["forward"])])
     out1 = tmp_path_factory.mktemp("a1")
     out2 = tmp_path_factory.mktemp("a2")
     analysis_io.write_analysis(result, out1, paper_checks)
@@ -278,8 +283,6 @@ def written(tmp_path_factory, paper_checks):
 
 
 def test_csv_schema(written):
-    from bikepark import analysis_io
-
     out, _ = written
     header, rows = _read(out / "eigenvalues.csv")
     assert tuple(header) == analysis_io.EIGENVALUE_COLUMNS
@@ -308,8 +311,6 @@ def test_csv_schema(written):
 
 
 def test_outputs_are_deterministic(written):
-    from bikepark import analysis_io
-
     out1, out2 = written
     for name in analysis_io.FILES:
         assert (out1 / name).read_bytes() == (out2 / name).read_bytes(), name
@@ -322,7 +323,7 @@ def test_pole_map_draws_into_given_axes(written):
     import pandas as pd
     from matplotlib.figure import Figure
 
-    from bikepark.figures_analysis import plot_pole_map
+    from bikepark.plotting.poles import plot_pole_map
 
     out, _ = written
     fig = Figure()
@@ -337,7 +338,7 @@ def test_pole_map_draws_into_given_axes(written):
 
 
 def test_importing_analysis_is_light():
-    code = ("import json, sys; import bikepark.analysis, bikepark.analysis_io; "
+    code = ("import json, sys; import bikepark.analysis.linearization, bikepark.analyze; "
             "print(json.dumps(sorted({k.split('.')[0] for k in sys.modules})))")
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
                          text=True).stdout
@@ -345,7 +346,6 @@ def test_importing_analysis_is_light():
 
 
 def test_cli_analyze(tmp_path, monkeypatch, paper_checks):
-    pytest.importorskip("bikepark.spec")
     from bikepark.cli import main
 
     monkeypatch.setattr(analysis, "cross_check_paper_cases", lambda: paper_checks)
@@ -361,7 +361,6 @@ def test_cli_analyze(tmp_path, monkeypatch, paper_checks):
 
 
 def test_cli_analyze_bad_gains(tmp_path):
-    pytest.importorskip("bikepark.spec")
     from bikepark.cli import main
 
     bad = tmp_path / "bad.yaml"

@@ -14,8 +14,9 @@ import pandas as pd
 import pytest
 from click.testing import CliRunner
 
-from bikepark import runner, spec, store
 from bikepark.cli import main
+from bikepark.experiment import runner, spec
+from bikepark.iotools import rundir as store
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -106,7 +107,7 @@ def test_run_small_and_summary(small, tmp_path):
     out = tmp_path / "out"
     r = invoke("run", small, "--out", out, "--workers", "1")
     assert r.exit_code == 0, r.output
-    assert "4 cases: 4 ok, 0 failed, 0 skipped" in r.stdout
+    assert "4 cases: 4 ok (0 parked, 4 not parked, 0 diverged), 0 failed, 0 excluded" in r.stdout
     assert str(out / "cases.parquet") in r.stdout
     assert "[4/4] 100.0%" in r.stderr  # not a terminal: line progress
     assert len(pd.read_parquet(out / "cases.parquet")) == 4

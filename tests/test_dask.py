@@ -16,16 +16,17 @@ import pandas as pd
 import pytest
 from click.testing import CliRunner
 
-from bikepark import runner, spec, store
 from bikepark.cli import main
+from bikepark.experiment import runner, spec
+from bikepark.iotools import rundir as store
 
 distributed = pytest.importorskip("distributed")
 
-from bikepark import executor_dask  # noqa: E402 (after the importorskip)
+from bikepark.experiment.executors import dask as executor_dask  # noqa: E402 (after the importorskip)
 
 ROOT = Path(__file__).resolve().parents[1]
 
-# The mixed spec of test_runner (ok, parked, skipped, failed; two (horizon, dt) grids):
+# The mixed spec of test_runner (ok, parked, excluded, failed; two (horizon, dt) grids):
 # 13 cases in 5 chunks of 3.
 SPEC = (Path(__file__).parent / "data" / "mixed.yaml").read_text()
 N_CHUNKS = 5
@@ -125,7 +126,7 @@ def test_cli_local_cluster_equals_serial(specs, serial, tmp_path):
     out = tmp_path / "dask"
     r = invoke("run", specs[0], "--out", out, "--executor", "dask", "--workers", "2")
     assert r.exit_code == 0, r.output
-    assert "13 cases: 9 ok, 1 failed, 3 skipped" in r.stdout
+    assert "13 cases: 9 ok (1 parked, 8 not parked, 0 diverged), 1 failed, 3 excluded" in r.stdout
     assert_same_run(serial[0], out)
     assert_same_files(serial[0], out)  # byte for byte, and no temporaries
     session = store.read_manifest(out)["sessions"][-1]
@@ -164,14 +165,16 @@ def test_everything_reused_starts_no_cluster(specs, serial, tmp_path):
 
 def test_chunk_key_deterministic_and_distinct(specs):
     s = spec.load_spec(specs[0])
-    chunks = runner.make_chunks(spec.expand(s), 3)
+    n = s.n_chunks()
+    schema = store.cases_schema([g.case_at(0) for g in s.groups])
 
     def task(i, out="/r", engine="scipy"):
-        return runner.ChunkTask(i, tuple(chunks[i]), out, engine, None, None, True)
+        return runner.ChunkTask(i, s.with_options(engine=engine), out, True,
+                                store.stored_columns(None, False), schema)
 
-    keys = [executor_dask.chunk_key(task(i)) for i in range(len(chunks))]
-    assert keys == [executor_dask.chunk_key(task(i)) for i in range(len(chunks))]
-    assert len(set(keys)) == len(chunks)
+    keys = [executor_dask.chunk_key(task(i)) for i in range(n)]
+    assert keys == [executor_dask.chunk_key(task(i)) for i in range(n)]
+    assert len(set(keys)) == n
     assert keys[1].startswith("bikepark-chunk-") and keys[1].endswith("-000001")
     assert executor_dask.chunk_key(task(1, out="/other")) != keys[1]
     assert executor_dask.chunk_key(task(1, engine="numba")) != keys[1]
@@ -314,7 +317,7 @@ def test_missing_extra_in_library(monkeypatch):
 
 
 def test_local_run_does_not_import_dask():
-    code = ("import sys, bikepark.cli, bikepark.runner; "
+    code = ("import sys, bikepark.cli, bikepark.experiment.runner; "
             "print(sorted(m for m in ('dask', 'distributed') if m in sys.modules))")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                        timeout=120)

@@ -6,40 +6,29 @@ No timings here (speed is measured by ``benchmarks/bench.py``).
 from __future__ import annotations
 
 import math
+import shutil
 
 import numba
 import numpy as np
 import pytest
+from conftest import REVERSE, STATE, case, engine_sample
 
-from bikepark import engine_numba as en
-from bikepark import engines, law, simulate
-from bikepark.simulate import Case
+from bikepark.controllers import polar_bicycle as law
+from bikepark.errors import ExcludedSetError, ParameterError
+from bikepark.plant.bicycle import KIND_EXCLUDED, KIND_PARKED, KIND_RUN
+from bikepark.sim import engines, metrics, reference
+from bikepark.sim.case import initial_state
+from bikepark.sim.engines.numba import cache, integrator, models, tableaus
+from bikepark.sim.engines.numba import engine as en
+from bikepark.sim.engines.numba.compiler import compiled
+from bikepark.sim.trajectory import OUTPUT_COLUMNS
 
-FORWARD = law.Gains(0.6, 1.4, 1.0, 2.0)
-REVERSE = law.Gains(1.2, 1.5, 0.4, 0.8)
-STATE_COLUMNS = ("x", "y", "theta", "v")
-BAR = 1e-6  # issue 6: max error in x, y, theta, v over all samples
-
-
-def sample_cases(n: int = 16, seed: int = 6, horizon: float = 20.0, dt: float = 0.01):
-    """Seeded sample: winding starts (theta0 = +-pi), targets behind the car, v0 != 0,
-    forward and reverse gains, a non-zero target pose."""
-    rng = np.random.default_rng(seed)
-    cases = []
-    for i in range(n):
-        gains = FORWARD if i % 2 == 0 else REVERSE
-        theta0 = (math.pi, -math.pi, 0.0, rng.uniform(-math.pi, math.pi))[i % 4]
-        x0 = rng.uniform(0.5, 5.0) if i % 3 == 0 else rng.uniform(-5.0, 5.0)  # behind: x0 > 0
-        y0 = rng.uniform(-5.0, 5.0)
-        v0 = 0.0 if i % 4 == 1 else rng.uniform(-3.0, 3.0)
-        target = (0.0, 0.0, 0.0) if i % 5 else (0.5, -0.3, 0.4)
-        cases.append(Case(x0, y0, theta0, v0, gains, 4.5, target, horizon, dt))
-    return cases
+BAR = 1e-6  # max error in x, y, theta, v over all samples
 
 
 @pytest.fixture(scope="module")
 def sample():
-    return sample_cases()
+    return engine_sample()
 
 
 @pytest.fixture(scope="module")
@@ -52,17 +41,33 @@ def numba_result(sample):
 # ---------------------------------------------------------------------------
 
 
-def test_jitted_law_is_compiled_from_the_law_bytecode():
-    for name in en.LAW_FUNCTIONS:
-        assert getattr(en.JIT, name).py_func.__code__ is getattr(law, name).__code__
+@pytest.mark.parametrize("name", ["psi", "feedback_normalized", "closed_loop_normalized",
+                                  "output", "lyapunov"])
+def test_compiled_law_runs_the_law_bytecode(name):
+    func = getattr(law, name)
+    assert compiled(func).py_func.__code__ is func.__code__
+
+
+def test_a_global_that_is_not_one_source_is_refused():
+    from bikepark.sim.engines.numba import compiler
+
+    def uses_a_module():  # 'law' is a module: its functions would not be compiled
+        return law.N(1.0)
+
+    uses_a_module.__module__ = "bikepark.tests"
+    with pytest.raises(RuntimeError, match="cannot be compiled from one source"):
+        compiler.compiled(uses_a_module)
+
+
+_closed_loop = compiled(law.closed_loop_normalized)
 
 
 @numba.njit
 def _eval_rhs(s, p):
     out = np.empty_like(s)
     for i in range(s.shape[0]):
-        a, b, c, d = en._closed_loop(s[i, 0], s[i, 1], s[i, 2], s[i, 3],
-                                     p[i, 0], p[i, 1], p[i, 2], p[i, 3], p[i, 4])
+        a, b, c, d = _closed_loop(s[i, 0], s[i, 1], s[i, 2], s[i, 3],
+                                  p[i, 0], p[i, 1], p[i, 2], p[i, 3], p[i, 4])
         out[i, 0], out[i, 1], out[i, 2], out[i, 3] = a, b, c, d
     return out
 
@@ -86,65 +91,68 @@ def test_jitted_rhs_equals_numpy_law():
     assert np.median(np.abs(got - ref) / np.abs(ref)) < 1e-15
 
 
-def test_output_kernel_equals_outputs_from_normalized(numba_result, sample):
-    case = sample[3]
-    y0, params, target, shift, _, _ = en.prepare([case])
-    states, code, _, _ = en.integrate_normalized(y0, params, case.times)
-    cols = en.outputs(states, params, target, shift, code == en.CODE_OK)
-    ref = simulate.outputs_from_normalized(case, case.times, *states[:, 0],
-                                           theta_shift=shift[0])
-    for k, name in enumerate(en.OUTPUT_COLUMNS):
+def test_output_kernel_equals_outputs_from_normalized(sample):
+    c = sample[3]
+    y0, params, target, shift, _ = en.prepare([c])
+    states, code, _, _ = en.integrate_normalized(y0, params, c.times)
+    cols = en.outputs(states, params, target, shift, code == integrator.CODE_OK)
+    ref = reference.outputs_from_normalized(c, c.times, *states[:, 0], theta_shift=shift[0])
+    for k, name in enumerate(OUTPUT_COLUMNS):
         np.testing.assert_allclose(cols[k, 0], ref[name], rtol=1e-12, atol=1e-12)
 
 
 def test_compiled_prepare_equals_initial_state():
-    """prepare() runs model.initial_polar and law.polar_to_normalized compiled; it must
-    agree with simulate.initial_state (numpy) case by case, statuses and messages too."""
+    """prepare() runs initial_polar and polar_to_normalized compiled; it must agree with
+    bikepark.sim.case.initial_state (numpy) case by case."""
     rng = np.random.default_rng(3)
-    cases = sample_cases(40, seed=3)
-    cases += [Case(0.0, 0.0, 0.0, 0.0, FORWARD, 4.5, (0.0, 0.0, 0.0), 2.0, 0.1),  # parked
-              Case(0.5, -0.3, 0.4 + 2 * math.pi, 0.0, FORWARD, 4.5, (0.5, -0.3, 0.4), 2.0,
-                   0.1),  # parked, heading one turn off
-              Case(0.0, 0.0, 1.0, 0.0, FORWARD, 4.5, (0.0, 0.0, 0.0), 2.0, 0.1),  # excluded
-              Case(0.0, 0.0, 0.0, 0.5, REVERSE, 4.5, (0.0, 0.0, 0.0), 2.0, 0.1),  # excluded
-              Case(-2.0, 0.0, math.pi, 0.0, FORWARD, 4.5, (0.0, 0.0, 0.0), 2.0, 0.1)]
-    cases += [Case(*rng.uniform(-9, 9, 2), rng.uniform(-12, 12), rng.uniform(-5, 5), FORWARD,
-                   4.5, (0.0, 0.0, 0.0), 2.0, 0.1) for _ in range(200)]
-    y0, _, _, shift, kind, message = en.prepare(cases)
-    for i, case in enumerate(cases):
+    cases = engine_sample(40, seed=3, horizon=2.0, dt=0.1)
+    cases += [case(0.0, 0.0, 0.0, 0.0, horizon=2.0, dt=0.1),  # parked
+              case(0.5, -0.3, 0.4 + 2 * math.pi, 0.0, target=(0.5, -0.3, 0.4), horizon=2.0,
+                   dt=0.1),  # parked, heading one turn off
+              case(0.0, 0.0, 1.0, 0.0, horizon=2.0, dt=0.1),  # excluded
+              case(0.0, 0.0, 0.0, 0.5, REVERSE, horizon=2.0, dt=0.1),  # excluded
+              case(-2.0, 0.0, math.pi, 0.0, horizon=2.0, dt=0.1)]
+    cases += [case(*rng.uniform(-9, 9, 2), rng.uniform(-12, 12), rng.uniform(-5, 5),
+                   horizon=2.0, dt=0.1) for _ in range(200)]
+    y0, _, _, shift, kind = en.prepare(cases)
+    for i, c in enumerate(cases):
         try:
-            init = simulate.initial_state(case)
-        except simulate.ExcludedSetError as exc:
-            assert (kind[i], message[i], shift[i]) == ("skipped", str(exc), 0.0)
-            assert np.all(np.isnan(y0[i]))
+            init = initial_state(c)
+        except ExcludedSetError:
+            assert kind[i] == KIND_EXCLUDED and np.all(np.isnan(y0[i]))
             continue
         assert shift[i] == init.theta_shift
         if init.parked:
-            assert kind[i] == "parked" and np.all(np.isnan(y0[i]))
+            assert kind[i] == KIND_PARKED and np.all(np.isnan(y0[i]))
             continue
-        assert kind[i] == "run"
+        assert kind[i] == KIND_RUN
         want = (math.log(init.rho), init.bar_delta, init.bar_z, init.bar_v)
         np.testing.assert_allclose(y0[i], want, rtol=1e-14, atol=1e-15)
-    assert kind.count("parked") == 2 and kind.count("skipped") == 2
+    assert list(kind).count(KIND_PARKED) == 2 and list(kind).count(KIND_EXCLUDED) == 2
 
 
-def test_cache_stamp_covers_law_model_and_engine(tmp_path, monkeypatch):
-    assert en.JIT.psi._cache._impl.locator.get_source_stamp() == en._SOURCE_STAMP
-    assert en._KERNELS["RK45"]["serial"]._cache._impl.locator.get_source_stamp() == \
-        en._SOURCE_STAMP
-    copies = []
-    for path in en._SOURCES:
-        copy = tmp_path / path.name
-        copy.write_bytes(path.read_bytes())
-        copies.append(copy)
-    monkeypatch.setattr(en, "_SOURCES", tuple(copies))
-    assert en._source_stamp() == en._SOURCE_STAMP
-    copies[0].write_text(copies[0].read_text() + "\n# an edit of law.py\n")
-    assert en._source_stamp() != en._SOURCE_STAMP
+def test_cache_stamp_covers_the_numerical_core(tmp_path, monkeypatch):
+    kernel = en._kernel(models.normalized_model(), "Tsit5", False)
+    stamp = cache.source_stamp()
+    assert kernel._cache._impl.locator.get_source_stamp() == stamp
+    assert compiled(law.psi)._cache._impl.locator.get_source_stamp() == stamp
+    copy = tmp_path / "bikepark"
+    for d in cache.CORE_DIRS:
+        shutil.copytree(cache.PACKAGE / d, copy / d)
+    monkeypatch.setattr(cache, "PACKAGE", copy)
+    monkeypatch.setattr(cache, "_STAMP", None)
+    assert cache.source_stamp() == stamp  # same files, same stamp
+    for rel in ("controllers/polar_bicycle.py", "plant/actuators.py", "sim/metrics.py"):
+        monkeypatch.setattr(cache, "_STAMP", None)
+        target = copy / rel
+        original = target.read_bytes()
+        target.write_bytes(original + b"\n# an edit\n")
+        assert cache.source_stamp() != stamp, rel
+        target.write_bytes(original)
 
 
 # ---------------------------------------------------------------------------
-# Accuracy: the issue's 1e-6 bar, and agreement with the scipy engine
+# Accuracy: the 1e-6 bar, and agreement with the scipy engine
 # ---------------------------------------------------------------------------
 
 
@@ -156,9 +164,9 @@ def test_sample_has_winding_cases(numba_result):
 def test_default_tolerances_meet_the_bar_against_tight_reference(numba_result, sample):
     assert numba_result.status == ["ok"] * len(sample)
     worst = 0.0
-    for i, case in enumerate(sample):
-        ref = simulate.simulate(case, rtol=1e-12, atol=1e-14)
-        for name in STATE_COLUMNS:
+    for i, c in enumerate(sample):
+        ref = reference.simulate(c, rtol=1e-12, atol=1e-14)
+        for name in STATE:
             worst = max(worst, float(np.max(np.abs(numba_result.columns[name][i] - ref[name]))))
     assert worst <= BAR
 
@@ -168,39 +176,40 @@ def test_numba_and_scipy_engines_agree(numba_result, sample):
     assert ref.status == numba_result.status
     assert sorted(ref.columns) == sorted(numba_result.columns)
     np.testing.assert_array_equal(ref.t, numba_result.t)
+    np.testing.assert_array_equal(ref.n_valid, numba_result.n_valid)
     for name in ref.columns:
         assert ref.columns[name].shape == numba_result.columns[name].shape
-    for name in STATE_COLUMNS + ("rho", "delta", "gamma"):
+    for name in STATE + ("rho", "delta", "gamma"):
         assert np.max(np.abs(ref.columns[name] - numba_result.columns[name])) <= BAR, name
 
 
 def test_dop853_option_meets_the_bar(sample):
     out = en.simulate_chunk_numba(sample[:4], method="DOP853")
-    for i, case in enumerate(sample[:4]):
-        ref = simulate.simulate(case, rtol=1e-12, atol=1e-14)
-        for name in STATE_COLUMNS:
+    for i, c in enumerate(sample[:4]):
+        ref = reference.simulate(c, rtol=1e-12, atol=1e-14)
+        for name in STATE:
             assert np.max(np.abs(out.columns[name][i] - ref[name])) <= BAR
 
 
 def test_default_tolerances_meet_the_bar_on_a_broad_sample():
     """600 seeded cases (winding starts, reverse gains, v0 != 0, moved targets) against
     the engine's DOP853 at rtol 1e-12, atol 1e-14, itself checked against scipy on a few."""
-    cases = sample_cases(n=300, seed=12) + sample_cases(n=300, seed=13)
-    y0, params, target, shift, kind, _ = en.prepare(cases)
-    active = np.array([k == "run" for k in kind])
+    cases = engine_sample(n=300, seed=12) + engine_sample(n=300, seed=13)
+    y0, params, target, shift, kind = en.prepare(cases)
+    active = kind == KIND_RUN
     t = cases[0].times
     ref_states, ref_code, _, _ = en.integrate_normalized(y0, params, t, active, "DOP853",
                                                          1e-12, 1e-14)
-    assert np.all(ref_code[active] == en.CODE_OK)
-    ref = en.outputs(ref_states, params, target, shift, ref_code == en.CODE_OK)
+    assert np.all(ref_code[active] == integrator.CODE_OK)
+    ref = en.outputs(ref_states, params, target, shift, ref_code == integrator.CODE_OK)
     for i in (0, 55, 271, 313):  # the reference itself, against scipy's solve_ivp
-        traj = simulate.simulate(cases[i], rtol=1e-12, atol=1e-14)
-        for name in STATE_COLUMNS:
-            assert np.max(np.abs(ref[en.OUTPUT_COLUMNS.index(name), i] - traj[name])) < 1e-8
+        traj = reference.simulate(cases[i], rtol=1e-12, atol=1e-14)
+        for name in STATE:
+            assert np.max(np.abs(ref[OUTPUT_COLUMNS.index(name), i] - traj[name])) < 1e-8
     states, code, _, _ = en.integrate_normalized(y0, params, t, active)
-    assert np.all(code[active] == en.CODE_OK)
-    got = en.outputs(states, params, target, shift, code == en.CODE_OK)
-    rows = [en.OUTPUT_COLUMNS.index(name) for name in STATE_COLUMNS]
+    assert np.all(code[active] == integrator.CODE_OK)
+    got = en.outputs(states, params, target, shift, code == integrator.CODE_OK)
+    rows = [OUTPUT_COLUMNS.index(name) for name in STATE]
     assert np.nanmax(np.abs(got[rows] - ref[rows])) <= BAR
 
 
@@ -224,7 +233,7 @@ def _order_conditions(A, b, c, order):
 
 @pytest.mark.parametrize("method", ["Tsit5", "RK45"])
 def test_tableau_satisfies_the_order_conditions(method):
-    _, order, s, A, B, C, E, _, P = en._tableau(method)
+    _, order, s, A, B, C, E, _, P = tableaus.TABLEAUS[method]
     # stages 0..s-1, plus the first-same-as-last stage s evaluated at the new solution
     full = np.zeros((s + 1, s + 1))
     full[:s, :s] = A[:s, :s]
@@ -253,13 +262,13 @@ def test_tableau_satisfies_the_order_conditions(method):
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-13)
 
 
-@pytest.mark.parametrize("method", list(en.METHOD_CODES))
+@pytest.mark.parametrize("method", list(tableaus.METHOD_CODES))
 def test_results_do_not_depend_on_lanes_or_partners(sample, method):
-    """Cases share the kernel's lanes (en.N_LANES at a time, stages interleaved): alone,
-    in order, reversed or threaded, every case gets bit-identical states and nfev."""
+    """Cases share the kernel's lanes (N_LANES at a time, stages interleaved): alone, in
+    order, reversed or threaded, every case gets bit-identical states and nfev."""
     cases = sample[:7]
-    y0, params, _, _, kind, _ = en.prepare(cases)
-    active = np.array([k == "run" for k in kind])
+    y0, params, _, _, kind = en.prepare(cases)
+    active = kind == KIND_RUN
     t = cases[0].times
 
     def run(order, parallel=False):
@@ -296,37 +305,37 @@ def test_chunk_order_does_not_change_results(sample):
 
 
 # ---------------------------------------------------------------------------
-# Statuses: skipped, parked, failed
+# Statuses: excluded, parked, failed
 # ---------------------------------------------------------------------------
 
 
-def _grid(*cases):
-    return [Case(*c, horizon=2.0, dt=0.05) for c in cases]
+def _grid(*starts):
+    return [case(*s, horizon=2.0, dt=0.05) for s in starts]
 
 
 def test_excluded_parked_and_ok_in_one_chunk():
     cases = _grid(
-        (0.0, 0.0, 0.3, 0.0, FORWARD),   # on the target, misaligned: excluded
-        (0.0, 0.0, 0.0, 0.0, FORWARD),   # parked
-        (0.0, 0.0, 0.0, 1.0, FORWARD),   # on the target, moving: excluded
-        (1.0, 2.0, 0.0, 0.0, FORWARD),   # ordinary
+        (0.0, 0.0, 0.3, 0.0),   # on the target, misaligned: excluded
+        (0.0, 0.0, 0.0, 0.0),   # parked
+        (0.0, 0.0, 0.0, 1.0),   # on the target, moving: excluded
+        (1.0, 2.0, 0.0, 0.0),   # ordinary
     )
     out = engines.simulate_chunk(cases, engine="numba")
     ref = engines.simulate_chunk(cases, engine="scipy")
-    assert out.status == ["skipped", "ok", "skipped", "ok"] == ref.status
+    assert out.status == ["excluded", "ok", "excluded", "ok"] == ref.status
     for i in (0, 2):
-        with pytest.raises(simulate.ExcludedSetError) as exc:
-            simulate.initial_state(cases[i])
+        with pytest.raises(ExcludedSetError) as exc:
+            initial_state(cases[i])
         assert out.message[i] == str(exc.value) == ref.message[i]
         assert all(np.all(np.isnan(col[i])) for col in out.columns.values())
-    parked = simulate.parked_trajectory(cases[1])
+    parked = reference.parked_trajectory(cases[1])
     for name, col in out.columns.items():
         np.testing.assert_array_equal(col[1], parked[name])
     assert out.message[1] == out.message[3] == ""
 
 
 def test_failures_are_reported_per_case_with_a_reason():
-    cases = _grid((1.0, 2.0, 0.0, 0.0, FORWARD), (1.0, 2.0, 0.0, 1e300, FORWARD))
+    cases = _grid((1.0, 2.0, 0.0, 0.0), (1.0, 2.0, 0.0, 1e300))
     out = en.simulate_chunk_numba(cases)
     assert out.status == ["ok", "failed"]
     assert "non-finite" in out.message[1]
@@ -340,10 +349,10 @@ def test_failures_are_reported_per_case_with_a_reason():
 
 
 def test_bad_tolerance_and_method_are_parameter_errors():
-    cases = _grid((1.0, 2.0, 0.0, 0.0, FORWARD))
-    with pytest.raises(law.ParameterError, match="rtol"):
+    cases = _grid((1.0, 2.0, 0.0, 0.0))
+    with pytest.raises(ParameterError, match="rtol"):
         en.simulate_chunk_numba(cases, rtol=-1.0)
-    with pytest.raises(law.ParameterError, match="method"):
+    with pytest.raises(ParameterError, match="method"):
         en.simulate_chunk_numba(cases, method="Euler")
 
 
@@ -353,9 +362,6 @@ def test_registered_as_default_engine():
 
 
 def test_warm_up_loads_the_engine_and_rejects_unknown_names():
-    from bikepark import engines
-    from bikepark.errors import ParameterError
-
     engines.warm_up("numba")
     engines.warm_up("scipy")
     with pytest.raises(ParameterError, match="engine"):
@@ -363,94 +369,118 @@ def test_warm_up_loads_the_engine_and_rejects_unknown_names():
 
 
 # ---------------------------------------------------------------------------
-# Compiled summary metrics equal the numpy reference (bikepark.metrics)
+# Summaries: hand cases, and the compiled kernel against the same source interpreted
 # ---------------------------------------------------------------------------
 
 
-def _compare_summaries(result, rate, theta_target):
-    """The compiled summaries of ``result`` against metrics.summarize on its ok rows."""
-    from bikepark import metrics
-
-    rows = np.array([s == "ok" for s in result.status])
-    got, finite = en.summarize(result.t, result.columns, rate, theta_target, rows)
-    np.testing.assert_array_equal(finite, rows)
-    want = metrics.summarize(result.t, {c: a[rows] for c, a in result.columns.items()},
-                             np.asarray(rate)[rows], np.asarray(theta_target)[rows])
-    for c in metrics.SUMMARY_COLUMNS:
-        assert np.all(np.isnan(got[c][~rows])), c
-        np.testing.assert_allclose(got[c][rows], want[c], rtol=1e-12, atol=0, err_msg=c)
-        np.testing.assert_array_equal(np.isnan(got[c][rows]), np.isnan(want[c]), err_msg=c)
-    return got
+ONE_DEGREE = math.radians(1.0)
 
 
-def test_compiled_summaries_equal_numpy_metrics(numba_result, sample):
-    rate = [c.gains.rate for c in sample]
-    got = _compare_summaries(numba_result, rate, [c.target[2] for c in sample])
-    # the sample exercises the branches: reversals, parked and not-yet-parked ends
-    assert np.nanmax(got["cusps"]) >= 1
-    assert np.isfinite(got["t_park"]).any()
-    short = sample_cases(horizon=2.0, dt=0.05)
-    mixed = short + _grid((0.0, 0.0, 0.0, 0.0, FORWARD), (0.0, 0.0, 0.3, 0.0, FORWARD),
-                          (1.0, 2.0, 0.0, 1e300, FORWARD))
-    res = engines.simulate_chunk(mixed, engine="numba")
-    assert res.status[-3:] == ["ok", "skipped", "failed"]
-    got = _compare_summaries(res, [c.gains.rate for c in mixed], [c.target[2] for c in mixed])
-    assert np.isnan(got["t_park"][: len(short)]).any()
-    assert np.isnan(got["bound_ratio"][len(short)])  # parked start: V(0) = 0
+def _summarize(t, cols, lam=np.nan, tol=(0.01, ONE_DEGREE, 0.01), limits=(np.inf,) * 2,
+               n_valid=None, diverged=False, compiled_kernel=True):
+    """Run the summary kernel (compiled or interpreted) on one synthetic trajectory."""
+    m = len(t)
+    stacked = np.stack([cols[c][None, :] for c in OUTPUT_COLUMNS])
+    out = np.empty((metrics.N_METRICS, 1))
+    finite = np.zeros(1, dtype=np.bool_)
+    kernel = compiled(metrics.summarize_chunk, inline=False) if compiled_kernel \
+        else metrics.summarize_chunk
+    kernel(t, np.array([m if n_valid is None else n_valid]), stacked, np.array([lam]),
+           np.zeros(1), np.array([tol], dtype=float), np.array([limits], dtype=float),
+           np.array([diverged]), np.ones(1, dtype=np.bool_), out, finite)
+    return {name: out[k, 0] for k, name in enumerate(metrics.SUMMARY_COLUMNS)}, finite[0]
 
 
 def _synthetic(m=6):
     t = np.linspace(0.0, 0.5, m)
-    cols = {c: np.zeros((1, m)) for c in en.OUTPUT_COLUMNS}
+    cols = {c: np.zeros(m) for c in OUTPUT_COLUMNS}
     cols["rho"][:] = 1.0
     cols["V"][:] = 1.0
     return t, cols
 
 
-def test_compiled_summaries_hand_cases():
-    from bikepark import metrics
-
+@pytest.mark.parametrize("compiled_kernel", [True, False])
+def test_summaries_hand_cases(compiled_kernel):
+    kw = {"compiled_kernel": compiled_kernel}
     # hysteresis: +0.5 -> +-0.5 mm/s (inside the band, ignored) -> -0.5 -> 0 -> +0.5: 2 cusps
     t, cols = _synthetic()
-    cols["v"][0] = [0.5, 0.0005, -0.0005, -0.5, 0.0, 0.5]
-    got, finite = en.summarize(t, cols, [1.0], [0.0])
-    assert finite[0] and got["cusps"][0] == 2 == metrics.count_cusps(cols["v"])[0]
+    cols["v"][:] = [0.5, 0.0005, -0.0005, -0.5, 0.0, 0.5]
+    got, finite = _summarize(t, cols, **kw)
+    assert finite and got["cusps"] == 2
     # path: trapezoid of |v| by hand, dt = 0.1
-    speeds = np.abs(cols["v"][0])
-    assert got["path_length"][0] == pytest.approx(0.1 * (speeds[1:] + speeds[:-1]).sum() / 2,
-                                                  rel=1e-15)
+    speeds = np.abs(cols["v"])
+    assert got["path_length"] == pytest.approx(0.1 * (speeds[1:] + speeds[:-1]).sum() / 2,
+                                               rel=1e-15)
+    # rates by finite differences: steer 0, 0, 0.2, 0.2, ... -> 0.2 / 0.1 = 2 rad/s
+    t, cols = _synthetic()
+    cols["steer"][2:] = 0.2
+    cols["accel_cmd"][:] = [0.0, 1.0, -1.0, 0.0, 0.0, 0.0]
+    got, _ = _summarize(t, cols, limits=(0.1, 0.5), **kw)
+    assert got["peak_abs_steer_rate"] == pytest.approx(2.0, rel=1e-14)
+    assert got["peak_abs_jerk_cmd"] == pytest.approx(20.0, rel=1e-14)
+    assert got["peak_abs_accel_cmd"] == 1.0 and got["peak_abs_accel"] == 0.0
+    # saturated fractions: steer_cmd is 0 (never above 0.1); accel_cmd above 0.5 twice in 6
+    assert got["steer_saturated"] == 0.0 and got["accel_saturated"] == pytest.approx(2 / 6)
 
     # parked from the 4th sample on, with theta = 2 pi + 0.001 against theta* = 0 (wrapped)
     t, cols = _synthetic()
-    cols["rho"][0] = [1.0, 1.0, 0.5, 0.005, 0.001, 0.0]
-    cols["theta"][0] = 2 * math.pi + 0.001
-    cols["v"][0, :3] = 1.0
-    got, _ = en.summarize(t, cols, [1.0], [0.0])
-    assert got["t_park"][0] == t[3] == got["t_rho_1cm"][0]
-    cols["rho"][0, -1] = 0.02  # not parked at the end: NaN
-    got, _ = en.summarize(t, cols, [1.0], [0.0])
-    assert np.isnan(got["t_park"][0]) and np.isnan(got["t_rho_1cm"][0])
+    cols["rho"][:] = [1.0, 1.0, 0.5, 0.005, 0.001, 0.0]
+    cols["theta"][:] = 2 * math.pi + 0.001
+    cols["v"][:3] = 1.0
+    got, _ = _summarize(t, cols, **kw)
+    assert got["t_park"] == t[3] == got["t_rho"]
+    assert got["outcome"] == metrics.OUTCOME_PARKED
+    assert got["heading_error_final"] == pytest.approx(0.001, rel=1e-9)
+    got, _ = _summarize(t, cols, tol=(0.004, math.radians(1.0), 0.01), **kw)  # a tighter rho
+    assert got["t_park"] == t[4]
+    cols["rho"][-1] = 0.02  # not parked at the end: NaN
+    got, _ = _summarize(t, cols, **kw)
+    assert np.isnan(got["t_park"]) and np.isnan(got["t_rho"])
+    assert got["outcome"] == metrics.OUTCOME_NOT_PARKED
+    # a case that stopped early: metrics over its valid samples, outcome diverged
+    got, _ = _summarize(t, cols, n_valid=3, diverged=True, **kw)
+    assert got["t_end"] == t[2] and got["rho_final"] == 0.5
+    assert got["outcome"] == metrics.OUTCOME_DIVERGED and np.isnan(got["t_park"])
 
     # bound ratio of V = exp(-t): max_t exp((2 lambda - 1) t), at t = 0 for lambda = 0.25
     # (ratio 1) and at t = T = 0.5 for lambda = 1 (ratio e^0.5, a violated bound)
     t, cols = _synthetic()
-    cols["V"][0] = np.exp(-t)
-    got, _ = en.summarize(t, cols, [0.25], [0.0])
-    assert got["bound_ratio"][0] == 1.0
-    got, _ = en.summarize(t, cols, [1.0], [0.0])
-    assert got["bound_ratio"][0] == pytest.approx(np.exp(0.5), rel=1e-14)
-    cols["V"][0] = 0.0
-    got, _ = en.summarize(t, cols, [0.25], [0.0])
-    assert np.isnan(got["bound_ratio"][0]) and got["V0"][0] == 0.0
+    cols["V"][:] = np.exp(-t)
+    got, _ = _summarize(t, cols, lam=0.25, **kw)
+    assert got["bound_ratio"] == 1.0
+    got, _ = _summarize(t, cols, lam=1.0, **kw)
+    assert got["bound_ratio"] == pytest.approx(np.exp(0.5), rel=1e-14)
+    got, _ = _summarize(t, cols, **kw)  # Theorem 1 does not apply: no columns
+    assert np.isnan(got["bound_ratio"]) and np.isnan(got["V0"])
+    cols["V"][:] = 0.0
+    got, _ = _summarize(t, cols, lam=0.25, **kw)
+    assert np.isnan(got["bound_ratio"]) and got["V0"] == 0.0
 
 
-@pytest.mark.parametrize("column", en.OUTPUT_COLUMNS)
+@pytest.mark.parametrize("column", [c for c in OUTPUT_COLUMNS if c != "V"])
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
-def test_compiled_summaries_flag_any_non_finite_value(column, bad):
+def test_summaries_flag_any_non_finite_value(column, bad):
     t, cols = _synthetic()
-    cols[column][0, 4] = bad
-    got, finite = en.summarize(t, cols, [1.0], [0.0])
-    assert not finite[0]
-    assert all(np.isnan(v[0]) for v in got.values())
-    _, finite = en.summarize(t, cols, [1.0], [0.0], rows=[False])
-    assert not finite[0]
+    cols[column][4] = bad
+    got, finite = _summarize(t, cols)
+    assert not finite
+    assert all(np.isnan(v) for v in got.values())
+
+
+def test_compiled_summaries_equal_the_interpreted_source(numba_result, sample):
+    """The same source run by numba and by Python, on the sample and on a chunk holding
+    parked, excluded and failed cases: equal to 1e-12 with the same NaN pattern."""
+    short = engine_sample(horizon=2.0, dt=0.05)
+    mixed = short + _grid((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.3, 0.0), (1.0, 2.0, 0.0, 1e300))
+    res = engines.simulate_chunk(mixed, engine="numba")
+    assert res.status[-3:] == ["ok", "excluded", "failed"]
+    for result, cases in ((numba_result, sample), (res, mixed)):
+        got, fin_got = en.summarize(result, cases)
+        want, fin_want = engines.base.summarize_with(metrics.summarize_chunk, result, cases)
+        np.testing.assert_array_equal(fin_got, fin_want)
+        for c in metrics.SUMMARY_COLUMNS:
+            np.testing.assert_allclose(got[c], want[c], rtol=1e-12, atol=0, err_msg=c)
+    got, _ = en.summarize(numba_result, sample)
+    assert np.nanmax(got["cusps"]) >= 1 and np.isfinite(got["t_park"]).any()
+    got, _ = en.summarize(res, mixed)
+    assert np.isnan(got["bound_ratio"][len(short)])  # parked start: V(0) = 0

@@ -1,4 +1,4 @@
-"""Tests of bikepark.figures: each plot returns a Figure and draws the expected artists
+"""Tests of bikepark.plotting.figures: each plot returns a Figure and draws the expected artists
 (one trajectory line per case, heading arrows, car outlines, unit-bearing labels)."""
 
 from __future__ import annotations
@@ -8,22 +8,21 @@ import math
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import case
 from matplotlib.figure import Figure
 
-from bikepark import figures, law, simulate
-
-PARAMS = ("x0", "y0", "theta0", "v0", "k1", "k2", "k3", "k4", "wheelbase",
-          "target_x", "target_y", "target_theta", "horizon", "dt", "rate")
+from bikepark.iotools.rundir import case_columns
+from bikepark.plotting import figures
+from bikepark.sim.case import paper_cases
+from bikepark.sim.reference import simulate
 
 
 def _frames(named_cases):
     rows, trajs = [], []
     for i, (group, c) in enumerate(named_cases):
         cid = f"c{i:02d}"
-        vals = (c.x0, c.y0, c.theta0, c.v0, *c.gains.as_tuple(), c.wheelbase, *c.target,
-                c.horizon, c.dt, c.gains.rate)
-        tr = simulate.simulate(c).to_pandas()
-        rows.append({"case_id": cid, "group": group, **dict(zip(PARAMS, vals, strict=True)),
+        tr = simulate(c).to_pandas()
+        rows.append({"case_id": cid, "group": group, **case_columns(c),
                      "status": "ok", "message": "", "V0": tr["V"].iloc[0],
                      "t_park": 1.0, "peak_abs_steer": 0.5, "peak_abs_accel": 2.0,
                      "path_length": 3.0, "cusps": 1})
@@ -33,7 +32,7 @@ def _frames(named_cases):
 
 @pytest.fixture(scope="module")
 def paper():
-    return _frames([("paper", c) for c in simulate.paper_cases(horizon=8.0, dt=0.05).values()])
+    return _frames([("paper", c) for c in paper_cases(horizon=8.0, dt=0.05).values()])
 
 
 def _gids(ax, prefix):
@@ -71,8 +70,7 @@ def test_trajectories_one_line_per_case_arrows_and_outlines(paper):
 
 
 def test_initial_arrow_points_along_initial_heading():
-    c = simulate.Case(2.0, 1.0, math.pi / 3, 0.0, law.Gains(0.6, 1.4, 1.0, 2.0), 4.5,
-                      (0.0, 0.0, 0.0), 4.0, 0.1)
+    c = case(2.0, 1.0, math.pi / 3, 0.0, horizon=4.0, dt=0.1)
     cases, traj = _frames([("g", c)])
     fig = figures.plot_trajectories(cases, traj, outline_instants=0)
     arrow = next(p for p in fig.axes[0].patches if p.get_gid() == "arrow:initial:c00")
@@ -120,7 +118,7 @@ def test_clf_draws_case_and_bound(paper):
     row = cases.iloc[2]
     bound = next(ln for ln in ax.get_lines() if ln.get_gid() == f"bound:{row.case_id}")
     t = bound.get_xdata()
-    np.testing.assert_allclose(bound.get_ydata(), row.V0 * np.exp(-2 * row.rate * t))
+    np.testing.assert_allclose(bound.get_ydata(), row.V0 * np.exp(-2 * row.lam * t))
     # Theorem 1: the case lies below its bound
     V = next(ln for ln in ax.get_lines() if ln.get_gid() == f"V:{row.case_id}").get_ydata()
     assert np.all(V <= bound.get_ydata() * (1 + 1e-6))
@@ -138,7 +136,7 @@ def test_failed_case_is_listed_not_drawn(paper):
     assert any("[failed]" in s for s in labels)
 
 
-def test_map_marks_failed_and_skipped():
+def test_map_marks_failed_and_excluded():
     rows = []
     for i, (x0, y0) in enumerate((x, y) for x in (-1.0, 0.0, 1.0) for y in (-1.0, 0.0, 1.0)):
         rows.append({"case_id": f"c{i}", "group": "g", "x0": x0, "y0": y0, "theta0": 0.0,
@@ -146,7 +144,7 @@ def test_map_marks_failed_and_skipped():
                      "target_y": 0.0, "target_theta": 0.0,
                      "status": "ok", "t_park": float(i)})
     cases = pd.DataFrame(rows)
-    cases.loc[4, "status"] = "skipped"
+    cases.loc[4, "status"] = "excluded"
     cases.loc[4, "t_park"] = np.nan
     cases.loc[0, "status"] = "failed"
     fig = figures.plot_map(cases, "t_park")
@@ -155,7 +153,7 @@ def test_map_marks_failed_and_skipped():
     arr = np.ma.filled(mesh.get_array().astype(float), np.nan).reshape(3, 3)
     # row = y0 index, column = x0 index; case i has x0 = i // 3, y0 = i % 3
     assert arr[2, 1] == 5.0 and np.isnan(arr[1, 1]) and np.isnan(arr[0, 0])
-    assert [ln.get_gid() for ln in ax.get_lines()] == ["failed", "skipped"]
+    assert [ln.get_gid() for ln in ax.get_lines()] == ["failed", "excluded"]
     assert "[s]" in fig.axes[-1].get_ylabel()  # colour bar with unit
 
 

@@ -7,8 +7,10 @@ import mpmath
 import numpy as np
 import pytest
 
-from bikepark import law, model
+from bikepark.controllers import PolarBicycle
+from bikepark.controllers import polar_bicycle as law
 from bikepark.errors import ParameterError
+from bikepark.plant import bicycle as model
 
 RNG_SEED = 20261212
 
@@ -197,7 +199,7 @@ def test_delta_is_direction_to_target():
 )
 def test_bad_gains_name_the_gain_value_and_rule(gains, name, rule):
     with pytest.raises(ParameterError) as info:
-        law.Gains(*gains)
+        PolarBicycle(*gains, 4.5)
     msg = str(info.value)
     assert info.value.name == name and name in msg and rule in msg
     assert repr(float(gains[("k1", "k2", "k3", "k4").index(name)])) in msg
@@ -206,10 +208,54 @@ def test_bad_gains_name_the_gain_value_and_rule(gains, name, rule):
 @pytest.mark.parametrize("L", [0.0, -4.5, float("nan")])
 def test_bad_wheelbase(L):
     with pytest.raises(ParameterError, match="wheelbase"):
-        law.check_wheelbase(L)
+        PolarBicycle(0.6, 1.4, 1.0, 2.0, L)
 
 
-def test_rate_is_theorem1_lambda():
-    assert law.Gains(0.6, 1.4, 1.0, 2.0).rate == pytest.approx(0.24)
-    assert law.Gains(1.2, 1.5, 0.4, 0.8).rate == pytest.approx(0.4)
-    assert law.Gains(1.0, 3.0, 5.0, 0.3).rate == pytest.approx(0.3)
+def test_lam_is_theorem1_lambda():
+    """lambda = min(k1, k1 (k2 - 1), k3, k4), each term the binding one once."""
+    assert PolarBicycle(0.6, 1.4, 1.0, 2.0, 4.5).lam == pytest.approx(0.24)  # k1 (k2 - 1)
+    assert PolarBicycle(1.2, 1.5, 0.4, 0.8, 4.5).lam == pytest.approx(0.4)  # k3
+    assert PolarBicycle(1.0, 3.0, 5.0, 0.3, 4.5).lam == pytest.approx(0.3)  # k4
+    assert PolarBicycle(0.5, 4.0, 5.0, 3.0, 4.5).lam == pytest.approx(0.5)  # k1
+
+
+# ---------------------------------------------------------------------------
+# The controller interface of the law (what the Cartesian loops call)
+# ---------------------------------------------------------------------------
+
+
+def test_controller_output_is_the_printed_law_at_the_measured_pose():
+    """output() of the interface = feedback_polar at (rho, delta, gamma, v) of the pose,
+    with phi = arctan(varphi); derivative() = eq. dot_delta."""
+    rng = np.random.default_rng(RNG_SEED + 3)
+    c = PolarBicycle(0.6, 1.4, 1.0, 2.0, 2.7)
+    p = c.as_array()
+    target = (0.5, -0.2, 0.3)
+    for _ in range(50):
+        meas = tuple(rng.uniform(-5, 5, 2)) + (rng.uniform(-3, 3), rng.uniform(-2, 2))
+        xc = law.initial_state(meas, target, p)
+        rho, delta, gamma = model.cartesian_to_polar(*meas[:3], target)
+        assert xc[0] == pytest.approx(delta, abs=1e-15)
+        a, phi = law.output(0.0, xc, meas, target, p)
+        a_ref, varphi = law.feedback_polar(rho, delta, gamma, meas[3], *c.gains(), 2.7)
+        assert a == pytest.approx(a_ref, rel=1e-12) and phi == pytest.approx(np.arctan(varphi))
+        d_delta = law.derivative(0.0, xc, meas, target, p)[0]
+        assert d_delta == pytest.approx(meas[3] * np.sin(gamma) / rho, rel=1e-12)
+
+
+def test_controller_update_unwraps_delta_across_the_branch_cut():
+    """A car circling the target: the sampled delta keeps counting turns (trap 2)."""
+    p = PolarBicycle(0.6, 1.4, 1.0, 2.0, 2.7).as_array()
+    target = (0.0, 0.0, 0.0)
+    angles = np.linspace(0.0, 6 * np.pi, 200)  # three turns around the target
+    meas = (-np.cos(angles[0]), -np.sin(angles[0]), 0.0, 1.0)
+    xc = law.initial_state(meas, target, p)
+    for a in angles[1:]:
+        xc = law.update(0.0, xc, (-np.cos(a), -np.sin(a), 0.0, 1.0), target, p)
+    assert xc[0] == pytest.approx(6 * np.pi, abs=1e-9)
+
+
+def test_controller_output_on_the_target_is_zero():
+    p = PolarBicycle(0.6, 1.4, 1.0, 2.0, 2.7).as_array()
+    assert law.output(0.0, (0.3, 0.0, 0.0, 0.0), (1.0, 2.0, 0.4, 0.2), (1.0, 2.0, 0.0),
+                      p) == (0.0, 0.0)

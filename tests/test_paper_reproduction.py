@@ -1,10 +1,11 @@
 """CI reproduces the paper: the benchmark is run and reported from scratch, every figure is
-produced, and the headline numbers match the committed reports/paper/metrics.json within
-its stated tolerance (report.check_metrics)."""
+produced, and the headline numbers match the golden tests/data/paper_metrics.json (which
+no make target writes) within its stated tolerance (report.check_metrics)."""
 
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -14,7 +15,7 @@ from bikepark import report
 from bikepark.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
-COMMITTED = ROOT / "reports" / "paper" / "metrics.json"
+COMMITTED = ROOT / "tests" / "data" / "paper_metrics.json"
 FIGURES = ("fig2_trajectories.png", "fig3_theta_v.png", "fig4_inputs.png", "run_clf.png",
            "run_rho.png", "summary.png", "pole_map.png", "report.pdf")
 
@@ -42,11 +43,13 @@ def test_committed_metrics_describe_the_paper_benchmark():
     """The committed numbers are the paper's four cases, all parked (guards the file)."""
     data = json.loads(COMMITTED.read_text())
     cases = data["cases"].values()
-    assert len(cases) == 4 and data["status"] == {"ok": 4, "failed": 0, "skipped": 0}
+    assert len(cases) == 4 and data["status"] == {"ok": 4, "failed": 0, "excluded": 0}
     for c in cases:
         for col in ("x_final", "y_final", "theta_final", "v_final"):
             assert abs(c[col]) < 1e-4
-        assert 0 < c["t_rho_1cm"] < 20
+        assert 0 < c["t_rho"] <= c["t_park"] < 20
+        # the paper's Fig. 4: the steering angle approaches 90 degrees
+        assert 80 < math.degrees(c["peak_abs_steer"]) < 90
 
 
 def test_check_metrics_catches_a_changed_number(tmp_path):

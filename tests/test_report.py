@@ -2,12 +2,11 @@
 byte-reproducible rendering and the ``bikepark report`` command.
 
 Run directories are written here in the documented format (data contract) from
-:func:`bikepark.simulate.simulate` by :func:`write_run`, independently of the runner.
+:func:`bikepark.sim.reference.simulate` by :func:`write_run`, independently of the runner.
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 
@@ -17,23 +16,22 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 from click.testing import CliRunner
+from conftest import FORWARD, REVERSE, case
 
-from bikepark import law, metrics, report, simulate
+from bikepark import report
 from bikepark.cli import main
-from bikepark.simulate import TRAJECTORY_COLUMNS, Case
-
-PARAMS = ("x0", "y0", "theta0", "v0", "k1", "k2", "k3", "k4", "wheelbase",
-          "target_x", "target_y", "target_theta", "horizon", "dt", "rate")
-
-
-def _case_id(group: str, c: Case) -> str:
-    key = repr((group, c.x0, c.y0, c.theta0, c.v0, c.gains.as_tuple(), c.wheelbase,
-                c.target, c.horizon, c.dt))
-    return hashlib.sha256(key.encode()).hexdigest()[:16]
+from bikepark.errors import ExcludedSetError
+from bikepark.experiment.spec import case_id
+from bikepark.iotools import rundir
+from bikepark.iotools.rundir import RunDirError
+from bikepark.sim import engines, metrics
+from bikepark.sim.case import paper_cases
+from bikepark.sim.reference import simulate
+from bikepark.sim.trajectory import IDEAL_COLUMNS, OUTPUT_COLUMNS
 
 
 def write_run(path, cases, chunk: int = 2, fail=()):
-    """Write a run directory in the data-contract format.
+    """Write a run directory in the data-contract format (docs/data.md).
 
     Parameters
     ----------
@@ -45,37 +43,36 @@ def write_run(path, cases, chunk: int = 2, fail=()):
         Indices (into ``cases``) to store as ``failed`` (NaN trajectory rows).
     """
     path.mkdir(parents=True, exist_ok=True)
-    rows = sorted(((_case_id(g, c), g, c) for g, c in cases), key=lambda r: r[0])
-    fail_ids = {_case_id(*cases[i]) for i in fail}
+    rows = sorted(((case_id(g, c), g, c) for g, c in cases), key=lambda r: r[0])
+    fail_ids = {case_id(*cases[i]) for i in fail}
     records, trajs = [], []
     for cid, group, c in rows:
         status, message = "ok", ""
         try:
-            tr = simulate.simulate(c).columns
-        except simulate.ExcludedSetError as exc:
-            status, message = "skipped", str(exc)
+            tr = simulate(c).columns
+        except ExcludedSetError as exc:
+            status, message = "excluded", str(exc)
             tr = None
         if cid in fail_ids:
             status, message = "failed", "forced failure (test)"
             tr = None
         if tr is None:
-            tr = {k: np.full(c.n_samples, np.nan) for k in TRAJECTORY_COLUMNS}
+            tr = {k: np.full(c.n_samples, np.nan) for k in IDEAL_COLUMNS}
+            tr["accel_cmd"], tr["steer_cmd"] = tr["accel"], tr["steer"]
             tr["t"] = c.times
-        stacked = {k: tr[k][None, :] for k in TRAJECTORY_COLUMNS}
-        summ = metrics.summarize(c.times, stacked, [c.gains.rate], [c.target[2]])
-        rec = {"case_id": cid, "group": group}
-        vals = (c.x0, c.y0, c.theta0, c.v0, *c.gains.as_tuple(), c.wheelbase, *c.target,
-                c.horizon, c.dt, c.gains.rate)
-        rec.update(dict(zip(PARAMS, vals, strict=True)))
+        one = engines.ChunkResult(c.times, {k: tr[k][None, :] for k in OUTPUT_COLUMNS},
+                                  [status], [message], np.array([c.n_samples]),
+                                  np.zeros(1, dtype=bool))
+        summ, _ = engines.summarize_chunk(one, [c], "scipy")
+        rec = {"case_id": cid, "group": group, **rundir.case_columns(c)}
         rec.update(status=status, message=message)
-        for k in metrics.SUMMARY_COLUMNS:
-            v = summ[k][0]
-            rec[k] = int(v) if k == "cusps" else float(v)
-        if status != "ok":
-            for k in metrics.SUMMARY_COLUMNS:
-                rec[k] = 0 if k == "cusps" else math.nan
+        for m in metrics.METRICS:
+            v = summ[m.name][0]
+            rec[m.name] = (rundir.outcome_names([v])[0] if m.kind == "outcome" else
+                           (None if math.isnan(v) else int(v)) if m.kind == "int" else float(v))
         records.append(rec)
-        trajs.append(pd.DataFrame({"case_id": cid, **{k: tr[k] for k in TRAJECTORY_COLUMNS}}))
+        if status == "ok":
+            trajs.append(pd.DataFrame({"case_id": cid, **{k: tr[k] for k in IDEAL_COLUMNS}}))
     pd.DataFrame(records).to_parquet(path / "cases.parquet", index=False)
     tdir = path / "trajectories.parquet"
     tdir.mkdir(exist_ok=True)
@@ -83,7 +80,8 @@ def write_run(path, cases, chunk: int = 2, fail=()):
         df = pd.concat(trajs[i:i + chunk], ignore_index=True)
         pq.write_table(pa.Table.from_pandas(df, preserve_index=False),
                        tdir / f"part-{i // chunk:06d}.parquet", compression="zstd")
-    manifest = {"spec": {"name": path.name, "groups": sorted({g for g, _ in cases})},
+    manifest = {"format": rundir.FORMAT, "spec": {"name": path.name,
+                                                  "groups": sorted({g for g, _ in cases})},
                 "spec_hash": "test", "counts": {"cases": len(rows)}}
     (path / "manifest.json").write_text(json.dumps(manifest))
     return path
@@ -91,17 +89,17 @@ def write_run(path, cases, chunk: int = 2, fail=()):
 
 def paper_run(path, horizon=20.0, dt=0.05):
     return write_run(path, [("paper", c) for c in
-                            simulate.paper_cases(horizon=horizon, dt=dt).values()])
+                            paper_cases(horizon=horizon, dt=dt).values()])
 
 
 def grid_run(path, fail=(1,)):
-    """A 3 x 3 grid at two headings (one on the target: skipped) and two gain sets."""
+    """A 3 x 3 grid at two headings (one on the target: excluded) and two gain sets."""
     cases = []
-    for gains in (law.Gains(0.6, 1.4, 1.0, 2.0), law.Gains(1.2, 1.5, 0.4, 0.8)):
+    for gains in (FORWARD, REVERSE):
         for theta0 in (0.0, math.pi / 2):
             for x0 in (-2.0, 0.0, 2.0):
                 for y0 in (-2.0, 0.0, 2.0):
-                    cases.append(("grid", Case(x0, y0, theta0, 0.0, gains, 4.5,
+                    cases.append(("grid", case(x0, y0, theta0, 0.0, gains, 4.5,
                                                (0.0, 0.0, 0.0), 4.0, 0.1)))
     return write_run(path, cases, chunk=5, fail=fail)
 
@@ -135,16 +133,16 @@ def _direct_log_v_ratio(run_dir, tp):
 
 
 def test_scan_iterates_part_files_and_matches_direct_computation(grid_dir, monkeypatch):
-    run = report.load_run(grid_dir)
-    assert len(run.parts) == 8  # 36 cases, 5 per part
+    run = rundir.open_run(grid_dir)
+    assert len(run.parts) == 7  # 33 ok cases of 36 (2 excluded, 1 failed), 5 per part
     read = []
-    real = pq.read_table
+    real = rundir.read_table
 
-    def spy(path, *a, **k):
-        read.append((str(path), tuple(k.get("columns") or ())))
-        return real(path, *a, **k)
+    def spy(path, columns=None):
+        read.append((str(path), tuple(columns or ())))
+        return real(path, columns)
 
-    monkeypatch.setattr(pq, "read_table", spy)
+    monkeypatch.setattr(rundir, "read_table", spy)
     scan = report.scan_trajectories(run)
     # one part file at a time, only the needed columns, never the whole dataset
     assert [p for p, _ in read] == [str(p) for p in run.parts]
@@ -167,7 +165,7 @@ def test_scan_iterates_part_files_and_matches_direct_computation(grid_dir, monke
 
 
 def test_band_quantiles_equal_direct_quantiles(grid_dir):
-    run = report.load_run(grid_dir)
+    run = rundir.open_run(grid_dir)
     band = report.trajectory_band(run)
     direct = _direct_log_v_ratio(grid_dir, report.band_times(run.cases))
     cases = run.cases.set_index("case_id")
@@ -189,12 +187,12 @@ def test_band_quantiles_equal_direct_quantiles(grid_dir):
 
 
 def test_metrics_match_cases_parquet(paper_dir, tmp_path):
-    run = report.load_run(paper_dir)
+    run = rundir.open_run(paper_dir)
     path = report.write_metrics(run, tmp_path / "metrics.json")
     m = json.loads(path.read_text())
     cases = pd.read_parquet(paper_dir / "cases.parquet").set_index("case_id")
     assert set(m["cases"]) == set(cases.index) and m["status"] == {"ok": 4, "failed": 0,
-                                                                    "skipped": 0}
+                                                                    "excluded": 0}
     df = pd.read_parquet(paper_dir / "trajectories.parquet")
     for cid, e in m["cases"].items():
         for k in report.HEADLINE_COLUMNS:
@@ -207,7 +205,7 @@ def test_metrics_match_cases_parquet(paper_dir, tmp_path):
 
 
 def test_check_metrics_passes_on_equal_and_fails_on_perturbed(paper_dir, tmp_path):
-    run = report.load_run(paper_dir)
+    run = rundir.open_run(paper_dir)
     m = report.headline_metrics(run)
     assert report.check_metrics(m, json.loads(json.dumps(m))) == []
     cid = sorted(m["cases"])[0]
@@ -266,7 +264,7 @@ def test_grid_report_has_maps_bands_and_analysis_pages(grid_dir, tmp_path):
     adir = run_dir / "analysis"
     adir.mkdir()
     pd.DataFrame({"group": ["a"], "eig": [-1.5]}).to_csv(adir / "eigenvalues.csv", index=False)
-    from bikepark import figures
+    from bikepark.plotting import figures
 
     with __import__("matplotlib").rc_context(figures.STYLE):
         figures.plot_text_page("pole", [("x", "y")], figsize=(2, 2)).savefig(
@@ -280,14 +278,14 @@ def test_grid_report_has_maps_bands_and_analysis_pages(grid_dir, tmp_path):
     assert "report.pdf" not in names and "fig2_trajectories.png" not in names
 
 
-def test_load_run_errors(tmp_path):
-    with pytest.raises(report.ReportError, match="does not exist"):
-        report.load_run(tmp_path / "nope")
-    with pytest.raises(report.ReportError, match="cases.parquet"):
-        report.load_run(tmp_path)
+def test_open_run_errors(tmp_path):
+    with pytest.raises(RunDirError, match="does not exist"):
+        rundir.open_run(tmp_path / "nope")
+    with pytest.raises(RunDirError, match="cases.parquet"):
+        rundir.open_run(tmp_path)
     pd.DataFrame({"case_id": ["a"]}).to_parquet(tmp_path / "cases.parquet")
-    with pytest.raises(report.ReportError, match="lacks columns"):
-        report.load_run(tmp_path)
+    with pytest.raises(RunDirError, match="lacks columns"):
+        rundir.open_run(tmp_path)
 
 
 # ---------------------------------------------------------------------------
@@ -301,7 +299,7 @@ def test_cli_report_exit_codes(paper_dir, tmp_path, monkeypatch):
     assert res.exit_code == 2 and "does not exist" in res.output
     res = runner.invoke(main, ["report", str(tmp_path)])
     assert res.exit_code == 2 and "cases.parquet" in res.output
-    committed = report.write_metrics(report.load_run(paper_dir), tmp_path / "committed.json")
+    committed = report.write_metrics(rundir.open_run(paper_dir), tmp_path / "committed.json")
     out = tmp_path / "out"
     res = runner.invoke(main, ["report", str(paper_dir), "--out", str(out), "--format", "pdf",
                                "--check", str(committed)])

@@ -3,21 +3,22 @@ refusal of another spec's directory, interruption."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
+from conftest import DATA
 
-from bikepark import metrics, runner, spec, store
 from bikepark.errors import BikeparkError
-from bikepark.law import Gains
-from bikepark.simulate import Case, simulate
+from bikepark.experiment import runner, spec
+from bikepark.experiment.executors import LocalPoolExecutor, SerialExecutor
+from bikepark.iotools import rundir as store
+from bikepark.sim import metrics
+from bikepark.sim.reference import simulate
 
-# A small but mixed spec: ok, parked, skipped (excluded set) and failed (overflow) cases,
+# A small but mixed spec: ok, parked, excluded (excluded set) and failed (overflow) cases,
 # two (horizon, dt) grids (tests/data/mixed.yaml).
-SPEC = (Path(__file__).parent / "data" / "mixed.yaml").read_text()
+SPEC = (DATA / "mixed.yaml").read_text()
 
 
 def read(run_dir):
@@ -43,41 +44,63 @@ def serial(tmp_path_factory):
 def test_statuses_inside_one_batch(serial):
     out, result = serial
     cases, traj = read(out)
-    assert (result.n_cases, result.n_ok, result.n_failed, result.n_skipped) == (13, 9, 1, 3)
+    assert (result.n_cases, result.n_ok, result.n_failed, result.n_excluded) == (13, 9, 1, 3)
+    assert result.outcomes == {"parked": 1, "not_parked": 8, "diverged": 0}
     origin = cases[cases.group == "origin"].set_index(["theta0", "v0"])
     assert origin.loc[(0.0, 0.0), "status"] == "ok"  # parked: aligned and at rest
     for key in [(0.0, 0.5), (1.0, 0.0), (1.0, 0.5)]:
-        assert origin.loc[key, "status"] == "skipped"
+        assert origin.loc[key, "status"] == "excluded"
         assert "excluded set" in origin.loc[key, "message"]
     tiny = cases[cases.group == "tiny"].iloc[0]
     assert tiny.status == "failed" and "non-finite" in tiny.message
     assert np.isnan(tiny.rho_final) and pd.isna(tiny.cusps)
     ok = cases[cases.status == "ok"]
     assert (ok.message == "").all()
-    assert set(traj.case_id) == set(ok.case_id)  # no rows for failed or skipped cases
+    assert set(traj.case_id) == set(ok.case_id)  # no rows for failed or excluded cases
     parked = origin.loc[(0.0, 0.0)]
     assert parked.V0 == 0.0 and np.isnan(parked.bound_ratio) and parked.path_length == 0.0
 
 
-def test_summary_equals_independent_computation(serial):
-    """Second path: metrics of each ok case from simulate() + metrics.summarize one by one."""
+def _numpy_metrics(tr, row):
+    """A few summaries recomputed here with numpy, independently of bikepark.sim.metrics."""
+    t, v, rho = tr["t"], tr["v"], tr["rho"]
+    tol_rho, tol_theta, tol_v = row.park_tolerance_rho, row.park_tolerance_theta, \
+        row.park_tolerance_v
+    wrapped = np.angle(np.exp(1j * (tr["theta"] - row.target_theta)))
+    inside = (rho < tol_rho) & (np.abs(wrapped) < tol_theta) & (np.abs(v) < tol_v)
+    bad = np.flatnonzero(~inside)
+    t_park = np.nan if inside[-1] is False or not inside[-1] else (
+        t[0] if len(bad) == 0 else t[bad[-1] + 1])
+    signs = np.sign(v[np.abs(v) > metrics.CUSP_HYSTERESIS])
+    V = tr["V"]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.nanmax(V * np.exp(2 * row.lam * t) / V[0]) if V[0] > 0 else np.nan
+    return {
+        "t_end": t[-1], "x_final": tr["x"][-1], "rho_final": rho[-1], "t_park": t_park,
+        "peak_abs_steer": np.abs(tr["steer"]).max(), "peak_abs_accel": np.abs(tr["accel"]).max(),
+        "peak_abs_jerk": np.abs(np.diff(tr["accel"]) / np.diff(t)).max(),
+        "path_length": np.sum(0.5 * (np.abs(v[1:]) + np.abs(v[:-1])) * np.diff(t)),
+        "cusps": int(np.count_nonzero(np.diff(signs))), "V0": V[0], "bound_ratio": ratio,
+    }
+
+
+def test_summaries_equal_an_independent_numpy_computation(serial):
+    """Second path: each ok case simulated alone and summarized with numpy here."""
     out, _ = serial
     cases, _ = read(out)
+    s = spec.loads_spec(SPEC)
+    by_id = {c.case_id: c.case for c in spec.expand(s)}
     for row in cases[cases.status == "ok"].itertuples():
-        case = Case(row.x0, row.y0, row.theta0, row.v0, Gains(row.k1, row.k2, row.k3, row.k4),
-                    row.wheelbase, (row.target_x, row.target_y, row.target_theta),
-                    row.horizon, row.dt)
-        assert row.rate == min(row.k1, row.k1 * (row.k2 - 1), row.k3, row.k4)
+        case = by_id[row.case_id]
+        assert row.lam == min(row.k1, row.k1 * (row.k2 - 1), row.k3, row.k4)
         tr = simulate(case)
-        cols = {c: tr[c][None, :] for c in tr.columns if c != "t"}
-        expect = metrics.summarize(tr["t"], cols, [case.gains.rate], [case.target[2]])
-        for c in metrics.SUMMARY_COLUMNS:
-            got = getattr(row, c)
-            np.testing.assert_equal(float(got), float(expect[c][0]), err_msg=c)
+        for name, want in _numpy_metrics(tr, row).items():
+            np.testing.assert_allclose(float(getattr(row, name)), float(want), rtol=1e-12,
+                                       atol=1e-15, err_msg=name)
 
 
 def test_numba_run_summaries_equal_numpy_metrics_of_its_stored_trajectories(serial, tmp_path):
-    """The numba engine's compiled summaries against bikepark.metrics on what it stored."""
+    """The numba engine's compiled summaries against numpy on what it stored."""
     text = SPEC.replace("engine: scipy", "engine: numba")
     assert text != SPEC
     out = tmp_path / "numba"
@@ -87,12 +110,10 @@ def test_numba_run_summaries_equal_numpy_metrics_of_its_stored_trajectories(seri
     ok = cases[cases.status == "ok"]
     assert len(ok) == 9
     for row in ok.itertuples():
-        tr = traj[traj.case_id == row.case_id]
-        cols = {c: tr[c].to_numpy()[None, :] for c in tr.columns if c not in ("case_id", "t")}
-        expect = metrics.summarize(tr["t"].to_numpy(), cols, [row.rate], [row.target_theta])
-        for c in metrics.SUMMARY_COLUMNS:
-            np.testing.assert_allclose(float(getattr(row, c)), float(expect[c][0]),
-                                       rtol=1e-12, atol=0, err_msg=c)
+        tr = {c: v.to_numpy() for c, v in traj[traj.case_id == row.case_id].items()}
+        for name, want in _numpy_metrics(tr, row).items():
+            np.testing.assert_allclose(float(getattr(row, name)), float(want), rtol=1e-12,
+                                       atol=1e-15, err_msg=name)
 
 
 def test_theorem_bound_holds_and_is_counted(serial):
@@ -100,13 +121,13 @@ def test_theorem_bound_holds_and_is_counted(serial):
     cases, _ = read(out)
     ok = cases[(cases.status == "ok") & (cases.V0 > 0)]
     assert (ok.bound_ratio <= 1 + metrics.BOUND_TOLERANCE).all()
-    assert result.n_flagged == 0
-    assert "satisfy Theorem 1's bound" in result.summary()
+    assert result.n_flagged == 0 and result.n_certified == len(ok)
+    assert "Theorem 1's bound V(t) <= V(0) exp(-2 lambda t) holds" in result.summary()
 
 
 def test_workers_and_spawn_give_equal_tables(serial, tmp_path):
     out, _ = serial
-    pool = runner.LocalPoolExecutor(2, start_method="spawn")
+    pool = LocalPoolExecutor(2, start_method="spawn")
     assert pool.start_method == "spawn"
     r = runner.run(spec.loads_spec(SPEC), tmp_path / "spawn", workers=2, progress="quiet",
                    executor=pool)
@@ -125,11 +146,12 @@ def test_fork_pool_gives_equal_tables(serial, tmp_path):
     assert_same_run(out, tmp_path / "fork")
 
 
-def test_chunks_are_consecutive_case_id_slices(serial):
+def test_chunks_are_consecutive_slices_in_spec_order(serial):
     out, _ = serial
     cases, _ = read(out)
     ids = list(cases.case_id)
-    assert ids == sorted(ids)
+    assert ids == [c.case_id for c in spec.expand(spec.loads_spec(SPEC))]
+    assert list(cases.group) == ["grid"] * 8 + ["origin"] * 4 + ["tiny"]
     for i in range(5):
         part = pq.read_table(store.summary_path(out, i)).column("case_id").to_pylist()
         assert part == ids[3 * i: 3 * i + 3]
@@ -177,7 +199,8 @@ def test_resume_recomputes_torn_parts(serial, tmp_path, tear):
         shutil.copy(store.summary_path(copy, 4), summary)  # the last chunk has 1 case, not 3
     else:
         part.write_bytes(part.read_bytes()[: part.stat().st_size // 2])
-    assert not store.chunk_done(copy, 2, True, 3)
+    assert not store.chunk_done(copy, 2, True,
+                                [c.case_id for c in spec.loads_spec(SPEC).chunk(2)])
     r = runner.run(spec.loads_spec(SPEC), copy, workers=1, progress="quiet")
     assert (r.chunks_computed, r.chunks_reused) == (1, 4)
     assert_same_run(out, copy)
@@ -219,12 +242,12 @@ def test_trajectory_columns_store_a_subset_with_equal_values(serial, tmp_path):
 
 
 def test_interrupt_keeps_completed_chunks(tmp_path):
-    class InterruptAfterTwo(runner.SerialExecutor):
+    class InterruptAfterTwo(SerialExecutor):
         def map_chunks(self, fn, tasks):
             for k, task in enumerate(tasks):
                 if k == 2:
                     raise KeyboardInterrupt
-                yield fn(task)
+                yield fn(task, writer=None)
 
     s = spec.loads_spec(SPEC)
     with pytest.raises(runner.RunInterrupted, match="run the same command again") as info:
@@ -284,8 +307,11 @@ def test_manifest_contents(serial):
     out, result = serial
     m = store.read_manifest(out)
     s = spec.loads_spec(SPEC)
-    assert m["spec_hash"] == s.hash and m["spec"] == s.normalized()
-    assert m["counts"] == {"ok": 9, "failed": 1, "skipped": 3, "bound_flagged": 0}
+    assert m["spec_hash"] == s.hash and m["spec"] == s.canonical()
+    assert m["format"] == store.FORMAT
+    assert m["counts"] == {"ok": 9, "failed": 1, "excluded": 3, "certified": 8,
+                           "outcomes": {"parked": 1, "not_parked": 8, "diverged": 0},
+                           "bound_flagged": 0}
     assert m["n_cases"] == 13 and m["n_chunks"] == 5
     assert {"bikepark", "numpy", "scipy", "pyarrow", "python"} <= set(m["versions"])
     assert m["timing"]["wall_time_s"] >= 0
@@ -293,14 +319,14 @@ def test_manifest_contents(serial):
 
 def test_engine_crash_becomes_failed_cases(monkeypatch, tmp_path):
     """An engine that raises on one case (not a status) still yields a complete chunk."""
-    from bikepark import engines
+    from bikepark.sim import engines
 
     real = engines.simulate_chunk
 
-    def flaky(cases, engine="scipy", rtol=None, atol=None):
+    def flaky(cases, engine="scipy", rtol=None, atol=None, keys=None):
         if any(c.x0 == 1.0 and c.y0 == 1.0 for c in cases):
             raise RuntimeError("solver crashed")
-        return real(cases, engine, rtol, atol)
+        return real(cases, engine, rtol, atol, keys)
 
     monkeypatch.setattr(engines, "simulate_chunk", flaky)
     r = runner.run(spec.loads_spec(SPEC), tmp_path / "f", workers=1, progress="quiet")
@@ -336,7 +362,7 @@ def test_bar_progress_goes_through_the_callers_factory(tmp_path):
     assert not (tmp_path / "nobar").exists()  # refused before anything was written
 
 
-def _gc_state(task):
+def _gc_state(task, writer=None):
     import gc
     import types
 
@@ -350,7 +376,7 @@ def test_pool_workers_freeze_their_start_up_heap():
     import gc
 
     before = gc.get_freeze_count()
-    ex = runner.LocalPoolExecutor(1, warm_engine="numba")
+    ex = LocalPoolExecutor(1, warm_engine="numba")
     (state,) = list(ex.map_chunks(_gc_state, [0]))
     assert state.frozen > 10_000  # numpy, pyarrow, numba: tens of thousands of objects
     assert state.tracked < state.frozen / 10

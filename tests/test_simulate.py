@@ -7,34 +7,20 @@ import math
 
 import numpy as np
 import pytest
+from conftest import FORWARD as FWD
+from conftest import REVERSE as REV
+from conftest import STATE, case, winding_sample
 
-from bikepark import law, model
 from bikepark.errors import ExcludedSetError, ParameterError
-from bikepark.simulate import TRAJECTORY_COLUMNS, Case, paper_cases, simulate
-
-FWD = law.Gains(0.6, 1.4, 1.0, 2.0)
-REV = law.Gains(1.2, 1.5, 0.4, 0.8)
-STATE = ("x", "y", "theta", "v")
+from bikepark.plant import bicycle as model
+from bikepark.sim.case import paper_cases
+from bikepark.sim.reference import simulate
+from bikepark.sim.trajectory import TRAJECTORY_COLUMNS
 
 
 @pytest.fixture(scope="module")
 def paper_runs():
     return {name: (case, simulate(case)) for name, case in paper_cases().items()}
-
-
-def _winding_sample(n=12, seed=7):
-    """Seeded initial conditions, many behind or beside the car, both gain sets, v0 != 0."""
-    rng = np.random.default_rng(seed)
-    cases = []
-    for i in range(n):
-        gains = FWD if i % 2 == 0 else REV
-        cases.append(Case(
-            x0=float(rng.uniform(-5, 5)), y0=float(rng.uniform(-5, 5)),
-            theta0=float(rng.choice([-np.pi, -np.pi / 2, np.pi / 2, np.pi])),
-            v0=float(rng.uniform(-2, 2)), gains=gains, wheelbase=4.5,
-            target=(0.0, 0.0, 0.0), horizon=20.0, dt=0.05,
-        ))
-    return cases
 
 
 def test_benchmark_reaches_the_target(paper_runs):
@@ -75,61 +61,67 @@ def test_outputs_are_the_applied_inputs(paper_runs):
     dtheta = (theta[2:] - theta[:-2]) / (2 * h)
     scale = np.abs(traj["accel"]).max()
     assert np.abs(dv - traj["accel"][1:-1]).max() < 1e-2 * scale
-    pred = v[1:-1] * np.tan(traj["steer"][1:-1]) / case.wheelbase
+    pred = v[1:-1] * np.tan(traj["steer"][1:-1]) / case.plant.wheelbase
     assert np.abs(dtheta - pred).max() < 1e-2 * np.abs(pred).max()
 
 
 def test_theorem1_bound_along_trajectories(paper_runs):
-    runs = list(paper_runs.values()) + [(c, simulate(c)) for c in _winding_sample(8, seed=3)]
-    for case, traj in runs:
-        lam = case.gains.rate
+    runs = list(paper_runs.values()) + [(c, simulate(c)) for c in winding_sample(8, seed=3)]
+    for c, traj in runs:
+        lam = c.controller.lam
         V = traj["V"]
         bound = V[0] * np.exp(-2 * lam * traj["t"])
-        assert np.all(V <= bound * (1 + 1e-6)), case
+        assert np.all(V <= bound * (1 + 1e-6)), c
         # and V strictly decreases (dV/dt < 0 away from the origin)
         assert np.all(np.diff(V) < 0)
 
 
 def test_two_integration_paths_agree_on_benchmark():
-    for name, case in paper_cases().items():
-        a = simulate(case, method="normalized")
-        b = simulate(case, method="cartesian")
-        for col in STATE + ("delta", "gamma", "rho"):
+    """x, y, theta, v, rho everywhere; delta and gamma while rho > 1e-4 m (on the Cartesian
+    path they come from the position, which cannot resolve the direction to the target
+    once rho nears the position error; the normalized path can: trap 4)."""
+    for name, c in paper_cases().items():
+        a = simulate(c, method="normalized")
+        b = simulate(c, method="cartesian")
+        for col in STATE + ("rho",):
             assert np.abs(a[col] - b[col]).max() < 1e-6, (name, col)
+        far = a["rho"] > 1e-4
+        assert far.sum() > 400
+        for col in ("delta", "gamma"):
+            assert np.abs(a[col] - b[col])[far].max() < 1e-6, (name, col)
 
 
-def test_two_integration_paths_agree_on_winding_sample():
-    cases = _winding_sample()
+def test_two_integration_paths_agree_onwinding_sample():
+    cases = winding_sample()
     wound = 0
-    for case in cases:
-        a = simulate(case, method="normalized")
-        b = simulate(case, method="cartesian")
+    for c in cases:
+        a = simulate(c, method="normalized")
+        b = simulate(c, method="cartesian")
         wound += bool(np.abs(a["delta"]).max() > np.pi)
         for col in STATE:
-            assert np.abs(a[col] - b[col]).max() < 1e-6, (case, col)
+            assert np.abs(a[col] - b[col]).max() < 1e-6, (c, col)
     # the sample really contains cases that wind around the target (delta leaves (-pi, pi])
     assert wound >= 2
 
 
 def test_tight_reference_agrees_with_defaults():
     """Default tolerances are within 1e-6 of DOP853 at rtol 1e-12, atol 1e-14."""
-    for case in _winding_sample(6, seed=11) + list(paper_cases().values())[:1]:
-        a = simulate(case)
-        ref = simulate(case, rtol=1e-12, atol=1e-14)
+    for c in winding_sample(6, seed=11) + list(paper_cases().values())[:1]:
+        a = simulate(c)
+        ref = simulate(c, rtol=1e-12, atol=1e-14)
         for col in STATE:
             assert np.abs(a[col] - ref[col]).max() < 1e-6
 
 
 def test_delta_and_theta_are_continuous():
-    case = Case(-3.0, 0.5, np.pi, 0.0, FWD, 4.5, (0.0, 0.0, 0.0), 20.0, 0.01)
-    traj = simulate(case)
+    traj = simulate(case(-3.0, 0.5, np.pi, 0.0, FWD, 4.5, (0.0, 0.0, 0.0), 20.0, 0.01))
     for col in ("delta", "theta", "gamma"):
         assert np.abs(np.diff(traj[col])).max() < 0.5, col
 
 
 def test_heading_plus_two_pi_is_the_same_car():
-    a = simulate(Case(1.0, 2.0, 0.3, 0.0, FWD, 4.5, (0.0, 0.0, 0.0), 10.0, 0.05))
-    b = simulate(Case(1.0, 2.0, 0.3 + 2 * np.pi, 0.0, FWD, 4.5, (0.0, 0.0, 0.0), 10.0, 0.05))
+    a = simulate(case(1.0, 2.0, 0.3, 0.0, FWD, 4.5, (0.0, 0.0, 0.0), 10.0, 0.05))
+    b = simulate(case(1.0, 2.0, 0.3 + 2 * np.pi, 0.0, FWD, 4.5, (0.0, 0.0, 0.0), 10.0, 0.05))
     np.testing.assert_allclose(a["x"], b["x"], atol=1e-12)
     np.testing.assert_allclose(a["theta"] + 2 * np.pi, b["theta"], atol=1e-12)
     assert b["theta"][0] == pytest.approx(0.3 + 2 * np.pi, abs=1e-14)
@@ -138,10 +130,10 @@ def test_heading_plus_two_pi_is_the_same_car():
 def test_general_target_is_a_rigid_motion_of_the_origin_target():
     """Moving and rotating the whole picture moves and rotates the trajectory."""
     xs, ys, ths = 2.0, -1.0, 0.7
-    base = simulate(Case(0.0, 1.0, 0.2, -0.5, REV, 4.5, (0.0, 0.0, 0.0), 10.0, 0.05))
+    base = simulate(case(0.0, 1.0, 0.2, -0.5, REV, 4.5, (0.0, 0.0, 0.0), 10.0, 0.05))
     c, s = math.cos(ths), math.sin(ths)
     x0, y0 = xs + c * 0.0 - s * 1.0, ys + s * 0.0 + c * 1.0
-    moved = simulate(Case(x0, y0, 0.2 + ths, -0.5, REV, 4.5, (xs, ys, ths), 10.0, 0.05))
+    moved = simulate(case(x0, y0, 0.2 + ths, -0.5, REV, 4.5, (xs, ys, ths), 10.0, 0.05))
     np.testing.assert_allclose(moved["x"], xs + c * base["x"] - s * base["y"], atol=1e-9)
     np.testing.assert_allclose(moved["y"], ys + s * base["x"] + c * base["y"], atol=1e-9)
     np.testing.assert_allclose(moved["theta"], base["theta"] + ths, atol=1e-9)
@@ -150,18 +142,20 @@ def test_general_target_is_a_rigid_motion_of_the_origin_target():
 
 def test_excluded_set_is_a_clear_error():
     with pytest.raises(ExcludedSetError, match=r"excluded set \{rho = 0\}"):
-        simulate(Case(0.0, 0.0, 0.5, 0.0, FWD))
+        simulate(case(0.0, 0.0, 0.5, 0.0, FWD))
     with pytest.raises(ExcludedSetError, match="excluded set"):
-        simulate(Case(0.0, 0.0, 0.0, 1.0, FWD))  # aligned but moving
+        simulate(case(0.0, 0.0, 0.0, 1.0, FWD))  # aligned but moving
     with pytest.raises(ExcludedSetError, match="excluded set"):
-        simulate(Case(1.0, 2.0, 0.0, 0.0, FWD, target=(1.0, 2.0, 0.3)))
+        simulate(case(1.0, 2.0, 0.0, 0.0, FWD, target=(1.0, 2.0, 0.3)))
 
 
 def test_parked_start_stays_parked():
-    traj = simulate(Case(1.0, 2.0, 0.3 + 2 * np.pi, 0.0, FWD, 4.5, (1.0, 2.0, 0.3), 5.0, 0.5))
-    assert np.all(traj["x"] == 1.0) and np.all(traj["y"] == 2.0)
-    assert np.all(traj["v"] == 0.0) and np.all(traj["accel"] == 0.0)
-    assert np.all(traj["theta"] == 0.3 + 2 * np.pi)
+    """On the target, aligned and at rest: every column stays put (all 13 checked)."""
+    traj = simulate(case(1.0, 2.0, 0.3 + 2 * np.pi, 0.0, FWD, 4.5, (1.0, 2.0, 0.3), 5.0, 0.5))
+    expect = {"x": 1.0, "y": 2.0, "theta": 0.3 + 2 * np.pi}
+    for col in TRAJECTORY_COLUMNS[1:]:
+        assert np.all(traj[col] == expect.get(col, 0.0)), col
+    np.testing.assert_array_equal(traj["t"], np.arange(11) * 0.5)
 
 
 @pytest.mark.parametrize(
@@ -171,7 +165,7 @@ def test_parked_start_stays_parked():
         ({"dt": -0.1}, "dt", "dt > 0"),
         ({"dt": 30.0}, "dt", "dt <= horizon"),
         ({"dt": 0.3}, "dt", "multiple of dt"),
-        ({"wheelbase": 0.0}, "wheelbase", "L > 0"),
+        ({"wheelbase": 0.0}, "wheelbase", "wheelbase > 0"),
         ({"x0": float("nan")}, "x0", "finite"),
         ({"target": (0.0, 0.0)}, "target", "expected 3 values"),
     ],
@@ -181,7 +175,7 @@ def test_bad_case_parameters(kwargs, name, rule):
             "dt": 0.01}
     base.update(kwargs)
     with pytest.raises(ParameterError) as info:
-        Case(**base)
+        case(**base)
     assert info.value.name == name and rule in str(info.value)
 
 

@@ -1,31 +1,18 @@
-"""Spec parsing and validation: every bad-input class of issue 3, expansion counts, hashing."""
+"""Spec parsing and validation: every class of bad input, expansion counts, hashing."""
 
 from __future__ import annotations
 
 import math
 import textwrap
-from pathlib import Path
 
 import pytest
+from conftest import FORWARD, REVERSE, ROOT
+from conftest import SMALL_SPEC as BASE
 
-from bikepark import engines, spec
-from bikepark.law import Gains
-from bikepark.spec import SpecError, expand, load_spec, loads_spec
-
-ROOT = Path(__file__).resolve().parents[1]
-
-BASE = """\
-name: t
-wheelbase: 4.5
-target: {x: 0.0, y: 0.0, theta: 0.0}
-horizon: 2.0
-dt: 0.1
-cases:
-  forward:
-    gains: {k1: 0.6, k2: 1.4, k3: 1.0, k4: 2.0}
-    initial: {x: 0.0, y: [1.0, -1.0], theta: 0.0, v: 0.0}
-"""
-
+from bikepark.controllers import PolarBicycle
+from bikepark.experiment import spec
+from bikepark.experiment.spec import SpecError, expand, load_spec, loads_spec
+from bikepark.sim import engines
 
 X = "initial: {x: "
 X0 = X + "0.0"
@@ -57,11 +44,12 @@ def test_paper_spec_is_the_papers_benchmark():
     assert len(cases) == 4
     got = {(c.group, c.case.y0): c.case for c in cases}
     # Sec. V of the paper: the four benchmark cases (independent hand transcription)
-    fwd, rev = Gains(0.6, 1.4, 1.0, 2.0), Gains(1.2, 1.5, 0.4, 0.8)
+    fwd, rev = PolarBicycle(*FORWARD, 4.5), PolarBicycle(*REVERSE, 4.5)
     for (group, _y0), case in got.items():
-        assert case.gains == (fwd if group == "forward" else rev)
+        assert case.controller == (fwd if group == "forward" else rev)
         assert case.v0 == (0.0 if group == "forward" else -1.6)
-        assert (case.x0, case.theta0, case.wheelbase) == (0.0, 0.0, 4.5)
+        assert (case.x0, case.theta0, case.plant.wheelbase) == (0.0, 0.0, 4.5)
+        assert case.plant.ideal and not case.sensing.sampled and case.loop == "normalized"
         assert (case.horizon, case.dt, case.target) == (20.0, 0.01, (0.0, 0.0, 0.0))
     assert sorted(got) == [("forward", -1.0), ("forward", 1.0), ("reverse", -1.0),
                            ("reverse", 1.0)]
@@ -80,27 +68,28 @@ def test_cartesian_product_over_gains_and_initial():
     s = loads_spec(text)
     cases = expand(s)
     assert len(cases) == 2 * 3 * 2 == len(s.groups[0])
-    combos = {(c.case.gains.k1, c.case.x0, c.case.y0) for c in cases}
-    assert combos == {(k, x, y) for k in (0.6, 0.8) for x in (-1.0, 0.0, 1.0)
-                      for y in (1.0, -1.0)}
-    assert [g.k1 for g in s.groups[0].gain_sets()] == [0.6, 0.8]
+    combos = [(c.case.controller.k1, c.case.x0, c.case.y0) for c in cases]
+    # product order: gains slowest, then x, then y
+    assert combos == [(k, x, y) for k in (0.6, 0.8) for x in (-1.0, 0.0, 1.0)
+                      for y in (1.0, -1.0)]
+    assert s.groups[0].values("controller")["k1"] == (0.6, 0.8)
 
 
 def test_linspace_matches_numpy_and_num_one():
     import numpy as np
 
     s = loads_spec(with_line(X0, X + "{linspace: [-3.0, 7.0, 11]}"))
-    np.testing.assert_allclose(dict(s.groups[0].initial)["x"], np.linspace(-3, 7, 11),
+    np.testing.assert_allclose(s.groups[0].values("initial")["x"], np.linspace(-3, 7, 11),
                                rtol=0, atol=1e-15)
     s = loads_spec(with_line(X0, X + "{linspace: [2.5, 9.0, 1]}"))
-    assert dict(s.groups[0].initial)["x"] == (2.5,)
+    assert s.groups[0].values("initial")["x"] == (2.5,)
 
 
 def test_degrees_and_yaml12_floats():
     text = with_line("theta: 0.0, v", "theta: {degrees: [-90, 180]}, v")
     text = with_line("dt: 0.1", "dt: 1e-1", text)
     s = loads_spec(text)
-    assert dict(s.groups[0].initial)["theta"] == (-math.pi / 2, math.pi)
+    assert s.groups[0].values("initial")["theta"] == (-math.pi / 2, math.pi)
     assert s.groups[0].dt == 0.1
 
 
@@ -116,9 +105,11 @@ def test_group_overrides():
     """), "  ")
     s = loads_spec(text)
     other = s.groups[1]
-    assert (other.wheelbase, other.horizon, other.dt) == (2.5, 4.0, 0.2)
+    assert (other.values("controller")["wheelbase"], other.horizon, other.dt) == ((2.5,), 4.0,
+                                                                                 0.2)
     assert other.target == (1.0, 2.0, math.pi / 2)
-    assert s.groups[0].wheelbase == 4.5
+    assert s.groups[0].values("controller")["wheelbase"] == (4.5,)
+    assert other.case_at(0).plant.wheelbase == 2.5  # the plant follows the law's L
 
 
 def test_options_defaults_and_values():
@@ -134,11 +125,11 @@ def test_options_defaults_and_values():
 def test_trajectory_columns_option():
     s = loads_spec(BASE + "options: {trajectory_columns: [v, x, theta, y]}\n")
     assert s.options.trajectory_columns == ("x", "y", "theta", "v")  # canonical order
-    assert s.normalized()["options"]["trajectory_columns"] == ["x", "y", "theta", "v"]
+    assert s.canonical()["options"]["trajectory_columns"] == ["x", "y", "theta", "v"]
     default = loads_spec(BASE)
     assert default.options.trajectory_columns is None
-    # absent means every column, and leaves the normalized spec (and its hash) as before
-    assert "trajectory_columns" not in default.normalized()["options"]
+    # absent means every column, and leaves the canonical spec (and its hash) as before
+    assert "trajectory_columns" not in default.canonical()["options"]
     assert s.hash != default.hash
 
 
@@ -161,7 +152,7 @@ def test_case_ids_deterministic_and_notation_independent():
     assert [c.case_id for c in expand(a)] == [c.case_id for c in expand(b)]
     assert a.hash == b.hash
     ids = [c.case_id for c in expand(a)]
-    assert ids == sorted(ids) and len(set(ids)) == len(ids)
+    assert len(set(ids)) == len(ids)
     c = loads_spec(with_line(X0, X + "[0.0, 1.5]"))
     assert c.hash != a.hash
     assert set(ids) & {x.case_id for x in expand(c)}  # the shared x0 = 0 cases keep their id
@@ -211,6 +202,15 @@ def test_duplicate_key_rejected():
 @pytest.mark.parametrize("old,new,path,hint", [
     ("gains:", "gians:", "cases.forward.gians", "did you mean 'gains'"),
     ("k2: 1.4", "kk2: 1.4", "cases.forward.gains.kk2", "did you mean 'k2'"),
+    ("gains: {k1: 0.6, k2: 1.4, k3: 1.0, k4: 2.0}", "controller: {type: polar_bicycl, k1: 0.6}",
+     "cases.forward.controller.type", "did you mean 'polar_bicycle'"),
+    ("gains: {k1: 0.6, k2: 1.4, k3: 1.0, k4: 2.0}",
+     "controller: {type: polar_bicycle, k1: 0.6, k2: 1.4, k3: 1.0, kk4: 2.0}",
+     "cases.forward.controller.kk4", "did you mean 'k4'"),
+    ("horizon: 2.0", "horizon: 2.0\nplant: {steer_limt: 0.5}", "plant.steer_limt",
+     "did you mean 'steer_limit'"),
+    ("horizon: 2.0", "horizon: 2.0\nsensing: {noise: {xx: 0.1}}", "sensing.noise.xx",
+     "did you mean 'x'"),
     ("horizon: 2.0", "horizn: 2.0", "horizn", "did you mean 'horizon'"),
     ("theta: 0.0, v", "theta: 0.0, vv: 0.0, v", I + "vv", "did you mean 'v'"),
     (X0, X + "{linspce: [0, 1, 2]}", I + "x.linspce",
@@ -218,7 +218,7 @@ def test_duplicate_key_rejected():
 ])
 def test_unknown_key_did_you_mean(old, new, path, hint):
     msg = error_of(with_line(old, new))
-    assert f": {path}: unknown key" in msg and hint in msg
+    assert f": {path}" in msg and "unknown" in msg and hint in msg, msg
 
 
 @pytest.mark.parametrize("old,new,path,rule", [
@@ -288,6 +288,6 @@ def test_wrong_types_of_sections():
 
 
 def test_excluded_set_is_not_a_spec_error():
-    # a grid through the target: validation passes, the runner records 'skipped'
+    # a grid through the target: validation passes, the runner records 'excluded'
     s = loads_spec(with_line("y: [1.0, -1.0]", "y: [0.0, 1.0]").replace("v: 0.0", "v: 1.0"))
     assert len(expand(s)) == 2

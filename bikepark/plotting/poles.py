@@ -3,8 +3,8 @@
 :func:`plot_pole_map` takes the tables that ``bikepark analyze`` writes
 (``eigenvalues.csv`` and ``rates.csv``, as pandas DataFrames) and an optional
 ``ax``, and returns the :class:`matplotlib.figure.Figure`. Like
-:mod:`bikepark.figures` it builds a :class:`~matplotlib.figure.Figure`
-directly, never through ``pyplot``, and uses :data:`bikepark.figures.STYLE`.
+:mod:`bikepark.plotting.figures` it builds a :class:`~matplotlib.figure.Figure`
+directly, never through ``pyplot``, and uses :data:`bikepark.plotting.figures.STYLE`.
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """Tables, Markdown summary and pole map of ``bikepark analyze``.
 
 :func:`analyze_spec` loads a run spec, analyzes every gain set of every group
-with :func:`bikepark.analysis.analyze` (only the gains and the wheelbase of the
-spec matter) and writes, into the output directory:
+with :func:`bikepark.analysis.linearization.analyze` (only the gains and the wheelbase
+of the spec matter) and writes, into the output directory:
 
 ``eigenvalues.csv``
     ``group, k1, k2, k3, k4, wheelbase, index, real, imag, wn, zeta, source``:
@@ -20,11 +20,11 @@ spec matter) and writes, into the output directory:
 ``crosscheck.csv``
     ``case, x, y, theta, v, worst, tolerance, ok``: largest state difference
     between python-control's ``input_output_response`` and
-    :func:`bikepark.simulate.simulate` on the paper's four cases.
+    :func:`bikepark.sim.reference.simulate` on the paper's four cases.
 ``analysis.md``
     A Markdown summary of the above.
 ``pole_map.png``
-    :func:`bikepark.figures_analysis.plot_pole_map`.
+    :func:`bikepark.plotting.poles.plot_pole_map`.
 
 Everything written is deterministic (no dates, fixed float formatting).
 """
@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import analysis
+from .analysis import linearization as analysis
 
 EIGENVALUE_COLUMNS = ("group", "k1", "k2", "k3", "k4", "wheelbase", "index", "real", "imag",
                       "wn", "zeta", "source")
@@ -66,8 +66,9 @@ def _fmt(value) -> str:
 
 
 def _gain_fields(g: analysis.GainSetAnalysis) -> dict:
-    k1, k2, k3, k4 = g.gains.as_tuple()
-    return {"group": g.group, "k1": k1, "k2": k2, "k3": k3, "k4": k4, "wheelbase": g.wheelbase}
+    k1, k2, k3, k4 = g.controller.gains()
+    return {"group": g.group, "k1": k1, "k2": k2, "k3": k3, "k4": k4,
+            "wheelbase": g.controller.wheelbase}
 
 
 def eigenvalue_rows(result: analysis.Analysis) -> list[dict]:
@@ -169,9 +170,10 @@ def markdown(result: analysis.Analysis, checks: list[analysis.CrossCheck]) -> st
         r = g.rates
         flagged += r.below_guarantee
         eigs = ", ".join(_complex(ev) for ev in g.eig_linearize)
-        k1, k2, k3, k4 = g.gains.as_tuple()
+        k1, k2, k3, k4 = g.controller.gains()
         out.append(
-            f"| {g.group} | {k1:g} | {k2:g} | {k3:g} | {k4:g} | {g.wheelbase:g} | {eigs} | "
+            f"| {g.group} | {k1:g} | {k2:g} | {k3:g} | {k4:g} | {g.controller.wheelbase:g} | "
+            f"{eigs} | "
             f"{g.jacobian_error:.1e} | {r.guarantee:.4g} | {r.slowest_eigenvalue:.4g} | "
             f"{r.fitted:.4g} | {'BELOW GUARANTEE' if r.below_guarantee else 'ok'} |"
         )
@@ -183,7 +185,7 @@ def markdown(result: analysis.Analysis, checks: list[analysis.CrossCheck]) -> st
         "|---|---|---|---|---|---|---|---|",
     ]
     for g in result.gain_sets:
-        k1, k2, k3, k4 = g.gains.as_tuple()
+        k1, k2, k3, k4 = g.controller.gains()
         for ev, wn, zeta in zip(g.eig_linearize, g.wn, g.zeta, strict=True):
             out.append(f"| {g.group} | {k1:g} | {k2:g} | {k3:g} | {k4:g} | {_complex(ev)} | "
                        f"{wn:.6g} | {zeta:.6g} |")
@@ -205,11 +207,12 @@ def markdown(result: analysis.Analysis, checks: list[analysis.CrossCheck]) -> st
                    f"{tuple(float(s) for s in c.state)} | {tuple(float(s) for s in c.inputs)} | "
                    f"{c.rank} of {c.A.shape[0]} | {c.singular_values[-1]:.3g} |")
     out += [
-        "", "## Cross-check: python-control closed loop against `bikepark.simulate`", "",
+        "", "## Cross-check: python-control closed loop against `bikepark.sim.reference`", "",
         "Plant and law (`nlsys`, the law carrying the continuous polar angle delta as its "
         "state) interconnected by signal name, simulated with `control.input_output_response` "
         f"(DOP853, rtol {analysis.CROSS_CHECK_RTOL:g}, atol {analysis.CROSS_CHECK_ATOL:g}), "
-        "against `simulate.simulate` (normalized path) on the paper's four cases: maximum "
+        "against `bikepark.sim.reference.simulate` (normalized path) on the paper's four "
+        "cases: maximum "
         f"absolute state difference over the horizon (tolerance {CROSS_CHECK_TOLERANCE:g}).", "",
         "| case | x [m] | y [m] | theta [rad] | v [m/s] | ok |", "|---|---|---|---|---|---|",
     ]
@@ -225,7 +228,7 @@ def save_png(fig, path: Path) -> None:
     """Save ``fig`` as a PNG without metadata that would vary (no software string, no date)."""
     import matplotlib as mpl
 
-    from .figures import STYLE
+    from .plotting.figures import STYLE
 
     with mpl.rc_context(STYLE):
         fig.savefig(path, dpi=150, metadata={"Software": None})
@@ -251,11 +254,12 @@ class AnalysisOutput:
 def write_analysis(result: analysis.Analysis, out_dir, checks=None) -> AnalysisOutput:
     """Write the files of :data:`FILES` into ``out_dir`` (created if missing).
 
-    ``checks`` defaults to :func:`bikepark.analysis.cross_check_paper_cases`.
+    ``checks`` defaults to
+    :func:`bikepark.analysis.linearization.cross_check_paper_cases`.
     """
     import pandas as pd
 
-    from .figures_analysis import plot_pole_map
+    from .plotting.poles import plot_pole_map
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -274,9 +278,22 @@ def write_analysis(result: analysis.Analysis, out_dir, checks=None) -> AnalysisO
     return AnalysisOutput(out, result, list(checks))
 
 
-def spec_items(spec) -> list[tuple[str, object, float]]:
-    """``(group, gains, wheelbase)`` of every gain set of every group of ``spec``."""
-    return [(g.name, gains, g.wheelbase) for g in spec.groups for gains in g.gain_sets()]
+def spec_items(spec) -> list[tuple[str, object]]:
+    """``(group, PolarBicycle)`` of every gain set of every group of ``spec`` that runs
+    the paper's law (in sweep order; other controllers have no normalized loop)."""
+    import itertools
+
+    from .controllers import PolarBicycle
+
+    items = []
+    for g in spec.groups:
+        if g.controller != PolarBicycle.TYPE:
+            continue
+        values = g.values("controller")
+        names = [p.name for p in PolarBicycle.PARAMETERS]
+        for combo in itertools.product(*(values[n] for n in names)):
+            items.append((g.name, PolarBicycle(**dict(zip(names, combo, strict=True)))))
+    return items
 
 
 def analyze_spec(path, out_dir=None) -> AnalysisOutput:
@@ -285,16 +302,17 @@ def analyze_spec(path, out_dir=None) -> AnalysisOutput:
     Parameters
     ----------
     path : str or Path
-        A run spec (see :mod:`bikepark.spec`); only gains and wheelbase matter.
+        A run spec (see :mod:`bikepark.experiment.spec`); only the gains and the
+        wheelbase of the paper's law matter.
     out_dir : str or Path, optional
         Output directory; default ``runs/<name>/analysis``.
 
     Raises
     ------
-    bikepark.spec.SpecError, bikepark.errors.ParameterError
+    bikepark.experiment.spec.SpecError, bikepark.errors.ParameterError
         Bad spec or gains (same errors as ``bikepark run``).
     """
-    from . import spec as spec_mod
+    from .experiment import spec as spec_mod
 
     spec = spec_mod.load_spec(path)
     result = analysis.analyze(spec.name, spec_items(spec))

@@ -1,10 +1,12 @@
-"""The feedback law of Todorovski, Kim, Astolfi and Krstic, exactly as printed.
+"""The paper's law (Todorovski, Kim, Astolfi and Krstic), exactly as printed, and the
+controller ``polar_bicycle`` built on it.
 
-Every function here is a pure function of floats or numpy arrays (it is
-vectorized: one call evaluates the law for many states) and uses only
-arithmetic and numpy ufuncs, with no branches, so the same source can be
-compiled by :mod:`bikepark.engine` with numba. Equation labels refer to the
-``\\label`` names of the paper's LaTeX source.
+This is the one file that holds the printed law. The law's functions are pure
+functions of floats or numpy arrays (vectorized: one call evaluates the law for many
+states), with only arithmetic and numpy ufuncs and no branches, so numba compiles the
+same source (:mod:`bikepark.sim.engines.numba`). Equation labels are the ``\\label``
+names of the paper's LaTeX source (``docs/equations.md`` lists them). The controller
+interface (:mod:`bikepark.controllers.base`) is at the end of the file.
 
 Glossary (see also ``docs/glossary.md``)
 ----------------------------------------
@@ -24,32 +26,36 @@ a : longitudinal acceleration [m/s^2]
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
-from .errors import ParameterError
+from ..plant.bicycle import initial_polar, wrap_angle
+from .base import ControllerParams, Parameter, unwrap_to
 
 # ---------------------------------------------------------------------------
-# Gains and parameters
+# Parameters (Theorem 1)
 # ---------------------------------------------------------------------------
 
-
-def check_finite(name: str, value: float) -> float:
-    """Return ``value`` as a float, or raise :class:`ParameterError` naming ``name``."""
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise ParameterError(name, value, "must be a real number") from None
-    if not math.isfinite(value):
-        raise ParameterError(name, value, "must be finite")
-    return value
+#: The parameters of the law, in the order of ``p`` (:meth:`PolarBicycle.as_array`).
+PARAMETERS = (
+    Parameter("k1", "1/s", "gain of hat_v (eq. backstepping_v_hat) and of the rho dynamics",
+              greater_than=0.0, source="Theorem 1"),
+    Parameter("k2", "-", "gain of z (eq. backstepping_z)", greater_than=1.0,
+              source="Theorem 1"),
+    Parameter("k3", "1/s", "gain of bar_z (eq. varphi_thm)", greater_than=0.0,
+              source="Theorem 1"),
+    Parameter("k4", "1/s", "gain of bar_v (eq. hat_a_thm)", greater_than=0.0,
+              source="Theorem 1"),
+    Parameter("wheelbase", "m", "the law's wheelbase L (the plant may differ)",
+              greater_than=0.0),
+)
 
 
 @dataclass(frozen=True)
-class Gains:
-    """Gains of the law (Theorem 1).
+class PolarBicycle(ControllerParams):
+    """Parameters of the paper's law (Theorem 1: ``k1, k3, k4 > 0``, ``k2 > 1``).
 
     Parameters
     ----------
@@ -61,47 +67,36 @@ class Gains:
         Gain k3 > 0 of ``bar_z`` (eq. varphi_thm) [1/s].
     k4 : float
         Gain k4 > 0 of ``bar_v`` (eq. hat_a_thm) [1/s].
+    wheelbase : float
+        The law's wheelbase L [m] > 0.
 
     Raises
     ------
     ParameterError
-        If a gain violates Theorem 1's rule; the message names the gain, its
-        value and the rule.
+        If a value violates its rule; the message names it, its value and the rule.
     """
+
+    TYPE: ClassVar[str] = "polar_bicycle"
+    PARAMETERS: ClassVar[tuple[Parameter, ...]] = PARAMETERS
 
     k1: float
     k2: float
     k3: float
     k4: float
-
-    def __post_init__(self) -> None:
-        for name in ("k1", "k2", "k3", "k4"):
-            value = check_finite(name, getattr(self, name))
-            object.__setattr__(self, name, value)
-        for name in ("k1", "k3", "k4"):
-            if not getattr(self, name) > 0:
-                raise ParameterError(name, getattr(self, name), f"{name} > 0 (Theorem 1)")
-        if not self.k2 > 1:
-            raise ParameterError("k2", self.k2, "k2 > 1 (Theorem 1)")
+    wheelbase: float
 
     @property
-    def rate(self) -> float:
-        """Theorem 1's guaranteed rate ``lambda = min(k1, k1 (k2-1), k3, k4)`` [1/s].
-
-        ``V(t) <= V(0) exp(-2 lambda t)`` (proof of Theorem 1).
-        """
+    def lam(self) -> float:
+        """Theorem 1's guaranteed rate ``lambda = min(k1, k1 (k2-1), k3, k4)`` [1/s]:
+        ``V(t) <= V(0) exp(-2 lambda t)`` (proof of Theorem 1)."""
         return min(self.k1, self.k1 * (self.k2 - 1.0), self.k3, self.k4)
 
-    def as_tuple(self) -> tuple[float, float, float, float]:
+    def gains(self) -> tuple[float, float, float, float]:
+        """``(k1, k2, k3, k4)``."""
         return (self.k1, self.k2, self.k3, self.k4)
 
-
-def check_wheelbase(wheelbase: float) -> float:
-    """Validate the wheelbase ``L > 0`` [m] and return it as a float."""
-    wheelbase = check_finite("wheelbase", wheelbase)
-    if not wheelbase > 0:
-        raise ParameterError("wheelbase", wheelbase, "wheelbase L > 0")
-    return wheelbase
+    def label(self) -> str:
+        return f"k = ({self.k1:g}, {self.k2:g}, {self.k3:g}, {self.k4:g})"
 
 
 # ---------------------------------------------------------------------------
@@ -284,7 +279,7 @@ def feedback_normalized(rho, bar_delta, bar_z, bar_v, k1, k2, k3, k4, wheelbase)
 def feedback_polar(rho, delta, gamma, v, k1, k2, k3, k4, wheelbase):
     """The law as a function of the polar state: acceleration ``a`` and ``varphi``.
 
-    Order of evaluation (numerics notes): ``z, bar_delta, bar_z, bar_v`` ->
+    Order of evaluation (``docs/numerics.md``): ``z, bar_delta, bar_z, bar_v`` ->
     ``tilde_varphi`` (eq. varphi_thm) -> ``varphi`` (eq. steering_1) ->
     ``hat_a`` (eq. hat_a_thm) -> ``tilde_a`` (eq. acceleration_second) ->
     ``a`` (eq. acceleration_first); the last four in :func:`feedback_from_normalized`.
@@ -386,7 +381,7 @@ def closed_loop_normalized(log_rho, bar_delta, bar_z, bar_v, k1, k2, k3, k4, whe
     eq. polar_bicycle_singular with ``tilde_varphi`` (eq. varphi_thm), ``varphi``
     (eq. steering_1) and ``hat_a`` (eq. hat_a_thm) substituted. The first
     component is ``d(ln rho)/dt = (d rho/dt) / rho``, which is bounded, so error
-    control stays meaningful as ``rho -> 0`` (numerics notes, trap 4).
+    control stays meaningful as ``rho -> 0`` (``docs/numerics.md``, trap 4).
 
     Parameters
     ----------
@@ -440,3 +435,55 @@ def clf_derivative(rho, bar_delta, bar_z, bar_v, k1, k2, k3, k4):
         - k3 * bar_z * bar_z
         - k4 * bar_v * bar_v
     )
+
+
+# ---------------------------------------------------------------------------
+# The controller interface (bikepark.controllers.base)
+# ---------------------------------------------------------------------------
+
+#: The controller's own states: the continuous polar angle delta (``docs/numerics.md``,
+#: trap 2) and the multiple of 2 pi that makes the initial gamma wrapped (trap 1).
+N_STATES = 2
+STATE_NAMES = ("delta", "theta_shift")
+
+
+def initial_state(meas, target, p):
+    """``(delta0, theta_shift, 0, 0)``: delta0 and gamma0 wrapped to ``(-pi, pi]``
+    (:func:`bikepark.plant.bicycle.initial_polar`); ``theta_shift`` is the multiple of
+    2 pi with ``gamma = delta - (theta + theta_shift) + theta*``."""
+    kind, rho, delta, gamma, shift = initial_polar(meas[0], meas[1], meas[2], meas[3], target)
+    return (delta, shift, 0.0, 0.0)
+
+
+def update(t, xc, meas, target, p):
+    """Sampled control: delta of the measured pose, unwrapped from the previous sample."""
+    measured = wrap_angle(np.arctan2(-(meas[1] - target[1]), -(meas[0] - target[0]))
+                          - target[2])
+    return (unwrap_to(measured, xc[0]), xc[1], 0.0, 0.0)
+
+
+def derivative(t, xc, meas, target, p):
+    """Continuous control: ``delta' = v sin(gamma) / rho`` (eq. dot_delta); 0 on the target."""
+    rho = np.hypot(meas[0] - target[0], meas[1] - target[1])
+    if rho == 0.0:
+        return (0.0, 0.0, 0.0, 0.0)
+    gamma = xc[0] - (meas[2] + xc[1]) + target[2]
+    return (meas[3] * np.sin(gamma) / rho, 0.0, 0.0, 0.0)
+
+
+def output(t, xc, meas, target, p):
+    """``(a, phi)``: eq. acceleration_first and ``phi = arctan(varphi)`` (eq. steering_1)
+    from the measured pose and the continuous delta. On the target itself (``rho = 0``,
+    the excluded set, where the law is undefined) the command is ``(0, 0)``."""
+    rho = np.hypot(meas[0] - target[0], meas[1] - target[1])
+    if rho == 0.0:
+        return 0.0, 0.0
+    gamma = xc[0] - (meas[2] + xc[1]) + target[2]
+    a, varphi = feedback_polar(rho, xc[0], gamma, meas[3], p[0], p[1], p[2], p[3], p[4])
+    return a, steering_angle(varphi)
+
+
+def lyapunov(rho, delta, gamma, v, p):
+    """The CLF ``V`` (eq. CLF_singular) at a polar state, with the law's ``k1, k2``."""
+    _, bar_delta, bar_z, bar_v = polar_to_normalized(rho, delta, gamma, v, p[0], p[1])
+    return clf(rho, bar_delta, bar_z, bar_v)

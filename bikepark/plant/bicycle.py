@@ -2,7 +2,8 @@
 
 Models follow python-control's ``(t, x, u, params)`` convention. States and
 inputs are named in :data:`CARTESIAN_STATES`, :data:`POLAR_STATES` and
-:data:`INPUTS`.
+:data:`INPUTS`. Every function here is branch-free arithmetic on floats or numpy
+arrays, so :mod:`bikepark.sim.engines.numba` compiles the same source.
 """
 
 from __future__ import annotations
@@ -19,7 +20,8 @@ def wrap_angle(angle):
     """Wrap an angle to ``(-pi, pi]`` [rad].
 
     Branch-free arithmetic (``-pi`` moves to ``pi`` by adding exactly ``2 pi``), so
-    a scalar stays a scalar and :mod:`bikepark.engine_numba` compiles the same code.
+    a scalar stays a scalar and the numba engine compiles the same code. This is the
+    one angle wrap of bikepark: every other module calls it.
     """
     wrapped = np.mod(angle + np.pi, 2.0 * np.pi) - np.pi
     return wrapped + 2.0 * np.pi * (wrapped == -np.pi)
@@ -83,7 +85,7 @@ def cartesian_to_polar(x, y, theta, target=(0.0, 0.0, 0.0)):
     target heading, ``atan2(-(y - y*), -(x - x*)) - theta*``, wrapped to
     ``(-pi, pi]``; it equals Table I's ``atan2(y - y*, x - x*) - theta* + pi``
     up to a multiple of 2 pi and makes mirror-image initial conditions give
-    mirror-image runs (numerics notes, trap 1). ``gamma = delta - theta + theta*``
+    mirror-image runs (``docs/numerics.md``, trap 1). ``gamma = delta - theta + theta*``
     is wrapped to ``(-pi, pi]`` as well: use this map for initial conditions
     only; along a run delta and gamma are carried continuously.
 
@@ -101,12 +103,12 @@ def cartesian_to_polar(x, y, theta, target=(0.0, 0.0, 0.0)):
     rho, delta, gamma : float or ndarray
         [m], [rad], [rad].
     """
-    xs, ys, ths = target
-    dx = x - xs
-    dy = y - ys
+    target_x, target_y, target_theta = target
+    dx = x - target_x
+    dy = y - target_y
     rho = np.hypot(dx, dy)
-    delta = wrap_angle(np.arctan2(-dy, -dx) - ths)
-    gamma = wrap_angle(delta - theta + ths)
+    delta = wrap_angle(np.arctan2(-dy, -dx) - target_theta)
+    gamma = wrap_angle(delta - theta + target_theta)
     return rho, delta, gamma
 
 
@@ -128,12 +130,14 @@ def polar_to_cartesian(rho, delta, gamma, target=(0.0, 0.0, 0.0)):
         ``x = x* - rho cos(delta + theta*)``, ``y = y* - rho sin(delta + theta*)``,
         ``theta = delta - gamma + theta*`` (not wrapped) [m, m, rad].
     """
-    xs, ys, ths = target
-    direction = delta + ths
-    return xs - rho * np.cos(direction), ys - rho * np.sin(direction), delta - gamma + ths
+    target_x, target_y, target_theta = target
+    direction = delta + target_theta
+    return (target_x - rho * np.cos(direction), target_y - rho * np.sin(direction),
+            delta - gamma + target_theta)
 
 
-#: ``kind`` codes of :func:`initial_polar`.
+#: ``kind`` codes of :func:`initial_polar`: a start to simulate, a start already parked
+#: (on the target, aligned and at rest), a start on the excluded set ``{rho = 0}``.
 KIND_RUN, KIND_PARKED, KIND_EXCLUDED = 0, 1, 2
 
 
@@ -163,13 +167,13 @@ def initial_polar(x0, y0, theta0, v0, target=(0.0, 0.0, 0.0)):
         The multiple of 2 pi to subtract from ``delta - gamma + theta*`` so that the
         output theta starts at ``theta0`` [rad].
     """
-    ths = target[2]
+    target_theta = target[2]
     rho, delta, gamma = cartesian_to_polar(x0, y0, theta0, target)
-    shift = (delta - gamma + ths) - theta0
+    shift = (delta - gamma + target_theta) - theta0
     shift = 2.0 * np.pi * np.rint(shift / (2.0 * np.pi))
     kind = KIND_RUN
     if rho == 0.0:
         kind = KIND_EXCLUDED
-        if wrap_angle(theta0 - ths) == 0.0 and v0 == 0.0:
+        if wrap_angle(theta0 - target_theta) == 0.0 and v0 == 0.0:
             kind = KIND_PARKED
     return kind, rho, delta, gamma, shift

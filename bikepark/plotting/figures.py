@@ -88,10 +88,12 @@ def gains_label(row) -> str:
 
 def _paper_name(row) -> str | None:
     """Name of the paper's benchmark case matching ``row`` (Sec. V), or None."""
-    from .simulate import paper_cases
+    from ..sim.case import LOOP_NORMALIZED, paper_cases
 
+    if getattr(row, "loop", LOOP_NORMALIZED) != LOOP_NORMALIZED:
+        return None
     for name, c in paper_cases().items():
-        values = (c.x0, c.y0, c.theta0, c.v0, *c.gains.as_tuple(), c.wheelbase, *c.target)
+        values = (c.x0, c.y0, c.theta0, c.v0, *c.controller.as_array(), *c.target)
         got = (row.x0, row.y0, row.theta0, row.v0, row.k1, row.k2, row.k3, row.k4,
                row.wheelbase, row.target_x, row.target_y, row.target_theta)
         if all(math.isclose(a, b, rel_tol=1e-12, abs_tol=1e-12)
@@ -112,7 +114,7 @@ def case_label(row, with_gains: bool = True) -> str:
 
 def is_paper_run(cases) -> bool:
     """True if the run's cases are exactly the paper's four benchmark cases."""
-    from .simulate import paper_cases
+    from ..sim.case import paper_cases
 
     names = {_paper_name(r) for r in cases.itertuples()}
     return len(cases) == len(paper_cases()) and None not in names and len(names) == len(cases)
@@ -200,7 +202,7 @@ def _draw_outlines(ax, row, d, color, instants):
     points, times = [], []
     for j, k in enumerate(idx):
         r = d.iloc[k]
-        body, wheels = car_outline(r["x"], r["y"], r["theta"], r["steer"], row.wheelbase)
+        body, wheels = car_outline(r["x"], r["y"], r["theta"], r["steer"], row.plant_wheelbase)
         alpha = 0.35 + 0.55 * (j / max(1, len(idx) - 1))
         poly = Polygon(body, closed=True, fill=False, ec=color, lw=1.0, alpha=alpha,
                        zorder=2)
@@ -289,7 +291,8 @@ def plot_trajectories(cases, traj, ax=None, outline_instants=4, title=None):
                     sax.set_title(f"{case_label(row, with_gains=False)} [{row.status}]",
                                   fontsize=8)
                 _arrow(sax, row.target_x, row.target_y, row.target_theta,
-                       0.5 * row.wheelbase, "black", "arrow:target:strip", lw=1.4, zorder=7)
+                       0.5 * row.plant_wheelbase, "black", "arrow:target:strip", lw=1.4,
+                       zorder=7)
                 sax.set_xlabel("x [m]", fontsize=8)
                 sax.set_ylabel("y [m]", fontsize=8)
                 sax.tick_params(labelsize=7)
@@ -394,7 +397,7 @@ def plot_clf(cases, traj, ax=None):
     Parameters
     ----------
     cases : DataFrame
-        Rows with ``rate`` (lambda [1/s]) and ``V0``.
+        Rows with ``lam`` (Theorem 1's lambda [1/s]) and ``V0``.
     traj : DataFrame
         Long-format trajectories (``case_id, t, V``).
     ax : Axes, optional
@@ -418,7 +421,7 @@ def plot_clf(cases, traj, ax=None):
             line, = ax.semilogy(t, V, color=color, lw=1.6, ls=_linestyle(i),
                                 label=case_label(row))
             line.set_gid(f"V:{row.case_id}")
-            bound, = ax.semilogy(t, V[0] * np.exp(-2.0 * row.rate * t), color=color, lw=1.4,
+            bound, = ax.semilogy(t, V[0] * np.exp(-2.0 * row.lam * t), color=color, lw=1.4,
                                  ls=":", alpha=0.9)
             bound.set_gid(f"bound:{row.case_id}")
         ax.plot([], [], color="black", ls=":", lw=1.4,
@@ -482,7 +485,7 @@ def plot_clf_band(band, axes=None):
     ----------
     band : DataFrame
         Output of :func:`bikepark.report.trajectory_band`: columns ``quantity``
-        (``"V_ratio"``, ``"bound_ratio"``, ``"rho"``), ``set``, ``rate``, ``n``, ``t``
+        (``"V_ratio"``, ``"bound_ratio"``, ``"rho"``), ``set``, ``lam``, ``n``, ``t``
         and log10 quantiles ``q0, q05, q25, q50, q75, q95, q100``.
     axes : sequence of two Axes, optional
 
@@ -498,7 +501,7 @@ def plot_clf_band(band, axes=None):
             n = int(sub["n"].iloc[0])
             line = _band(axes[0], sub, color, f"{name} ({n} cases): median")
             line.set_gid(f"band:V_ratio:{name}")
-            rates = sorted({float(sub["rate"].iloc[0]), float(sub["rate_max"].iloc[0])})
+            rates = sorted({float(sub["lam"].iloc[0]), float(sub["lam_max"].iloc[0])})
             t = sub["t"].to_numpy()
             for r in rates:
                 axes[0].semilogy(t, np.exp(-2.0 * r * t), color=color, ls="--", lw=1.2)
@@ -583,7 +586,7 @@ def plot_map(cases, metric, axes=None, max_panels=16):
 
     One panel per (group, theta0, gain set) (:func:`map_panels`); a shared colour
     scale; grey cells for cases where the metric is undefined (e.g. not parked
-    within the horizon), red crosses for failed and grey circles for skipped cases.
+    within the horizon), red crosses for failed and grey circles for excluded cases.
 
     Parameters
     ----------
@@ -638,9 +641,9 @@ def plot_map(cases, metric, axes=None, max_panels=16):
             if (st == "failed").any():
                 ax.plot(x0[st == "failed"], y0[st == "failed"], "x", color="red", ms=6,
                         mew=1.5, ls="none", gid="failed")
-            if (st == "skipped").any():
-                ax.plot(x0[st == "skipped"], y0[st == "skipped"], "o", mfc="none",
-                        mec="black", ms=6, ls="none", gid="skipped")
+            if (st == "excluded").any():
+                ax.plot(x0[st == "excluded"], y0[st == "excluded"], "o", mfc="none",
+                        mec="black", ms=6, ls="none", gid="excluded")
             tx, ty, tth = sub.iloc[0][["target_x", "target_y", "target_theta"]]
             span = max(np.ptp(x0), np.ptp(y0), 1.0)
             _arrow(ax, tx, ty, tth, 0.12 * span, "black", "arrow:target", lw=1.6)
@@ -656,8 +659,8 @@ def plot_map(cases, metric, axes=None, max_panels=16):
             cb.set_label(f"{title} [{unit}]")
         more = f" (first {n} of {len(panels)} panels)" if len(panels) > n else ""
         fig.suptitle(f"{title} over the initial position{more}\n"
-                     "grey: undefined (not parked within the horizon, or failed/skipped); "
-                     "red ×: failed; ○: skipped; black arrow: target",
+                     "grey: undefined (not parked within the horizon, or failed/excluded); "
+                     "red ×: failed; ○: excluded; black arrow: target",
                      fontsize=10)
     return fig
 

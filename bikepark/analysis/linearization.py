@@ -1,8 +1,9 @@
 """python-control analyses of the closed loop: linearization, rates, controllability.
 
 This module sits above the numerical core: it builds python-control ``nlsys``
-objects from :mod:`bikepark.model` and :mod:`bikepark.law` (never retyping the
-law), and answers three questions a control researcher asks:
+objects from the plant (:mod:`bikepark.plant.bicycle`) and the controller interface
+(:mod:`bikepark.controllers`), never retyping the law, and answers three questions a
+control researcher asks:
 
 1. What does the closed loop look like near the target? The range-normalized
    closed loop (eq. polar_bicycle_singular with eqs. varphi_thm, steering_1 and
@@ -19,7 +20,7 @@ law), and answers three questions a control researcher asks:
 :func:`cross_check` simulates the Cartesian plant and the law interconnected in
 python-control (:func:`closed_loop_cartesian`) with
 :func:`control.input_output_response` and compares with
-:func:`bikepark.simulate.simulate`.
+:func:`bikepark.sim.reference.simulate`.
 
 python-control (which imports matplotlib) is imported lazily, inside the
 functions that need it, so importing this module stays cheap.
@@ -32,8 +33,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import law, model, simulate
-from .errors import ParameterError
+from ..controllers import PolarBicycle, controller_type
+from ..controllers import polar_bicycle as law
+from ..errors import ParameterError
+from ..plant import bicycle as model
+from ..plant.config import Plant
+from ..sim import reference
+from ..sim.case import Case, initial_state, paper_cases
+from ..sim.trajectory import Trajectory
 
 #: Names of the range-normalized states (eqs. bar_delta, bar_z, bar_v).
 NORMALIZED_STATES = model.NORMALIZED_STATES
@@ -97,9 +104,9 @@ def _control():
     return control
 
 
-def _gain_params(gains: law.Gains, wheelbase: float) -> dict[str, float]:
-    k1, k2, k3, k4 = gains.as_tuple()
-    return {"k1": k1, "k2": k2, "k3": k3, "k4": k4, "wheelbase": wheelbase}
+def _gain_params(controller: PolarBicycle) -> dict[str, float]:
+    k1, k2, k3, k4 = controller.gains()
+    return {"k1": k1, "k2": k2, "k3": k3, "k4": k4, "wheelbase": controller.wheelbase}
 
 
 # ---------------------------------------------------------------------------
@@ -124,7 +131,7 @@ def plant_system(wheelbase: float, name: str = "bicycle"):
         ``accel`` [m/s^2] and ``steer`` (steering angle phi) [rad].
     """
     ct = _control()
-    wheelbase = law.check_wheelbase(wheelbase)
+    wheelbase = Plant(wheelbase).wheelbase
     return ct.nlsys(
         model.bicycle_cartesian,
         lambda t, x, u, params: x,
@@ -133,52 +140,24 @@ def plant_system(wheelbase: float, name: str = "bicycle"):
     )
 
 
-def _controller_update(t, xc, u, params):
-    x, y, theta, v = u
-    rho = np.hypot(x - params["target_x"], y - params["target_y"])
-    gamma = xc[0] - theta + params["target_theta"]
-    # eq. dot_delta: the continuous polar angle, integrated (numerics notes, trap 2);
-    # frozen on the excluded set {rho = 0} (see _controller_output)
-    on_target = rho == 0.0
-    return np.array([np.where(on_target, 0.0, v * np.sin(gamma) / np.where(on_target, 1.0, rho))])
-
-
-def _controller_output(t, xc, u, params):
-    x, y, theta, v = u
-    rho = np.hypot(x - params["target_x"], y - params["target_y"])
-    on_target = rho == 0.0
-    # The law is undefined on the excluded set {rho = 0}; there the controller
-    # outputs zero (a parked car stays parked, as in simulate.parked_trajectory).
-    # This matters beyond parked cars: python-control's static I/O iteration
-    # starts from zero internal signals, so the controller's first evaluation
-    # sees the pose (0, 0), and a NaN there would poison every signal (NaN * 0).
-    rho = np.where(on_target, 1.0, rho)
-    delta = xc[0]
-    gamma = delta - theta + params["target_theta"]
-    a, varphi = law.feedback_polar(rho, delta, gamma, v, params["k1"], params["k2"],
-                                   params["k3"], params["k4"], params["wheelbase"])
-    return np.where(on_target, 0.0, np.array([a, law.steering_angle(varphi)]))
-
-
-def controller_system(gains: law.Gains, wheelbase: float,
-                      target: tuple[float, float, float] = (0.0, 0.0, 0.0),
+def controller_system(controller, target: tuple[float, float, float] = (0.0, 0.0, 0.0),
                       name: str = "law"):
-    """The printed law (eqs. acceleration_first, steering_1) as an ``nlsys``.
+    """A controller of :mod:`bikepark.controllers` as an ``nlsys``.
 
-    The law needs the *continuous* polar angle delta, which the Cartesian pose
-    determines only up to a multiple of 2 pi (numerics notes, trap 2). The
-    controller therefore carries delta as its one state, integrating
-    ``delta' = v sin(gamma) / rho`` (eq. dot_delta) from the measured pose: a
-    winding counter, started at the wrapped delta of the initial pose. Its
-    outputs are ``accel = a`` (eq. acceleration_first) and
-    ``steer = arctan(varphi)`` (eq. steering_1).
+    The system wraps the controller's own functions (``derivative`` and ``output``, the
+    same the engines compile): inputs the measured pose and speed, states the
+    controller's ``N_STATES`` states, outputs ``accel`` and ``steer``. For the paper's
+    law its states are the continuous polar angle delta, integrated as
+    ``delta' = v sin(gamma) / rho`` (eq. dot_delta; ``docs/numerics.md``, trap 2), and
+    the constant ``theta_shift``; its outputs are eq. acceleration_first and
+    ``steer = arctan(varphi)`` (eq. steering_1). On the target itself (``rho = 0``) the
+    command is zero: python-control's static I/O iteration starts from zero internal
+    signals, so the first evaluation may see the pose (0, 0).
 
     Parameters
     ----------
-    gains : Gains
-        k1..k4 (Theorem 1).
-    wheelbase : float
-        Wheelbase L [m].
+    controller : ControllerParams
+        E.g. :class:`bikepark.controllers.PolarBicycle`.
     target : tuple of float
         ``(x*, y*, theta*)`` [m, m, rad].
     name : str
@@ -187,34 +166,50 @@ def controller_system(gains: law.Gains, wheelbase: float,
     Returns
     -------
     control.NonlinearIOSystem
-        Inputs ``x, y, theta, v``; state ``delta`` [rad]; outputs ``accel``
-        [m/s^2], ``steer`` [rad]. Parameters ``k1..k4, wheelbase, target_x,
-        target_y, target_theta``.
+        Inputs ``x, y, theta, v``; outputs ``accel`` [m/s^2], ``steer`` [rad].
     """
     ct = _control()
-    params = _gain_params(gains, law.check_wheelbase(wheelbase))
-    params.update(target_x=float(target[0]), target_y=float(target[1]),
-                  target_theta=float(target[2]))
-    return ct.nlsys(
-        _controller_update, _controller_output,
-        inputs=list(model.CARTESIAN_STATES), outputs=list(model.INPUTS), states=["delta"],
-        params=params, name=name,
-    )
+    funcs = controller_type(controller).functions
+    p = controller.as_array()
+    n = funcs.N_STATES
+    target = tuple(float(v) for v in target)
+
+    def pad(xc):
+        return tuple(xc[:n]) + (0.0,) * (4 - n)
+
+    def update(t, xc, u, params):
+        return np.array(funcs.derivative(t, pad(xc), tuple(u), target, p)[:n], dtype=float)
+
+    def output(t, xc, u, params):
+        return np.array(funcs.output(t, pad(xc), tuple(u), target, p), dtype=float)
+
+    return ct.nlsys(update, output, inputs=list(model.CARTESIAN_STATES),
+                    outputs=list(model.INPUTS), states=list(funcs.STATE_NAMES), name=name)
 
 
-def closed_loop_cartesian(gains: law.Gains, wheelbase: float,
+def closed_loop_cartesian(controller, wheelbase: float | None = None,
                           target: tuple[float, float, float] = (0.0, 0.0, 0.0)):
-    """Plant and law interconnected by signal name with :func:`control.interconnect`.
+    """Plant and controller interconnected by signal name with :func:`control.interconnect`.
+
+    Parameters
+    ----------
+    controller : ControllerParams
+        The controller (its own wheelbase among its parameters).
+    wheelbase : float, optional
+        The plant's wheelbase L [m]; default the controller's.
+    target : tuple of float
+        ``(x*, y*, theta*)`` [m, m, rad].
 
     Returns
     -------
     control.InterconnectedSystem
-        No inputs; states ``bicycle_x, bicycle_y, bicycle_theta, bicycle_v,
-        law_delta`` (in that order); outputs ``x, y, theta, v, accel, steer``.
+        No inputs; states ``bicycle_x, bicycle_y, bicycle_theta, bicycle_v`` and the
+        controller's (``law_delta, law_theta_shift`` for the paper's law), in that
+        order; outputs ``x, y, theta, v, accel, steer``.
     """
     ct = _control()
-    plant = plant_system(wheelbase)
-    controller = controller_system(gains, wheelbase, target)
+    plant = plant_system(controller.wheelbase if wheelbase is None else wheelbase)
+    controller = controller_system(controller, target)
     return ct.interconnect(
         [plant, controller], inplist=[],
         outlist=list(model.CARTESIAN_STATES) + list(model.INPUTS),
@@ -225,7 +220,7 @@ def closed_loop_cartesian(gains: law.Gains, wheelbase: float,
 def normalized_rhs(t, state, u, params):
     """Closed loop in ``(rho, bar_delta, bar_z, bar_v)``, from the law's own RHS.
 
-    Wraps :func:`bikepark.law.closed_loop_normalized` (which integrates
+    Wraps :func:`bikepark.controllers.polar_bicycle.closed_loop_normalized` (which integrates
     ``ln rho``): ``rho' = rho d(ln rho)/dt``. The formula of
     eq. polar_bicycle_singular is smooth on all of R^4, and it is equivariant
     under ``S(rho, bar_delta, bar_z, bar_v) = (-rho, -bar_delta, -bar_z, bar_v)``
@@ -263,7 +258,7 @@ def normalized_rhs(t, state, u, params):
     return np.array([rho * d_log_rho, sign * d_bd, sign * d_bz, d_bv])
 
 
-def closed_loop_normalized(gains: law.Gains, wheelbase: float):
+def closed_loop_normalized(controller: PolarBicycle):
     """The range-normalized closed loop as an ``nlsys`` (no inputs, outputs = states).
 
     States ``rho, bar_delta, bar_z, bar_v`` (see :func:`normalized_rhs`).
@@ -272,7 +267,7 @@ def closed_loop_normalized(gains: law.Gains, wheelbase: float):
     return ct.nlsys(
         normalized_rhs, None, inputs=0, states=list(NORMALIZED_STATES),
         outputs=list(NORMALIZED_STATES),
-        params=_gain_params(gains, law.check_wheelbase(wheelbase)),
+        params=_gain_params(controller),
         name="closed_loop_normalized",
     )
 
@@ -282,7 +277,7 @@ def closed_loop_normalized(gains: law.Gains, wheelbase: float):
 # ---------------------------------------------------------------------------
 
 
-def linearize_normalized(gains: law.Gains, wheelbase: float, eps: float = LINEARIZE_EPS):
+def linearize_normalized(controller: PolarBicycle, eps: float = LINEARIZE_EPS):
     """:func:`control.linearize` of the range-normalized closed loop at its origin.
 
     Returns
@@ -291,11 +286,11 @@ def linearize_normalized(gains: law.Gains, wheelbase: float, eps: float = LINEAR
         ``A`` is 4x4 (states ``rho, bar_delta, bar_z, bar_v``); no inputs.
     """
     ct = _control()
-    sys = closed_loop_normalized(gains, wheelbase)
+    sys = closed_loop_normalized(controller)
     return ct.linearize(sys, np.zeros(4), np.zeros(0), eps=eps)
 
 
-def normalized_jacobian(gains: law.Gains, wheelbase: float) -> np.ndarray:
+def normalized_jacobian(controller: PolarBicycle) -> np.ndarray:
     """Hand-derived Jacobian of the range-normalized closed loop at the origin.
 
     Derivation in ``docs/linearization.md``: at the origin ``N = 1``,
@@ -305,23 +300,19 @@ def normalized_jacobian(gains: law.Gains, wheelbase: float) -> np.ndarray:
     ``bar_z' = -k1 bar_delta - k3 bar_z``, ``bar_v' = -k4 bar_v``
 
     to first order. The wheelbase drops out (``varphi / L`` multiplies
-    ``bar_v`` or ``bar_z``, so it enters only at second order); it is validated
-    and accepted for symmetry with :func:`linearize_normalized`.
+    ``bar_v`` or ``bar_z``, so it enters only at second order).
 
     Parameters
     ----------
-    gains : Gains
-        k1..k4 [1/s], [-], [1/s], [1/s].
-    wheelbase : float
-        Wheelbase L [m] (validated; does not enter).
+    controller : PolarBicycle
+        k1..k4 [1/s], [-], [1/s], [1/s] (and L [m], which does not enter).
 
     Returns
     -------
     ndarray, shape (4, 4)
         ``A = d f / d(rho, bar_delta, bar_z, bar_v)`` at 0 [1/s].
     """
-    law.check_wheelbase(wheelbase)
-    k1, k2, k3, k4 = gains.as_tuple()
+    k1, k2, k3, k4 = controller.gains()
     return np.array([
         [-k1, 0.0, 0.0, 0.0],
         [0.0, -k1 * (k2 - 1.0), k1, 0.0],
@@ -397,11 +388,11 @@ def below_guarantee(fitted: float, guarantee: float, rtol: float = RATE_FLAG_RTO
     return bool(fitted < (1.0 - rtol) * guarantee)
 
 
-def theta_norm(traj: simulate.Trajectory, gains: law.Gains) -> np.ndarray:
+def theta_norm(traj: Trajectory, controller: PolarBicycle) -> np.ndarray:
     """``|Theta|_S = rho + |bar_delta| + |bar_z| + |bar_v|`` (eq. metric_S) along ``traj``."""
     with np.errstate(divide="ignore", invalid="ignore"):
         rho, bd, bz, bv = law.polar_to_normalized(traj["rho"], traj["delta"], traj["gamma"],
-                                                  traj["v"], gains.k1, gains.k2)
+                                                  traj["v"], controller.k1, controller.k2)
     return rho + np.abs(bd) + np.abs(bz) + np.abs(bv)
 
 
@@ -442,9 +433,9 @@ def fit_decay_rate(t: np.ndarray, norm: np.ndarray, fraction: float = FIT_FRACTI
     return float(-slope), float(tt[0]), float(tt[-1]), int(tt.size), rms
 
 
-def rate_case(gains: law.Gains, wheelbase: float,
+def rate_case(controller: PolarBicycle,
               initial: tuple[float, float, float, float] = REFERENCE_INITIAL,
-              slowest: float | None = None) -> simulate.Case:
+              slowest: float | None = None) -> Case:
     """The case simulated for the fitted rate.
 
     Horizon ``T = min(ln(FIT_DECAY_FACTOR) / sigma, FIT_MAX_K1_T / k1)`` (rounded
@@ -452,19 +443,19 @@ def rate_case(gains: law.Gains, wheelbase: float,
     ``FIT_SAMPLES`` samples.
     """
     if slowest is None:
-        slowest = -float(np.max(sorted_eigenvalues(normalized_jacobian(gains, wheelbase)).real))
-    horizon = min(math.log(FIT_DECAY_FACTOR) / slowest, FIT_MAX_K1_T / gains.k1)
+        slowest = -float(np.max(sorted_eigenvalues(normalized_jacobian(controller)).real))
+    horizon = min(math.log(FIT_DECAY_FACTOR) / slowest, FIT_MAX_K1_T / controller.k1)
     horizon = math.ceil(10.0 * horizon) / 10.0
     x0, y0, theta0, v0 = initial
-    return simulate.Case(x0, y0, theta0, v0, gains, wheelbase, (0.0, 0.0, 0.0), horizon,
-                         horizon / FIT_SAMPLES)
+    return Case(x0, y0, theta0, v0, controller, target=(0.0, 0.0, 0.0), horizon=horizon,
+                dt=horizon / FIT_SAMPLES)
 
 
-def rates(gains: law.Gains, wheelbase: float,
+def rates(controller: PolarBicycle,
           initial: tuple[float, float, float, float] = REFERENCE_INITIAL) -> Rates:
     """Theorem 1's rate, the slowest eigenvalue's decay rate, and the fitted rate.
 
-    The fitted rate comes from :func:`bikepark.simulate.simulate` (normalized
+    The fitted rate comes from :func:`bikepark.sim.reference.simulate` (normalized
     path, tolerances :data:`FIT_RTOL`, :data:`FIT_ATOL`) from ``initial``
     (default :data:`REFERENCE_INITIAL`) over :func:`rate_case`'s horizon.
 
@@ -473,12 +464,12 @@ def rates(gains: law.Gains, wheelbase: float,
     SimulationError, ExcludedSetError
         From the simulation.
     """
-    A = normalized_jacobian(gains, wheelbase)
+    A = normalized_jacobian(controller)
     sigma = -float(np.max(sorted_eigenvalues(A).real))
-    case = rate_case(gains, wheelbase, initial, sigma)
-    traj = simulate.simulate(case, rtol=FIT_RTOL, atol=FIT_ATOL)
-    fitted, t0, t1, points, rms = fit_decay_rate(traj["t"], theta_norm(traj, gains))
-    lam = gains.rate
+    case = rate_case(controller, initial, sigma)
+    traj = reference.simulate(case, rtol=FIT_RTOL, atol=FIT_ATOL)
+    fitted, t0, t1, points, rms = fit_decay_rate(traj["t"], theta_norm(traj, controller))
+    lam = controller.lam
     return Rates(lam, sigma, fitted, t0, t1, points, rms, below_guarantee(fitted, lam))
 
 
@@ -552,7 +543,7 @@ def controllability(wheelbase: float, operating_point: str) -> Controllability:
 
 
 # ---------------------------------------------------------------------------
-# Cross-check of the python-control closed loop against simulate.simulate
+# Cross-check of the python-control closed loop against the reference simulator
 # ---------------------------------------------------------------------------
 
 #: Tolerances of the cross-check's ``input_output_response`` (DOP853).
@@ -578,41 +569,43 @@ class CrossCheck:
         return max(self.max_error.values())
 
 
-def cross_check(case: simulate.Case, label: str = "", rtol: float = CROSS_CHECK_RTOL,
+def cross_check(case: Case, label: str = "", rtol: float = CROSS_CHECK_RTOL,
                 atol: float = CROSS_CHECK_ATOL) -> CrossCheck:
     """Simulate ``case`` with :func:`control.input_output_response` and compare.
 
-    The reference is :func:`bikepark.simulate.simulate` (normalized path).
-    python-control integrates :func:`closed_loop_cartesian` from the pose of
-    the case and the controller state ``delta(0)`` of
-    :func:`bikepark.simulate.initial_state`, with DOP853 at ``rtol, atol``.
+    The reference is :func:`bikepark.sim.reference.simulate` (normalized path).
+    python-control integrates :func:`closed_loop_cartesian` from the pose of the case
+    and the controller's initial state (its ``initial_state``), with DOP853 at
+    ``rtol, atol``.
 
     Returns
     -------
     CrossCheck
     """
     ct = _control()
-    init = simulate.initial_state(case)
-    sys = closed_loop_cartesian(case.gains, case.wheelbase, case.target)
-    theta_state0 = init.delta - init.gamma + case.target[2]
-    x0 = [case.x0, case.y0, theta_state0, case.v0, init.delta]
+    initial_state(case)  # refuses a start on the excluded set
+    funcs = controller_type(case.controller).functions
+    meas0 = (case.x0, case.y0, case.theta0, case.v0)
+    xc0 = funcs.initial_state(meas0, case.target, case.controller.as_array())
+    sys = closed_loop_cartesian(case.controller, case.plant.wheelbase, case.target)
+    x0 = [*meas0, *xc0[:funcs.N_STATES]]
     t = case.times
     resp = ct.input_output_response(
         sys, t, 0.0, x0, t_eval=t, solve_ivp_method="DOP853",
         solve_ivp_kwargs={"rtol": rtol, "atol": atol},
     )
-    ref = simulate.simulate(case)
+    ref = reference.simulate(case)
     states = np.asarray(resp.states)
     errors = {}
     for i, name in enumerate(model.CARTESIAN_STATES):
-        mine = states[i] - (init.theta_shift if name == "theta" else 0.0)
-        errors[name] = float(np.max(np.abs(mine - ref[name])))
+        errors[name] = float(np.max(np.abs(states[i] - ref[name])))
     return CrossCheck(label, errors)
 
 
 def cross_check_paper_cases() -> list[CrossCheck]:
-    """:func:`cross_check` on the paper's four cases (:func:`simulate.paper_cases`)."""
-    return [cross_check(case, label) for label, case in simulate.paper_cases().items()]
+    """:func:`cross_check` on the paper's four cases
+    (:func:`bikepark.sim.case.paper_cases`)."""
+    return [cross_check(case, label) for label, case in paper_cases().items()]
 
 
 # ---------------------------------------------------------------------------
@@ -622,7 +615,7 @@ def cross_check_paper_cases() -> list[CrossCheck]:
 
 @dataclass(frozen=True)
 class GainSetAnalysis:
-    """Every analysis of one (group, gains, wheelbase).
+    """Every analysis of one (group, controller) of the paper's law.
 
     Attributes
     ----------
@@ -636,8 +629,7 @@ class GainSetAnalysis:
     """
 
     group: str
-    gains: law.Gains
-    wheelbase: float
+    controller: PolarBicycle
     A_linearize: np.ndarray
     A_analytic: np.ndarray
     eig_linearize: np.ndarray
@@ -652,15 +644,14 @@ class GainSetAnalysis:
         return float(np.max(np.abs(self.A_linearize - self.A_analytic)))
 
 
-def analyze_gain_set(group: str, gains: law.Gains, wheelbase: float) -> GainSetAnalysis:
+def analyze_gain_set(group: str, controller: PolarBicycle) -> GainSetAnalysis:
     """Linearization, eigenvalues, damping and rates of one gain set."""
-    wheelbase = law.check_wheelbase(wheelbase)
-    A_lin = np.asarray(linearize_normalized(gains, wheelbase).A)
-    A_ana = normalized_jacobian(gains, wheelbase)
+    A_lin = np.asarray(linearize_normalized(controller).A)
+    A_ana = normalized_jacobian(controller)
     wn, zeta, poles = damp(A_lin)
     return GainSetAnalysis(
-        group, gains, wheelbase, A_lin, A_ana, poles.astype(complex),
-        sorted_eigenvalues(A_ana), wn, zeta, rates(gains, wheelbase),
+        group, controller, A_lin, A_ana, poles.astype(complex),
+        sorted_eigenvalues(A_ana), wn, zeta, rates(controller),
     )
 
 
@@ -682,23 +673,22 @@ class Analysis:
 
 
 def analyze(name: str, items) -> Analysis:
-    """Analyze ``items``, an iterable of ``(group, gains, wheelbase)``.
+    """Analyze ``items``, an iterable of ``(group, PolarBicycle)``.
 
-    Repeated ``(group, gains, wheelbase)`` are analyzed once; the controllability
-    analysis runs once per ``(group, wheelbase)`` at each of
-    :data:`OPERATING_POINTS`.
+    Repeated ``(group, controller)`` are analyzed once; the controllability analysis
+    runs once per ``(group, wheelbase)`` at each of :data:`OPERATING_POINTS`.
     """
     seen = set()
     gain_sets = []
     ctrb_rows = []
     ctrb_seen = set()
-    for group, gains, wheelbase in items:
-        wheelbase = law.check_wheelbase(wheelbase)
-        key = (group, gains.as_tuple(), wheelbase)
+    for group, controller in items:
+        key = (group, controller)
         if key in seen:
             continue
         seen.add(key)
-        gain_sets.append(analyze_gain_set(group, gains, wheelbase))
+        gain_sets.append(analyze_gain_set(group, controller))
+        wheelbase = controller.wheelbase
         if (group, wheelbase) not in ctrb_seen:
             ctrb_seen.add((group, wheelbase))
             for op in OPERATING_POINTS:

@@ -1,6 +1,6 @@
 """Run chunks on a Dask distributed cluster (``bikepark run SPEC --executor dask``).
 
-:class:`DaskExecutor` implements :class:`bikepark.runner.Executor` on Dask's
+:class:`DaskExecutor` implements the executor contract (:mod:`.base`) on Dask's
 distributed scheduler: the same chunks, the same resume and the same tables as
 the local process pool (the runner does the chunking and the resume; this
 module only decides where a chunk is computed and who writes it).
@@ -9,8 +9,8 @@ Where the files are written
 ---------------------------
 By the client (the ``bikepark run`` process), as results arrive. A worker
 simulates a chunk and encodes its two Parquet parts in memory with the settings
-of :func:`bikepark.store.write_table` (LZ4_RAW, one row group); it returns the
-encoded bytes with the :class:`~bikepark.runner.ChunkReport`, and the client
+of :func:`bikepark.iotools.rundir.write_table`; it returns the
+encoded bytes with the :class:`~.base.ChunkReport`, and the client
 writes them atomically into the run directory in the local pool's order
 (trajectory part, then summary part: a summary part still marks a complete
 chunk). Consequences:
@@ -34,7 +34,7 @@ shipped to the scheduler at once). Results are taken with
 :class:`distributed.as_completed` and released once written. When a worker dies
 the scheduler reschedules its chunks on the others (a chunk that kills
 ``distributed.scheduler.allowed-failures`` + 1 workers fails with
-``KilledWorker``, reported as :class:`~bikepark.runner.WorkerError`). On Ctrl-C
+``KilledWorker``, reported as :class:`~.base.WorkerError`). On Ctrl-C
 (or any error) the futures in flight are cancelled and the completed chunks,
 already on disk, are kept for a resume.
 
@@ -52,9 +52,9 @@ import logging
 import os
 from pathlib import Path
 
-from . import store
-from .errors import BikeparkError
-from .runner import ChunkReport, ChunkTask, WorkerError
+from ...errors import BikeparkError
+from ...iotools import rundir
+from .base import ChunkReport, ChunkTask, WorkerError
 
 #: The one-line hint printed when dask.distributed is missing.
 INSTALL_HINT = "pip install 'bikepark[dask]'"
@@ -96,16 +96,16 @@ def chunk_key(task: ChunkTask) -> str:
     directory), different work a different one; the chunk index stays readable
     in the scheduler's task list.
     """
-    content = repr((task.out_dir, task.engine, task.rtol, task.atol, task.write_trajectories,
-                    [c.case_id for c in task.cases]))
+    content = repr((task.out_dir, task.spec.hash, task.write_trajectories,
+                    task.trajectory_columns, task.index))
     digest = hashlib.sha256(content.encode()).hexdigest()
     return f"bikepark-chunk-{digest[:12]}-{task.index:06d}"
 
 
 class _InMemoryWriter:
-    """A ``writer`` for :func:`bikepark.runner.run_chunk`: encode each part as
-    Parquet bytes (as :func:`bikepark.store.write_table` would write it) and keep
-    its path relative to the run directory."""
+    """A ``writer`` (:mod:`.base`): encode each part as Parquet bytes (as
+    :func:`bikepark.iotools.rundir.write_table` would write it) and keep its path
+    relative to the run directory."""
 
     def __init__(self, out_dir: str):
         self.out_dir = Path(out_dir)
@@ -115,7 +115,7 @@ class _InMemoryWriter:
         import pyarrow as pa
 
         sink = pa.BufferOutputStream()
-        store.write_parquet(table, sink)
+        rundir.write_parquet(table, sink)
         rel = Path(path).relative_to(self.out_dir).as_posix()
         self.parts.append((rel, sink.getvalue().to_pybytes()))
         return Path(path)
@@ -132,14 +132,14 @@ def compute_chunk(fn, task: ChunkTask) -> tuple[ChunkReport, list[tuple[str, byt
 def write_parts(task: ChunkTask, parts: list[tuple[str, bytes]]) -> None:
     """Client side: write a chunk's encoded parts atomically, in the order received."""
     out_dir = Path(task.out_dir)
-    allowed = {f"{store.TRAJECTORIES}/{store.part_name(task.index)}",
-               f"{store.CHUNKS}/{store.summary_name(task.index)}"}
+    allowed = {f"{rundir.TRAJECTORIES}/{rundir.part_name(task.index)}",
+               f"{rundir.CHUNKS}/{rundir.summary_name(task.index)}"}
     for rel, data in parts:
         if rel not in allowed:  # pragma: no cover (a worker running another bikepark)
             raise WorkerError(f"chunk {task.index}: a worker returned the unexpected part "
                               f"{rel!r}; are workers running the same bikepark version?")
-        store.atomic_write(out_dir / rel, lambda tmp, data=data: Path(tmp).write_bytes(data),
-                           durable=False)  # made durable by the run's store.sync_chunks
+        rundir.atomic_write(out_dir / rel, lambda tmp, data=data: Path(tmp).write_bytes(data),
+                           durable=False)  # made durable by the run's rundir.sync_chunks
 
 
 class DaskExecutor:

@@ -1,0 +1,180 @@
+"""The controller interface: validated parameters and four functions of the closed loop.
+
+A controller type is a module of scalar functions in python-control's
+``(t, x, u, params)`` style, plus a frozen dataclass of its parameters:
+
+``initial_state(meas, target, p) -> xc``
+    The controller's own state at ``t = 0`` from the first measurement.
+``update(t, xc, meas, target, p) -> xc``
+    The discrete update at a sampling instant (sampled-data control).
+``derivative(t, xc, meas, target, p) -> dxc``
+    ``d xc / dt`` under continuous control.
+``output(t, xc, meas, target, p) -> (a, phi)``
+    The commanded acceleration [m/s^2] and steering angle [rad].
+``lyapunov(rho, delta, gamma, v, p) -> V``
+    The controller's CLF at a polar state (NaN for a controller without one): the
+    ``V`` column of a trajectory.
+
+with ``meas = (x, y, theta, v)`` the measured pose and speed [m, m, rad, m/s],
+``target = (x*, y*, theta*)`` [m, m, rad], ``xc`` a tuple of :data:`STATE_SLOTS`
+floats (the controller's ``N_STATES`` first, zeros after) and ``p`` a 1-D float
+array: the parameters in the order of the dataclass (:meth:`ControllerParams.as_array`),
+then any per-case data the controller needs. The functions are scalar, allocation-free
+Python that numba compiles from the same bytecode
+(:mod:`bikepark.sim.engines.numba`), so a controller is written once.
+
+A controller that has a control Lyapunov function with a guaranteed rate (the
+paper's law: Theorem 1) says so with :attr:`ControllerParams.lam`; only then does
+a run get Theorem 1's columns. ``docs/architecture.md`` shows how to add one.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from types import ModuleType
+from typing import ClassVar
+
+import numpy as np
+
+from ..errors import ParameterError, check_finite
+
+#: Length of every controller state tuple ``xc`` (unused slots stay 0).
+STATE_SLOTS = 4
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """One controller parameter: name, unit, meaning, default and rule.
+
+    ``greater_than``/``at_least``/``less_than`` state the rule
+    (``value > greater_than``, ``value >= at_least``, ``value < less_than``);
+    ``source`` says where the rule comes from (``"Theorem 1"``); ``angle`` lets a spec
+    give it in degrees.
+    """
+
+    name: str
+    unit: str
+    doc: str
+    default: float | None = None
+    greater_than: float | None = None
+    at_least: float | None = None
+    less_than: float | None = None
+    angle: bool = False
+    source: str = ""
+
+    @property
+    def required(self) -> bool:
+        return self.default is None
+
+    def rule(self) -> str:
+        """The rule in words, e.g. ``"k2 > 1 (Theorem 1)"``."""
+        parts = []
+        if self.greater_than is not None:
+            parts.append(f"{self.name} > {self.greater_than:g}")
+        if self.at_least is not None:
+            parts.append(f"{self.name} >= {self.at_least:g}")
+        if self.less_than is not None:
+            parts.append(f"{self.name} < {self.less_than:g}")
+        text = " and ".join(parts) or f"{self.name} finite"
+        return f"{text} ({self.source})" if self.source else text
+
+    def check(self, value) -> float:
+        """``value`` as a float, or :class:`ParameterError` naming the rule."""
+        value = check_finite(self.name, value)
+        ok = ((self.greater_than is None or value > self.greater_than)
+              and (self.at_least is None or value >= self.at_least)
+              and (self.less_than is None or value < self.less_than))
+        if not ok:
+            raise ParameterError(self.name, value, self.rule())
+        return value + 0.0
+
+
+class ControllerParams:
+    """Base of the frozen parameter dataclasses: validation, canonical form, array form.
+
+    Subclasses are ``@dataclass(frozen=True)`` with one float field per entry of
+    ``PARAMETERS`` (same names, same order; one of them is ``wheelbase``, the
+    controller's model of the car's L [m]) and set ``TYPE`` (the spec's
+    ``controller.type``).
+    """
+
+    TYPE: ClassVar[str] = ""
+    PARAMETERS: ClassVar[tuple[Parameter, ...]] = ()
+
+    def __post_init__(self) -> None:
+        names = tuple(f.name for f in fields(self))
+        expected = tuple(p.name for p in self.PARAMETERS)
+        if names != expected:  # pragma: no cover (a programming error in a controller)
+            raise TypeError(f"{type(self).__name__}: fields {names} != PARAMETERS {expected}")
+        for p in self.PARAMETERS:
+            object.__setattr__(self, p.name, p.check(getattr(self, p.name)))
+
+    @property
+    def lam(self) -> float | None:
+        """Guaranteed rate lambda of the controller's CLF [1/s], or None if it has none."""
+        return None
+
+    def canonical(self) -> dict:
+        """``{"type": TYPE, parameter: value, ...}``: hashed into ``case_id``."""
+        return {"type": self.TYPE, **{p.name: getattr(self, p.name) for p in self.PARAMETERS}}
+
+    def as_array(self) -> np.ndarray:
+        """The parameters as floats, in ``PARAMETERS`` order (the ``p`` of the functions)."""
+        return np.array([getattr(self, p.name) for p in self.PARAMETERS], dtype=float)
+
+    def label(self) -> str:
+        """Short text for legends, e.g. ``"polar_bicycle k = (0.6, 1.4, 1, 2)"``."""
+        values = ", ".join(f"{getattr(self, p.name):g}" for p in self.PARAMETERS
+                           if p.name != "wheelbase")
+        return f"{self.TYPE} ({values})"
+
+
+@dataclass(frozen=True)
+class ControllerType:
+    """A registered controller: its name, parameters and functions.
+
+    Attributes
+    ----------
+    name : str
+        The spec's ``controller.type``.
+    params : type
+        The :class:`ControllerParams` dataclass.
+    functions : module
+        Defines ``N_STATES``, ``STATE_NAMES``, ``initial_state``, ``update``,
+        ``derivative`` and ``output`` (see the module docstring).
+    summary : str
+        One line for ``bikepark controllers``.
+    """
+
+    name: str
+    params: type
+    functions: ModuleType
+    summary: str
+
+    @property
+    def parameters(self) -> tuple[Parameter, ...]:
+        return self.params.PARAMETERS
+
+    def make(self, **values) -> ControllerParams:
+        """Parameters from keyword values, defaults filled in; unknown names are errors."""
+        known = {p.name: p for p in self.parameters}
+        for name in values:
+            if name not in known:
+                raise ParameterError(name, values[name],
+                                     f"a parameter of {self.name} ({', '.join(known)})")
+        args = {}
+        for p in self.parameters:
+            if p.name in values:
+                args[p.name] = values[p.name]
+            elif p.required:
+                raise ParameterError(p.name, None, f"required by {self.name}")
+            else:
+                args[p.name] = p.default
+        return self.params(**args)
+
+
+def unwrap_to(angle, reference):
+    """``angle + 2 pi n`` nearest to ``reference`` [rad] (continuous angles from samples)."""
+    two_pi = 2.0 * math.pi
+    return angle + two_pi * np.rint((reference - angle) / two_pi)

@@ -1,0 +1,618 @@
+"""Run a spec: chunks of cases, an executor, resume, progress, the run directory's lock.
+
+The cases of a spec, in spec order (:meth:`bikepark.experiment.spec.Spec.iter_cases`),
+are cut into consecutive chunks of ``options.chunk_size`` cases (never derived from the
+worker count, so the stored tables do not depend on it). :func:`run_chunk` expands and
+simulates one chunk, writes its trajectory part and its summary part atomically, and
+returns only a small :class:`~.executors.ChunkReport`: trajectories never travel
+through pipes.
+
+A chunk is complete when its summary part exists (it is written after the trajectory
+part) and holds the chunk's cases (:func:`bikepark.iotools.rundir.chunk_done`).
+Rerunning the same spec into the same directory computes only incomplete chunks, then
+assembles ``cases.parquet`` from all summary parts, streaming, so a resumed run and an
+uninterrupted one give equal tables and memory does not grow with the number of cases.
+The run holds the directory's lock (:class:`bikepark.iotools.rundir.RunLock`) from
+before it looks at the directory until it has written the manifest.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from ..errors import BikeparkError, ParameterError
+from ..iotools import rundir
+from ..iotools.rundir import RunDirError
+from ..sim import engines, metrics
+from ..sim.case import Case
+from .executors import (
+    ChunkReport,
+    ChunkTask,
+    Executor,
+    WorkerError,
+    available_cores,
+    make_executor,
+)
+from .spec import CaseSpec, Spec
+
+#: Summary rows of chunks computed in this session kept in memory for the final
+#: ``cases.parquet`` (beyond, the parts are read back from disk): bounds the parent's
+#: memory whatever the number of cases.
+KEEP_SUMMARY_ROWS = 100_000
+#: Rows per row group of ``cases.parquet``.
+CASES_ROW_GROUP = 65_536
+
+__all__ = ["ChunkReport", "ChunkTask", "RunDirError", "RunInterrupted", "RunResult",
+           "WorkerError", "make_executor", "run", "run_chunk"]
+
+
+class RunInterrupted(BikeparkError):
+    """The run was interrupted (Ctrl-C); completed chunks are kept for a resume."""
+
+    def __init__(self, message: str, done: int, total: int):
+        super().__init__(message)
+        self.done = done
+        self.total = total
+
+
+# ---------------------------------------------------------------------------
+# One chunk
+# ---------------------------------------------------------------------------
+
+
+def noise_keys(items: Sequence[CaseSpec]) -> list[int]:
+    """The noise stream of each case: 63 bits of its case id (so equal cases of two
+    groups draw different noise, and a case draws the same noise in every run)."""
+    return [int(c.case_id, 16) >> 1 for c in items]
+
+
+def _simulate_robust(cases: Sequence[Case], keys, engine, rtol, atol) -> engines.ChunkResult:
+    """Call the engine on cases sharing (horizon, dt); if it raises, retry case by case
+    so one bad case cannot take the chunk down."""
+    try:
+        return engines.simulate_chunk(cases, engine, rtol, atol, keys)
+    except Exception:  # noqa: BLE001 (any engine crash becomes per-case failures)
+        pass
+    out = engines.ChunkResult.empty(cases[0].times, len(cases))
+    for i, case in enumerate(cases):
+        try:
+            r = engines.simulate_chunk([case], engine, rtol, atol, [keys[i]])
+        except Exception as exc:  # noqa: BLE001
+            out.message[i] = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+            continue
+        out.status[i], out.message[i] = r.status[0], r.message[0]
+        out.n_valid[i], out.diverged[i] = r.n_valid[0], r.diverged[0]
+        for name, arr in out.columns.items():
+            arr[i] = r.columns[name][0]
+    return out
+
+
+def run_chunk(task: ChunkTask, writer=None) -> ChunkReport:
+    """Simulate one chunk and write its parts atomically (trajectories first, then summary).
+
+    Cases are simulated in sub-batches sharing ``(horizon, dt)`` (what engines require);
+    rows are written in the chunk's order. A case whose integration fails or yields
+    non-finite values is ``failed``, a start on the excluded set ``excluded``; neither
+    stops the chunk.
+
+    Parameters
+    ----------
+    task : ChunkTask
+        The chunk (its spec and index), the run directory and what to store.
+    writer : callable, optional
+        ``writer(table, path) -> path`` writes each part (default
+        :func:`bikepark.iotools.rundir.write_part`); see :mod:`.executors.base`.
+
+    Returns
+    -------
+    ChunkReport
+    """
+    spec = task.spec
+    opts = spec.options
+    items = spec.chunk(task.index)
+    n = len(items)
+    status = [engines.STATUS_FAILED] * n
+    message = ["not simulated"] * n
+    summary = {c: np.full(n, np.nan) for c in metrics.SUMMARY_COLUMNS}
+    batches = []  # (chunk positions of a sub-batch's ok cases, their row counts, table)
+    names = task.trajectory_columns
+
+    by_grid: dict[tuple[float, float], list[int]] = {}
+    for i, cs in enumerate(items):
+        by_grid.setdefault((cs.case.horizon, cs.case.dt), []).append(i)
+    for idx in by_grid.values():
+        sub = [items[i].case for i in idx]
+        res = _simulate_robust(sub, noise_keys([items[i] for i in idx]), opts.engine,
+                               opts.rtol, opts.atol)
+        summ, finite = engines.summarize_chunk(res, sub, opts.engine)
+        ok = []
+        for j, i in enumerate(idx):
+            st, msg = res.status[j], res.message[j]
+            if st == engines.STATUS_OK and not finite[j]:
+                st, msg = engines.STATUS_FAILED, "non-finite values in the trajectory"
+            status[i], message[i] = st, msg
+            if st == engines.STATUS_OK:
+                ok.append(j)
+                for c in metrics.SUMMARY_COLUMNS:
+                    summary[c][i] = summ[c][j]
+        if ok and task.write_trajectories:
+            cols = (res.columns if len(ok) == len(idx)
+                    else {c: a[ok] for c, a in res.columns.items()})
+            n_valid = res.n_valid[ok]
+            table = rundir.trajectory_table([items[idx[j]].case_id for j in ok], res.t, cols,
+                                            n_valid, names)
+            batches.append(([idx[j] for j in ok], n_valid, table))
+
+    # The summary part is written only after the trajectory part, so a summary part
+    # implies its trajectory part.
+    if task.write_trajectories:
+        table = rundir.concat_trajectory_tables(batches, names)
+        (writer or rundir.write_part)(table, rundir.part_path(task.out_dir, task.index))
+
+    schema = task.cases_schema
+    rows: dict[str, list] = {f.name: [] for f in schema}
+    for cs in items:
+        params = rundir.case_columns(cs.case)
+        rows["case_id"].append(cs.case_id)
+        rows["group"].append(cs.group)
+        for f in schema:
+            if f.name in params:
+                rows[f.name].append(params[f.name])
+            elif f.name not in ("case_id", "group", "status", "message") \
+                    and f.name not in summary:
+                rows[f.name].append(None)
+    rows["status"] = status
+    rows["message"] = message
+    for m in metrics.METRICS:
+        values = summary[m.name]
+        if m.kind == "outcome":
+            rows[m.name] = rundir.outcome_names(values)
+        elif m.kind == "int":
+            rows[m.name] = [None if not math.isfinite(v) else int(v) for v in values]
+        else:
+            rows[m.name] = list(values)
+    summary_table = rundir.cases_table(rows, schema)
+    path = (writer or rundir.write_part)(summary_table,
+                                         rundir.summary_path(task.out_dir, task.index))
+    with np.errstate(invalid="ignore"):
+        flagged = int(np.sum(summary["bound_ratio"] > 1.0 + metrics.BOUND_TOLERANCE))
+    return ChunkReport(task.index, n, status.count(engines.STATUS_OK),
+                       status.count(engines.STATUS_FAILED),
+                       status.count(engines.STATUS_EXCLUDED), flagged, str(path),
+                       summary_table)
+
+
+def run_task(task: ChunkTask, writer=None) -> ChunkReport:
+    """The function the runner gives its executor (:mod:`.executors.base`)."""
+    return run_chunk(task, writer)
+
+
+# ---------------------------------------------------------------------------
+# Progress
+# ---------------------------------------------------------------------------
+
+
+def fmt_duration(seconds: float) -> str:
+    """``1h02m03s``, ``2m03s`` or ``3s``; ``?`` when not finite."""
+    if not np.isfinite(seconds):
+        return "?"
+    seconds = int(round(seconds))
+    h, rem = divmod(seconds, 3600)
+    m, s = divmod(rem, 60)
+    return f"{h}h{m:02d}m{s:02d}s" if h else (f"{m}m{s:02d}s" if m else f"{s}s")
+
+
+def check_progress(mode: str, bar_factory) -> None:
+    """Refuse a progress mode that :class:`Progress` cannot show."""
+    if mode not in ("bar", "lines", "quiet"):
+        raise ParameterError("progress", mode, "one of bar, lines, quiet")
+    if mode == "bar" and bar_factory is None:
+        raise ParameterError("progress", mode, "a bar needs a bar_factory")
+
+
+class Progress:
+    """Progress of long work: a bar (from the caller's ``bar_factory``), lines, or nothing.
+
+    Parameters
+    ----------
+    total : int
+        Units (cases) of the work.
+    done : int
+        Units already complete (resume).
+    mode : {"bar", "lines", "quiet"}
+    stream : file
+        Where progress lines go (default stderr).
+    bar_factory : callable, optional
+        Needed for ``mode="bar"``: ``bar_factory(total, done, info) -> bar`` with
+        ``update(n)`` and ``close()``; ``info()`` gives the rate, ETA and failures text.
+        The CLI passes a click progress bar; the library itself never imports click.
+    unit : str
+        Name of a unit in the rate (``cases``).
+    """
+
+    def __init__(self, total: int, done: int = 0, failed: int = 0, mode: str = "lines",
+                 stream=None, bar_factory=None, unit: str = "cases"):
+        check_progress(mode, bar_factory)
+        self.total, self.done, self.failed = total, done, failed
+        self.start_done = done
+        self.mode = mode
+        self.unit = unit
+        self.stream = stream if stream is not None else sys.stderr
+        self.t0 = time.monotonic()
+        self._last = 0.0
+        self._bar = None
+        if mode == "bar":
+            self._bar = bar_factory(total, done, self._info)
+
+    def _info(self) -> str:
+        elapsed = time.monotonic() - self.t0
+        new = self.done - self.start_done
+        rate = new / elapsed if elapsed > 0 else 0.0
+        eta = (self.total - self.done) / rate if rate > 0 else float("nan")
+        return f"{rate:.1f} {self.unit}/s  ETA {fmt_duration(eta)}  failed {self.failed}"
+
+    def advance(self, n: int, failed: int = 0) -> None:
+        self.done += n
+        self.failed += failed
+        if self.mode == "bar":
+            self._bar.update(n)
+        elif self.mode == "lines":
+            now = time.monotonic()
+            if now - self._last >= 1.0 or self.done >= self.total:
+                self._last = now
+                pct = 100.0 * self.done / self.total if self.total else 100.0
+                print(f"[{self.done}/{self.total}] {pct:5.1f}%  {self._info()}",
+                      file=self.stream, flush=True)
+
+    def update(self, report: ChunkReport) -> None:
+        self.advance(report.n_cases, report.n_failed)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
+
+
+# ---------------------------------------------------------------------------
+# The run
+# ---------------------------------------------------------------------------
+
+
+@dataclass
+class RunResult:
+    """Outcome of :func:`run`."""
+
+    out_dir: Path
+    n_cases: int
+    n_ok: int
+    n_failed: int
+    n_excluded: int
+    outcomes: dict[str, int]
+    n_certified: int
+    n_flagged: int
+    chunks_total: int
+    chunks_computed: int
+    chunks_reused: int
+    wall_time: float
+    trajectories: bool
+    flagged_ids: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+    def summary(self) -> str:
+        """The end-of-run paragraph."""
+        reuse = (f" ({self.chunks_reused} of {self.chunks_total} chunks reused from an earlier "
+                 "run)" if self.chunks_reused else "")
+        traj = (f" and trajectories in {self.out_dir / rundir.TRAJECTORIES}/"
+                if self.trajectories else " (no trajectories)")
+        outcomes = ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in self.outcomes.items())
+        text = (f"{self.n_cases} cases: {self.n_ok} ok ({outcomes}), {self.n_failed} failed, "
+                f"{self.n_excluded} excluded, in {fmt_duration(self.wall_time)} wall time"
+                f"{reuse}. Summaries in {self.out_dir / rundir.CASES}{traj}.")
+        if self.n_certified:
+            tol = metrics.BOUND_TOLERANCE
+            text += (f" Theorem 1's bound V(t) <= V(0) exp(-2 lambda t) holds within {tol:g} "
+                     f"on all {self.n_certified} ok case(s) of the paper's loop."
+                     if self.n_flagged == 0 else
+                     f" WARNING: {self.n_flagged} of {self.n_certified} case(s) of the "
+                     f"paper's loop exceed Theorem 1's bound by more than {tol:g}, e.g. "
+                     f"{', '.join(self.flagged_ids[:5])}.")
+        return text
+
+
+def _versions(engine: str) -> dict:
+    import platform
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {"bikepark": __version__, "python": platform.python_version()}
+    libs = ["numpy", "scipy", "pyarrow", "PyYAML"] + (["numba"] if engine == "numba" else [])
+    for lib in libs:
+        try:
+            out[lib] = version(lib)
+        except PackageNotFoundError:  # pragma: no cover
+            out[lib] = None
+    return out
+
+
+def _check_run_dir(out_dir: Path, spec_hash: str, force: bool) -> dict | None:
+    """Refuse a directory holding another spec's run, a run of another format or foreign
+    files (unless ``force``); return the old manifest of a resumable run of the same spec.
+    Called with the directory's lock held."""
+    try:
+        manifest = rundir.read_manifest(out_dir)
+    except RunDirError:
+        if not force:
+            raise
+        manifest = None
+    if manifest is not None and manifest.get("spec_hash") == spec_hash \
+            and manifest.get("format") == rundir.FORMAT:
+        return manifest
+    if force:
+        rundir.clear_run(out_dir)
+        return None
+    if manifest is not None:
+        if manifest.get("format") != rundir.FORMAT:
+            rundir.check_format(manifest, out_dir)
+        old = manifest.get("spec_hash", "?")
+        raise RunDirError(
+            f"{out_dir}: holds a run of a different spec (hash {str(old)[:12]}, this spec "
+            f"{spec_hash[:12]}); use --force to overwrite it or --out for another directory"
+        )
+    if rundir.is_foreign(out_dir):
+        raise RunDirError(f"{out_dir}: is not empty and holds no bikepark run; use --force "
+                          "to write into it anyway or --out for another directory")
+    return None
+
+
+def _sigterm_as_interrupt() -> Callable[[], None]:
+    """Treat SIGTERM and SIGHUP like Ctrl-C while chunks run (workers stopped, chunks
+    kept); return a function restoring the previous handlers. No-op outside the main
+    thread."""
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    signals = [signal.SIGTERM] + ([signal.SIGHUP] if hasattr(signal, "SIGHUP") else [])
+    previous = [(s, signal.signal(s, handler)) for s in signals]
+    return lambda: [signal.signal(s, p) for s, p in previous]
+
+
+def _utc_now() -> str:
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+
+
+def _make_dir(out_dir: Path) -> None:
+    if out_dir.exists() and not out_dir.is_dir():
+        raise RunDirError(f"{out_dir}: exists and is not a directory")
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise RunDirError(f"{out_dir}: cannot create the run directory "
+                          f"({exc.strerror or exc})") from None
+
+
+def run(spec: Spec, out_dir, workers: int = 2, *, force: bool = False,
+        write_trajectories: bool = True, progress: str = "lines",
+        start_method: str | None = None, executor: Executor | None = None,
+        stream=None, bar_factory=None) -> RunResult:
+    """Simulate every case of ``spec`` into ``out_dir``, resuming an earlier partial run.
+
+    Parameters
+    ----------
+    spec : Spec
+        A validated spec (its options name engine, tolerances and chunk size).
+    out_dir : path-like
+        Run directory (created).
+    workers : int
+        Worker processes; 1 runs in-process. More than the available cores are capped
+        to them (with a note in the result).
+    force : bool
+        Overwrite a run of a different spec (only bikepark's own files are removed); a
+        live lock is never broken.
+    write_trajectories : bool
+        Store trajectories (``False``: summaries only).
+    progress : {"bar", "lines", "quiet"}
+        Progress display on ``stream`` (default stderr).
+    bar_factory : callable, optional
+        For ``progress="bar"`` (see :class:`Progress`).
+    start_method : str, optional
+        Multiprocessing start method (see :class:`~.executors.LocalPoolExecutor`).
+    executor : Executor, optional
+        Use this executor instead of :func:`~.executors.make_executor`.
+
+    Returns
+    -------
+    RunResult
+
+    Raises
+    ------
+    RunDirError
+        If ``out_dir`` cannot be used (another spec's run and no ``force``, locked by
+        another run, unwritable).
+    RunInterrupted
+        On Ctrl-C, SIGTERM or SIGHUP, after stopping the workers; completed chunks stay.
+    """
+    check_progress(progress, bar_factory)  # before anything is written
+    t0 = time.monotonic()
+    started = _utc_now()
+    out_dir = Path(out_dir)
+    _make_dir(out_dir)
+    notes = []
+    with rundir.RunLock(out_dir):
+        spec_hash = spec.hash
+        old = _check_run_dir(out_dir, spec_hash, force)
+        rundir.remove_temporaries(out_dir)
+        own_executor = executor is None
+        if own_executor:
+            cores = available_cores()
+            want = 2 if workers is None else workers
+            if want > cores:
+                notes.append(f"--workers {want} capped at the {cores} available cores")
+                want = cores
+            # no more processes than chunks: a 4-case spec runs in-process
+            executor = make_executor(max(1, min(want, spec.n_chunks())), start_method,
+                                     warm_engine=spec.options.engine)
+            if not (old or {}).get("status") == "complete" and hasattr(executor, "start"):
+                executor.start()  # workers load the engine while the parts are checked
+        try:
+            result = _run(spec, out_dir, executor, old, t0, started, spec_hash, workers,
+                          write_trajectories, progress, stream, bar_factory)
+        finally:
+            if own_executor and hasattr(executor, "close"):
+                executor.close()
+    result.notes = notes + result.notes
+    return result
+
+
+def _todo(spec: Spec, out_dir: Path, write_trajectories: bool) -> list[int]:
+    n_chunks = spec.n_chunks()
+    chunks_dir = out_dir / rundir.CHUNKS
+    if not chunks_dir.is_dir() or not any(chunks_dir.glob("summary-*.parquet")):
+        return list(range(n_chunks))
+    return [i for i in range(n_chunks)
+            if not rundir.chunk_done(out_dir, i, write_trajectories,
+                                     [c.case_id for c in spec.chunk(i)])]
+
+
+def _write_cases(out_dir: Path, n_chunks: int, schema, fresh: dict) -> dict:
+    """Write ``cases.parquet`` from the summary parts, streaming; return the counts."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    counts = {"status": {s: 0 for s in engines.STATUSES},
+              "outcome": {o: 0 for o in metrics.OUTCOMES},
+              "certified": 0, "flagged": 0, "flagged_ids": []}
+
+    def write(tmp):
+        pending, rows = [], 0
+        with pq.ParquetWriter(tmp, schema, compression=rundir.COMPRESSION,
+                              write_page_checksum=True) as w:
+            for i in range(n_chunks):
+                table = fresh.get(i)
+                if table is None:
+                    table = rundir.read_table(rundir.summary_path(out_dir, i))
+                table = table.cast(schema)
+                _count(table, counts)
+                pending.append(table)
+                rows += table.num_rows
+                if rows >= CASES_ROW_GROUP:
+                    w.write_table(pa.concat_tables(pending), row_group_size=rows)
+                    pending, rows = [], 0
+            if pending or n_chunks == 0:
+                table = pa.concat_tables(pending) if pending else schema.empty_table()
+                w.write_table(table, row_group_size=max(rows, 1))
+
+    rundir.atomic_write(out_dir / rundir.CASES, write)
+    return counts
+
+
+def _count(table, counts: dict) -> None:
+    for s in table.column("status").to_pylist():
+        counts["status"][s] = counts["status"].get(s, 0) + 1
+    for o in table.column("outcome").to_pylist():
+        if o is not None:
+            counts["outcome"][o] += 1
+    ratio = np.array(table.column("bound_ratio").to_pylist(), dtype=float)
+    counts["certified"] += int(np.isfinite(ratio).sum())
+    with np.errstate(invalid="ignore"):
+        flag = ratio > 1.0 + metrics.BOUND_TOLERANCE
+    if flag.any():
+        ids = table.column("case_id").to_pylist()
+        counts["flagged"] += int(flag.sum())
+        counts["flagged_ids"].extend(ids[i] for i in np.flatnonzero(flag)[:5])
+
+
+def _run(spec, out_dir, executor, old, t0, started, spec_hash, workers, write_trajectories,
+         progress, stream, bar_factory) -> RunResult:
+    n_chunks = spec.n_chunks()
+    examples = [g.case_at(0) for g in spec.groups]
+    schema = rundir.cases_schema(examples)
+    names = rundir.stored_columns(spec.options.trajectory_columns, spec.realistic)
+    base = {
+        "format": rundir.FORMAT,
+        "spec_hash": spec_hash,
+        "spec": spec.canonical(),
+        "source": spec.source,
+        "versions": _versions(spec.options.engine),
+        "n_cases": spec.n_cases,
+        "n_chunks": n_chunks,
+        "trajectory_columns": list(names) if write_trajectories else None,
+        "sessions": list(old.get("sessions", [])) if old else [],
+    }
+    rundir.write_json({**base, "status": "running"}, out_dir / rundir.MANIFEST)
+
+    todo = _todo(spec, out_dir, write_trajectories)
+    size = spec.options.chunk_size
+    done_cases = spec.n_cases - sum(min(size, spec.n_cases - i * size) for i in todo)
+    prog = Progress(spec.n_cases, done_cases, 0, progress, stream, bar_factory)
+    tasks = (ChunkTask(i, spec, str(out_dir), write_trajectories, names, schema)
+             for i in todo)
+    computed = 0
+    fresh = {}  # chunk index -> summary rows computed in this session (bounded)
+    kept_rows = 0
+    restore = _sigterm_as_interrupt()
+    try:
+        for report in executor.map_chunks(run_task, tasks):
+            computed += 1
+            if kept_rows + report.n_cases <= KEEP_SUMMARY_ROWS:
+                fresh[report.index] = report.summary
+                kept_rows += report.n_cases
+            prog.update(report)
+    except KeyboardInterrupt:
+        prog.close()
+        rundir.sync_chunks(out_dir, n_chunks)  # what is complete stays on disk
+        n_done = n_chunks - len(_todo(spec, out_dir, write_trajectories))
+        raise RunInterrupted(
+            f"interrupted: {n_done} of {n_chunks} chunks are complete and kept in "
+            f"{out_dir}; run the same command again to resume", n_done, n_chunks
+        ) from None
+    finally:
+        restore()
+        prog.close()
+
+    rundir.sync_chunks(out_dir, n_chunks)  # every part durable before the run completes
+    counts = _write_cases(out_dir, n_chunks, schema, fresh)
+    has_traj = write_trajectories and all(rundir.part_path(out_dir, i).exists()
+                                          for i in range(n_chunks))
+    wall = time.monotonic() - t0
+    status = counts["status"]
+    result = RunResult(
+        out_dir, spec.n_cases, status.get("ok", 0), status.get("failed", 0),
+        status.get("excluded", 0), dict(counts["outcome"]), counts["certified"],
+        counts["flagged"], n_chunks, computed, n_chunks - computed, wall, has_traj,
+        counts["flagged_ids"],
+    )
+    session = {"started": started, "finished": _utc_now(), "wall_time_s": round(wall, 3),
+               "chunks_computed": computed, "workers": getattr(executor, "workers", workers),
+               "executor": type(executor).__name__,
+               "start_method": getattr(executor, "start_method", None)}
+    manifest = {
+        **base,
+        "status": "complete",
+        "counts": {**{k: status.get(k, 0) for k in engines.STATUSES},
+                   "outcomes": dict(counts["outcome"]),
+                   "certified": counts["certified"], "bound_flagged": counts["flagged"]},
+        "bound_tolerance": metrics.BOUND_TOLERANCE,
+        "trajectories": has_traj,
+        "files": {"cases": rundir.CASES,
+                  "trajectories": rundir.TRAJECTORIES if has_traj else None},
+        "sessions": base["sessions"] + [session],
+        "timing": {"wall_time_s": round(wall, 3),
+                   "wall_time_total_s": round(sum(s["wall_time_s"] for s in
+                                                  base["sessions"] + [session]), 3)},
+    }
+    rundir.write_json(manifest, out_dir / rundir.MANIFEST)
+    rundir.sync_run_dirs(out_dir)
+    return result

@@ -1,0 +1,378 @@
+"""One closed-loop experiment: a plant configuration plus a controller configuration.
+
+A :class:`Case` holds the start ``(x0, y0, theta0, v0)``, the controller
+(:mod:`bikepark.controllers`), the plant (:class:`bikepark.plant.Plant`), how the
+controller senses the car (:class:`Sensing`), the target pose, the horizon, the output
+step and what "parked" means (:class:`ParkTolerance`). Every field is validated at
+construction with a :class:`~bikepark.errors.ParameterError` that names it.
+
+Which closed loop a case runs (:attr:`Case.loop`):
+
+``"normalized"``
+    The paper's setting: the paper's law, the ideal plant with the law's own wheelbase,
+    continuous control without noise. Integrated in ``(ln rho, bar_delta, bar_z,
+    bar_v)`` (``docs/numerics.md``, trap 4), where Theorem 1 applies, so the case gets
+    Theorem 1's columns.
+``"cartesian"``
+    Everything else: the Cartesian plant with its actuator chain and the controller in
+    the loop, under continuous or sampled-data control (``docs/realism.md``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..controllers import ControllerParams
+from ..errors import ParameterError, check_finite
+from ..plant import Plant, bicycle
+
+LOOP_NORMALIZED = "normalized"
+LOOP_CARTESIAN = "cartesian"
+
+#: Where a Cartesian-loop case stops as ``diverged``: ``|v| > DIVERGED_SPEED`` or
+#: ``rho > DIVERGED_RANGE_FACTOR rho0 + DIVERGED_RANGE_OFFSET`` [m/s, -, m].
+DIVERGED_SPEED = 50.0
+DIVERGED_RANGE_FACTOR = 10.0
+DIVERGED_RANGE_OFFSET = 100.0
+
+#: Commands still in flight at most (``delay / sample_time``), which bounds the memory
+#: of the dead-time queue.
+MAX_PENDING_COMMANDS = 4096
+
+#: Noise channels of :class:`Sensing`, in the order of ``Sensing.noise``.
+NOISE_CHANNELS = ("x", "y", "theta", "v")
+
+
+@dataclass(frozen=True)
+class Sensing:
+    """How the controller sees the car.
+
+    Parameters
+    ----------
+    sample_time : float or None
+        Zero-order-hold period Ts [s] > 0; None: continuous control.
+    noise : tuple of float
+        Standard deviations of the measurement noise on ``x, y`` [m], ``theta`` [rad]
+        and ``v`` [m/s], each >= 0 (needs ``sample_time``).
+    seed : int
+        Seed of the noise; with the case's id it gives the case its own stream.
+    """
+
+    sample_time: float | None = None
+    noise: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.sample_time is not None:
+            ts = check_finite("sample_time", self.sample_time)
+            if not ts > 0:
+                raise ParameterError("sample_time", ts, "sample_time > 0 (or none)")
+            object.__setattr__(self, "sample_time", ts)
+        noise = tuple(self.noise)
+        if len(noise) != len(NOISE_CHANNELS):
+            raise ParameterError("noise", noise, f"expected {len(NOISE_CHANNELS)} values "
+                                 f"({', '.join(NOISE_CHANNELS)}), received {len(noise)}")
+        checked = []
+        for name, value in zip(NOISE_CHANNELS, noise, strict=True):
+            value = check_finite(f"noise.{name}", value)
+            if not value >= 0:
+                raise ParameterError(f"noise.{name}", value, "noise std >= 0")
+            checked.append(value + 0.0)
+        object.__setattr__(self, "noise", tuple(checked))
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int | np.integer):
+            raise ParameterError("seed", self.seed, "must be an integer")
+        if not 0 <= int(self.seed) < 2**63:
+            raise ParameterError("seed", self.seed, "0 <= seed < 2**63")
+        object.__setattr__(self, "seed", int(self.seed))
+        if self.noisy and self.sample_time is None:
+            raise ParameterError("noise", self.noise, "measurement noise needs sampled "
+                                 "control (sensing.sample_time)")
+
+    @property
+    def sampled(self) -> bool:
+        return self.sample_time is not None
+
+    @property
+    def noisy(self) -> bool:
+        return any(s > 0 for s in self.noise)
+
+    def canonical(self) -> dict:
+        return {"sample_time": self.sample_time,
+                "noise": dict(zip(NOISE_CHANNELS, self.noise, strict=True)),
+                "seed": self.seed}
+
+
+@dataclass(frozen=True)
+class ParkTolerance:
+    """What "parked" means: within ``rho`` of the target position, ``theta`` of its
+    heading and ``v`` of rest, from ``t_park`` to the end.
+
+    Parameters
+    ----------
+    rho : float
+        Distance [m] > 0.
+    theta : float
+        Heading error ``|wrap(theta - theta*)|`` [rad] > 0.
+    v : float
+        Speed [m/s] > 0.
+    """
+
+    rho: float = 0.01
+    theta: float = math.radians(1.0)
+    v: float = 0.01
+
+    def __post_init__(self) -> None:
+        for name in ("rho", "theta", "v"):
+            value = check_finite(f"park_tolerance.{name}", getattr(self, name))
+            if not value > 0:
+                raise ParameterError(f"park_tolerance.{name}", value, f"{name} > 0")
+            object.__setattr__(self, name, value)
+
+    def canonical(self) -> dict:
+        return {"rho": self.rho, "theta": self.theta, "v": self.v}
+
+
+#: The default :class:`ParkTolerance`: 1 cm, 1 degree, 1 cm/s.
+DEFAULT_PARK_TOLERANCE = ParkTolerance()
+
+
+@dataclass(frozen=True)
+class Case:
+    """One closed-loop experiment.
+
+    Parameters
+    ----------
+    x0, y0 : float
+        Initial position [m].
+    theta0 : float
+        Initial heading [rad].
+    v0 : float
+        Initial velocity [m/s].
+    controller : ControllerParams
+        The controller and its parameters (its own wheelbase among them).
+    plant : Plant, optional
+        The car; default the ideal plant with the controller's wheelbase.
+    target : tuple of float
+        ``(x*, y*, theta*)`` [m, m, rad].
+    horizon : float
+        Horizon T [s], > 0 and a multiple of ``dt``.
+    dt : float
+        Output step [s], ``0 < dt <= T``.
+    sensing : Sensing
+        Continuous (default) or sampled control, and measurement noise.
+    park_tolerance : ParkTolerance
+        What "parked" means.
+    """
+
+    x0: float
+    y0: float
+    theta0: float
+    v0: float
+    controller: ControllerParams
+    plant: Plant | None = None
+    target: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    horizon: float = 20.0
+    dt: float = 0.01
+    sensing: Sensing = field(default_factory=Sensing)
+    park_tolerance: ParkTolerance = DEFAULT_PARK_TOLERANCE
+    n_samples: int = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        for name in ("x0", "y0", "theta0", "v0"):
+            object.__setattr__(self, name, check_finite(name, getattr(self, name)) + 0.0)
+        if not isinstance(self.controller, ControllerParams):
+            raise ParameterError("controller", self.controller,
+                                 "must be a controller's parameters (bikepark.controllers)")
+        if self.plant is None:
+            object.__setattr__(self, "plant", Plant(self.controller.wheelbase))
+        if not isinstance(self.plant, Plant):
+            raise ParameterError("plant", self.plant, "must be a bikepark.plant.Plant")
+        if not isinstance(self.sensing, Sensing):
+            raise ParameterError("sensing", self.sensing, "must be a bikepark.sim.Sensing")
+        if not isinstance(self.park_tolerance, ParkTolerance):
+            raise ParameterError("park_tolerance", self.park_tolerance,
+                                 "must be a bikepark.sim.ParkTolerance")
+        if len(self.target) != 3:
+            raise ParameterError(
+                "target", self.target,
+                f"expected 3 values (x, y, theta), received {len(self.target)}",
+            )
+        target = tuple(
+            check_finite(f"target.{k}", v) + 0.0
+            for k, v in zip(("x", "y", "theta"), self.target, strict=True)
+        )
+        object.__setattr__(self, "target", target)
+        horizon = check_finite("horizon", self.horizon)
+        dt = check_finite("dt", self.dt)
+        if not horizon > 0:
+            raise ParameterError("horizon", horizon, "horizon T > 0")
+        if not dt > 0:
+            raise ParameterError("dt", dt, "dt > 0")
+        if dt > horizon:
+            raise ParameterError("dt", dt, f"dt <= horizon ({horizon})")
+        steps = round(horizon / dt)
+        if abs(steps * dt - horizon) > 1e-9 * horizon:
+            raise ParameterError("dt", dt, f"horizon ({horizon}) must be a multiple of dt")
+        object.__setattr__(self, "horizon", horizon)
+        object.__setattr__(self, "dt", dt)
+        object.__setattr__(self, "n_samples", steps + 1)
+        self._check_loop()
+
+    def _check_loop(self) -> None:
+        """Refuse combinations that cannot be integrated faithfully."""
+        plant, sensing = self.plant, self.sensing
+        if sensing.sampled:
+            if sensing.sample_time > self.horizon:
+                raise ParameterError("sample_time", sensing.sample_time,
+                                     f"sample_time <= horizon ({self.horizon})")
+            pending = plant.delay / sensing.sample_time
+            if pending > MAX_PENDING_COMMANDS:
+                raise ParameterError("delay", plant.delay,
+                                     f"delay / sample_time <= {MAX_PENDING_COMMANDS} "
+                                     "(commands in flight)")
+            return
+        if plant.delay > 0:
+            raise ParameterError("delay", plant.delay, "a dead time needs sampled control "
+                                 "(sensing.sample_time): continuous control with delay is a "
+                                 "delay differential equation, which bikepark does not solve")
+        for name, lag in (("steer", plant.steer_lag), ("accel", plant.accel_lag)):
+            if getattr(plant, f"{name}_rate_limit") is not None and lag == 0.0:
+                raise ParameterError(
+                    f"{name}_rate_limit", getattr(plant, f"{name}_rate_limit"),
+                    f"a rate limit under continuous control needs a lag ({name}_lag > 0) or "
+                    "sampled control (sensing.sample_time): without either the applied input "
+                    "would chatter on the limit")
+
+    @property
+    def times(self) -> np.ndarray:
+        """Output times ``0, dt, ..., T`` [s]."""
+        return np.arange(self.n_samples) * self.dt
+
+    @property
+    def loop(self) -> str:
+        """:data:`LOOP_NORMALIZED` or :data:`LOOP_CARTESIAN` (see the module docstring)."""
+        has_normalized = self.controller.TYPE == "polar_bicycle"
+        ideal = (self.plant.ideal and self.plant.wheelbase == self.controller.wheelbase
+                 and not self.sensing.sampled)
+        return LOOP_NORMALIZED if (has_normalized and ideal) else LOOP_CARTESIAN
+
+    @property
+    def lam(self) -> float | None:
+        """Theorem 1's rate [1/s] where it applies (the normalized loop), else None."""
+        return self.controller.lam if self.loop == LOOP_NORMALIZED else None
+
+    def canonical(self) -> dict:
+        """Every parameter of the case by name: what ``case_id`` hashes."""
+        return {
+            "initial": {"x": self.x0, "y": self.y0, "theta": self.theta0, "v": self.v0},
+            "controller": self.controller.canonical(),
+            "plant": self.plant.canonical(),
+            "sensing": self.sensing.canonical(),
+            "target": {"x": self.target[0], "y": self.target[1], "theta": self.target[2]},
+            "horizon": self.horizon, "dt": self.dt,
+            "park_tolerance": self.park_tolerance.canonical(),
+        }
+
+
+@dataclass(frozen=True)
+class InitialState:
+    """A case's initial condition in polar and range-normalized coordinates.
+
+    ``parked`` is true for a car on the target, aligned and at rest; the
+    normalized coordinates are then undefined (NaN) and the car stays put.
+    ``theta_shift`` is the multiple of 2 pi to subtract from
+    ``delta - gamma + theta*`` so that the output theta starts at ``theta0``.
+    """
+
+    rho: float
+    delta: float
+    gamma: float
+    v: float
+    bar_delta: float
+    bar_z: float
+    bar_v: float
+    parked: bool
+    theta_shift: float
+
+
+def excluded_message(case: Case) -> str:
+    """Why ``case`` starts on the excluded set (the message of :class:`ExcludedSetError`)."""
+    return ("initial condition on the excluded set {rho = 0}: the car is on the target "
+            f"(x0={case.x0}, y0={case.y0}) but not aligned and at rest "
+            f"(theta0={case.theta0}, theta*={case.target[2]}, v0={case.v0}); the law is "
+            "undefined there")
+
+
+def initial_state(case: Case) -> InitialState:
+    """Polar and range-normalized (with the paper's law: ``k1, k2``) initial state.
+
+    Raises
+    ------
+    ExcludedSetError
+        If ``rho0 = 0`` and the car is not aligned and at rest.
+    """
+    from ..controllers.polar_bicycle import polar_to_normalized
+    from ..errors import ExcludedSetError
+
+    kind, *polar = bicycle.initial_polar(case.x0, case.y0, case.theta0, case.v0, case.target)
+    rho, delta, gamma, shift = (float(c) for c in polar)
+    if kind == bicycle.KIND_PARKED:
+        nan = float("nan")
+        return InitialState(0.0, 0.0, 0.0, 0.0, nan, nan, nan, True, shift)
+    if kind == bicycle.KIND_EXCLUDED:
+        raise ExcludedSetError(excluded_message(case))
+    if case.controller.TYPE == "polar_bicycle":
+        k1, k2 = case.controller.k1, case.controller.k2
+        _, bd, bz, bv = polar_to_normalized(rho, delta, gamma, case.v0, k1, k2)
+    else:
+        bd = bz = bv = float("nan")
+    return InitialState(rho, delta, gamma, case.v0, float(bd), float(bz), float(bv), False,
+                        shift)
+
+
+def paper_cases(horizon: float = 20.0, dt: float = 0.01) -> dict[str, Case]:
+    """The paper's parallel-parking benchmark (Sec. V): four cases, L = 4.5 m.
+
+    Forward: ``v0 = 0``, gains 0.6, 1.4, 1, 2. Reverse: ``v0 = -1.6``, gains
+    1.2, 1.5, 0.4, 0.8. Each from ``x0 = 0, y0 = +1`` and ``-1``, ``theta0 = 0``.
+    """
+    from ..controllers import PolarBicycle
+
+    cases = {}
+    for label, gains, v0 in (("forward", (0.6, 1.4, 1.0, 2.0), 0.0),
+                             ("reverse", (1.2, 1.5, 0.4, 0.8), -1.6)):
+        for y0 in (1.0, -1.0):
+            cases[f"{label} y0={y0:+g}"] = Case(0.0, y0, 0.0, v0, PolarBicycle(*gains, 4.5),
+                                                 target=(0.0, 0.0, 0.0), horizon=horizon,
+                                                 dt=dt)
+    return cases
+
+
+def noise_key(case: Case) -> int:
+    """A case's default noise stream: 63 bits of the SHA-256 of its canonical form
+    (the runner passes the case id instead, so equal cases of two groups differ)."""
+    import hashlib
+    import json
+
+    text = json.dumps(case.canonical(), sort_keys=True, separators=(",", ":"))
+    return int(hashlib.sha256(text.encode()).hexdigest()[:15], 16)
+
+
+def measurement_noise(case: Case, key: int) -> np.ndarray:
+    """The measurement noise of a sampled case, ``std * N(0, 1)`` per control sample and
+    channel ``x, y, theta, v``: shape (n_control_samples, 4). Seeded by
+    ``(sensing.seed, key)``, so it depends on neither the worker nor the chunk."""
+    n_control = control_samples(case)
+    rng = np.random.default_rng(np.random.SeedSequence([case.sensing.seed, key]))
+    return rng.standard_normal((n_control, 4)) * np.asarray(case.sensing.noise)
+
+
+def control_samples(case: Case) -> int:
+    """Sampling instants ``k Ts <= T`` of a sampled case (0 under continuous control)."""
+    ts = case.sensing.sample_time
+    if ts is None:
+        return 0
+    return int(math.floor(case.horizon / ts * (1.0 + 1e-12))) + 1

@@ -1,0 +1,133 @@
+"""numba's compile cache, keyed on every source file the kernels compile.
+
+numba's ``cache=True`` keys a function's cache on the content of *its own* source
+file and its own bytecode; it does not notice a change in the source of a function
+it calls. The kernels call the law, the plant, the controllers and the metrics, so
+with plain ``cache=True`` an edit of the law would leave a stale compiled law inside
+the cached kernels. Every dispatcher here therefore gets a :class:`BikeparkCache`:
+numba's own :class:`numba.core.caching.FunctionCache`, with a locator whose source
+stamp is the SHA-256 of every Python file of the numerical core (``bikepark/plant``,
+``bikepark/controllers``, ``bikepark/sim``) and of the Runge-Kutta tableaus (any edit
+of any of them recompiles everything). It is stored in a ``numba`` subdirectory of
+``bikepark/__pycache__`` (or of ``$NUMBA_CACHE_DIR`` when set, or of the user cache
+directory when the package directory is read-only). Compiling is thus paid once per
+machine and source version. This relies on numba's caching classes
+(``FunctionCache``, ``CompileResultCacheImpl``, the ``*CacheLocator`` classes and the
+dispatcher's ``_cache`` attribute); ``tests/test_engine.py`` checks that the stamp is
+in force.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+import numba
+from numba.core import caching
+
+#: The package root (``bikepark/``).
+PACKAGE = Path(__file__).resolve().parents[3]
+#: Directories whose Python files the kernels compile (directly or through the law).
+CORE_DIRS = ("plant", "controllers", "sim")
+
+
+def cache_dirs() -> list[Path]:
+    """Candidate directories of the compile cache, in numba's locator order."""
+    dirs = []
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        dirs.append(Path(os.environ["NUMBA_CACHE_DIR"]) / "bikepark")
+    dirs.append(PACKAGE / "__pycache__" / "numba")
+    dirs.append(Path(os.path.expanduser("~")) / ".cache" / "bikepark")
+    return dirs
+
+
+def core_sources() -> list[Path]:
+    """Every Python file of the numerical core, in a fixed order."""
+    files = []
+    for d in CORE_DIRS:
+        files.extend(sorted((PACKAGE / d).rglob("*.py")))
+    return files
+
+
+_EXTRA: list[bytes] = []
+
+
+def add_to_stamp(data: bytes) -> None:
+    """Fold ``data`` (e.g. tableau coefficients compiled in as constants) into the stamp;
+    call before the first kernel is compiled or loaded."""
+    global _STAMP
+    _EXTRA.append(data)
+    _STAMP = None
+
+
+_STAMP: str | None = None
+
+
+def source_stamp() -> str:
+    """SHA-256 of :func:`core_sources` and of what :func:`add_to_stamp` added."""
+    global _STAMP
+    if _STAMP is None:
+        h = hashlib.sha256()
+        for path in core_sources():
+            h.update(path.relative_to(PACKAGE).as_posix().encode())
+            h.update(path.read_bytes())
+        for data in _EXTRA:
+            h.update(data)
+        _STAMP = h.hexdigest()
+    return _STAMP
+
+
+class _StampMixin:
+    def get_source_stamp(self):
+        return source_stamp()
+
+
+class _UserProvidedLocator(_StampMixin, caching.UserProvidedCacheLocator):
+    def __init__(self, py_func, py_file):
+        super().__init__(py_func, py_file)
+        self._cache_path = os.path.join(self._cache_path, "bikepark")
+
+
+class _InTreeLocator(_StampMixin, caching.InTreeCacheLocator):
+    def __init__(self, py_func, py_file):
+        super().__init__(py_func, py_file)
+        self._cache_path = os.path.join(str(PACKAGE / "__pycache__"), "numba")
+
+
+class _UserWideLocator(_StampMixin, caching.UserWideCacheLocator):
+    def __init__(self, py_func, py_file):
+        super().__init__(py_func, py_file)
+        self._cache_path = os.path.join(self._cache_path, "bikepark")
+
+
+class _CacheImpl(caching.CompileResultCacheImpl):
+    _locator_classes = [_UserProvidedLocator, _InTreeLocator, _UserWideLocator]
+
+
+class BikeparkCache(caching.FunctionCache):
+    """numba's function cache with a source stamp covering the whole numerical core."""
+
+    _impl_class = _CacheImpl
+
+
+def jit(func, **options):
+    """``numba.njit(**options)(func)`` with the :class:`BikeparkCache` attached.
+
+    ``error_model="numpy"``: a division by zero gives inf/NaN, which the kernels
+    detect and report, instead of raising out of the chunk.
+
+    ``fastmath={"contract"}``: LLVM may fuse a multiply and an add into one FMA (one
+    rounding instead of two). No other fast-math flag: no reassociation, no reciprocal
+    or approximate functions, NaN and inf kept, so the two-sum of
+    :func:`bikepark.controllers.polar_bicycle.psi` (additions only, of an exact
+    product ``0.5 r``) stays exact; ``tests/test_engine.py`` compares the compiled law
+    with numpy's.
+    """
+    options.setdefault("error_model", "numpy")
+    options.setdefault("fastmath", {"contract"})
+    options.setdefault("cache", True)
+    dispatcher = numba.njit(**options)(func)
+    if options["cache"]:
+        dispatcher._cache = BikeparkCache(func)
+    return dispatcher

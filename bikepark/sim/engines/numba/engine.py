@@ -1,0 +1,477 @@
+"""The ``numba`` engine: chunks of cases through the compiled integrator.
+
+A chunk's cases are sorted by closed loop (:attr:`bikepark.sim.case.Case.loop` and,
+for the Cartesian loop, controller type and continuous or sampled control); each group
+runs through its kernel (:mod:`.models`, :mod:`.integrator`) with one of three
+Runge-Kutta pairs: Tsitouras 5(4) (``"Tsit5"``, the default), Dormand-Prince 5(4)
+(``"RK45"``) or Dormand-Prince 8(5,3) (``"DOP853"``).
+
+Why Tsit5 (measured, ``benchmarks/RESULTS.md``): at the defaults below, which meet the
+1e-6 bar on x, y, theta, v with a margin, it needs fewer right-hand-side evaluations
+per case than either Dormand-Prince pair; both lose in the violent start-up transient
+of the paper's loop, where their dense output, not the step error estimate, is what
+misses.
+
+Statuses follow :func:`bikepark.sim.engines.scipy.simulate_chunk_scipy`: a start on
+the excluded set is ``excluded`` with :func:`bikepark.sim.case.excluded_message`; a
+parked start gives a constant trajectory; a Cartesian-loop case past a divergence
+bound stops there (``ok``, ``diverged``); a non-finite state or right-hand side,
+step-size underflow or too many steps is ``failed`` with the reason; rows of cases
+that are not ``ok`` are NaN.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from ....controllers.polar_bicycle import (
+    clf,
+    feedback_from_normalized,
+    normalized_to_polar,
+    polar_to_normalized,
+    steering_angle,
+)
+from ....errors import ParameterError
+from ....plant import bicycle
+from ....plant.bicycle import KIND_EXCLUDED, KIND_RUN, initial_polar, polar_to_cartesian
+from ... import metrics
+from ...case import (
+    LOOP_NORMALIZED,
+    Case,
+    control_samples,
+    excluded_message,
+    measurement_noise,
+    noise_key,
+)
+from ...trajectory import OUTPUT_COLUMNS, parked_columns
+from ..base import (
+    STATUS_EXCLUDED,
+    STATUS_FAILED,
+    STATUS_OK,
+    ChunkResult,
+    check_chunk,
+    summarize_with,
+)
+from . import models
+from .compiler import compiled
+from .integrator import (
+    CODE_DIVERGED,
+    CODE_NONFINITE,
+    CODE_OK,
+    CODE_SKIP,
+    FAIL_REASONS,
+    build_kernels,
+)
+from .tableaus import METHOD_CODES
+
+#: Default tolerances of the paper's loop per method. Each meets the 1e-6 bar on
+#: x, y, theta, v against DOP853 at rtol 1e-12, atol 1e-14 with a margin, on the
+#: benchmark workload and on seeded samples with winding starts, reverse gains,
+#: v0 != 0 and moved targets (tests/test_engine.py, benchmarks/RESULTS.md).
+DEFAULT_TOLERANCES = {"Tsit5": (8e-9, 8e-9), "RK45": (4e-9, 4e-9), "DOP853": (3e-11, 3e-11)}
+#: Default tolerances of the Cartesian loops per method (states in output units);
+#: tests/test_realism.py holds them to the same 1e-6 bar.
+CARTESIAN_TOLERANCES = {"Tsit5": (1e-9, 1e-9), "RK45": (5e-10, 5e-10),
+                        "DOP853": (1e-11, 1e-11)}
+DEFAULT_METHOD = "Tsit5"
+#: Default cap on the number of steps (accepted and rejected) per case.
+DEFAULT_MAX_STEPS = 200_000
+#: Default cap on the first step [s]. scipy's initial-step heuristic picks a step that
+#: the error estimate accepts but whose 4th-order dense output misses the violent
+#: start-up transient of the paper's loop (v reaches 26 m/s by t = 0.4 s on the
+#: benchmark workload); capping the first step at 1 ms (the controller then grows it by
+#: up to 10x per step) lowers that error for the same tolerance
+#: (benchmarks/RESULTS.md, "method choice").
+DEFAULT_FIRST_STEP = 1e-3
+
+_KERNELS: dict[tuple[str, str, bool], object] = {}
+
+
+def _kernel(model: models.Model, method: str, parallel: bool):
+    key = (model.name, method, parallel)
+    if key not in _KERNELS:
+        kernels = build_kernels(model, method, parallel)
+        _KERNELS[(model.name, method, False)] = kernels["serial"]
+        if parallel:
+            _KERNELS[key] = kernels["parallel"]
+    return _KERNELS[key]
+
+
+def resolve(method: str, rtol, atol, loop: str = LOOP_NORMALIZED):
+    """``(rtol, atol)`` of ``method`` for ``loop`` with defaults filled in and checked."""
+    if method not in METHOD_CODES:
+        raise ParameterError("method", method, f"one of {', '.join(METHOD_CODES)}")
+    table = DEFAULT_TOLERANCES if loop == LOOP_NORMALIZED else CARTESIAN_TOLERANCES
+    d_rtol, d_atol = table[method]
+    rtol = d_rtol if rtol is None else float(rtol)
+    atol = d_atol if atol is None else float(atol)
+    for name, value in (("rtol", rtol), ("atol", atol)):
+        if not (math.isfinite(value) and value > 0):
+            raise ParameterError(name, value, f"{name} > 0 and finite")
+    return rtol, atol
+
+
+def integrate(model: models.Model, y0, P, t, active=None, data=None, method=DEFAULT_METHOD,
+              rtol=None, atol=None, max_steps: int = DEFAULT_MAX_STEPS,
+              parallel: bool = False, first_step: float | None = DEFAULT_FIRST_STEP,
+              work: int = 0):
+    """Integrate a model for many cases (the compiled core).
+
+    Parameters
+    ----------
+    model : Model
+        From :mod:`.models`.
+    y0 : ndarray, shape (n, model.n_states)
+        Initial states (the model's ``start`` may complete them).
+    P : ndarray, shape (n, model.n_params)
+        Parameters per case (the model's layout).
+    t : ndarray, shape (m,)
+        Sample times ``0 = t_0 < ... < t_{m-1} = T`` [s].
+    active : ndarray of bool, shape (n,), optional
+        Cases to integrate (others get :data:`CODE_SKIP`).
+    data : ndarray, shape (n, k), optional
+        Per-case data (measurement noise of the sampled loop).
+    method : {"Tsit5", "RK45", "DOP853"}
+    rtol, atol : float
+        Tolerances (required: the defaults depend on the loop, see :func:`resolve`).
+    max_steps : int
+        Cap on attempted steps per case.
+    parallel : bool
+        Loop over cases with ``numba.prange`` (threads: ``numba.set_num_threads``).
+    first_step : float or None
+        Cap on the first step [s] (None: scipy's initial-step heuristic alone).
+    work : int
+        Work slots per lane (the model's layout).
+
+    Returns
+    -------
+    out : ndarray, shape (model.n_out, n, m)
+        Samples (NaN past ``n_done`` and for cases that are not ok or diverged).
+    code : ndarray of int64, shape (n,)
+    t_reached : ndarray, shape (n,)
+        Time reached when the integration stopped [s].
+    nfev : ndarray of int64, shape (n,)
+        Right-hand-side evaluations per case.
+    n_done : ndarray of int64, shape (n,)
+        Samples written per case.
+    """
+    if rtol is None or atol is None:
+        raise ParameterError("rtol, atol", (rtol, atol), "give both (see resolve())")
+    y0 = np.ascontiguousarray(y0, dtype=float)
+    P = np.ascontiguousarray(P, dtype=float)
+    t = np.ascontiguousarray(t, dtype=float)
+    n = y0.shape[0]
+    if active is None:
+        active = np.ones(n, dtype=np.bool_)
+    active = np.ascontiguousarray(active, dtype=np.bool_)
+    data = np.zeros((n, 0)) if data is None else np.ascontiguousarray(data, dtype=float)
+    out = np.empty((model.n_out, n, len(t)))
+    code = np.full(n, CODE_SKIP, dtype=np.int64)
+    t_reached = np.zeros(n)
+    nfev = np.zeros(n, dtype=np.int64)
+    n_done = np.zeros(n, dtype=np.int64)
+    kernel = _kernel(model, method, parallel)
+    first = 0.0 if first_step is None else float(first_step)
+    kernel(y0, P, data, active, t, float(rtol), float(atol), int(max_steps), first, int(work),
+           out, code, t_reached, nfev, n_done)
+    for i in range(n):
+        if code[i] == CODE_OK or code[i] == CODE_DIVERGED:
+            out[:, i, n_done[i]:] = np.nan
+            if not np.isfinite(out[:4, i, :n_done[i]]).all():
+                code[i] = CODE_NONFINITE
+    out[:, (code != CODE_OK) & (code != CODE_DIVERGED)] = np.nan
+    return out, code, t_reached, nfev, n_done
+
+
+def integrate_normalized(y0, params, t, active=None, method: str = DEFAULT_METHOD,
+                         rtol: float | None = None, atol: float | None = None,
+                         max_steps: int = DEFAULT_MAX_STEPS, parallel: bool = False,
+                         first_step: float | None = DEFAULT_FIRST_STEP):
+    """Integrate the paper's loop in ``(ln rho, bar_delta, bar_z, bar_v)`` for many cases.
+
+    Parameters
+    ----------
+    y0 : ndarray, shape (n, 4)
+        Initial ``ln rho, bar_delta, bar_z, bar_v``.
+    params : ndarray, shape (n, 5)
+        ``k1, k2, k3, k4, L`` per case.
+    t : ndarray, shape (m,)
+        Sample times [s].
+    active, method, rtol, atol, max_steps, parallel, first_step
+        As :func:`integrate` (tolerances default to :data:`DEFAULT_TOLERANCES`).
+
+    Returns
+    -------
+    states : ndarray, shape (4, n, m)
+    code : ndarray of int64, shape (n,)
+    t_reached : ndarray, shape (n,)
+    nfev : ndarray of int64, shape (n,)
+    """
+    rtol, atol = resolve(method, rtol, atol)
+    states, code, t_reached, nfev, _ = integrate(
+        models.normalized_model(), y0, params, t, active, None, method, rtol, atol,
+        max_steps, parallel, first_step)
+    return states, code, t_reached, nfev
+
+
+def _outputs_py(states, params, target, theta_shift, ok, cols):
+    """The output columns (:data:`OUTPUT_COLUMNS`) from normalized states, compiled from
+    the law's own functions; the commanded inputs equal the applied ones."""
+    n_cases = states.shape[1]
+    m = states.shape[2]
+    for i in range(n_cases):
+        if not ok[i]:
+            continue
+        k1, k2, k3, k4, L = params[i, 0], params[i, 1], params[i, 2], params[i, 3], params[i, 4]
+        tgt = (target[i, 0], target[i, 1], target[i, 2])
+        for j in range(m):
+            bd = states[1, i, j]
+            bz = states[2, i, j]
+            bv = states[3, i, j]
+            rho = np.exp(states[0, i, j])
+            rho, delta, gamma, v = normalized_to_polar(rho, bd, bz, bv, k1, k2)
+            x, y, theta = polar_to_cartesian(rho, delta, gamma, tgt)
+            accel, varphi = feedback_from_normalized(rho, bd, bz, bv, k1, k2, k3, k4, L)
+            steer = steering_angle(varphi)
+            cols[0, i, j] = x
+            cols[1, i, j] = y
+            cols[2, i, j] = theta - theta_shift[i]
+            cols[3, i, j] = v
+            cols[4, i, j] = accel
+            cols[5, i, j] = steer
+            cols[6, i, j] = accel
+            cols[7, i, j] = steer
+            cols[8, i, j] = rho
+            cols[9, i, j] = delta
+            cols[10, i, j] = gamma
+            cols[11, i, j] = clf(rho, bd, bz, bv)
+
+
+_outputs_kernel = None
+
+
+def outputs(states, params, target, theta_shift, ok) -> np.ndarray:
+    """Output columns :data:`OUTPUT_COLUMNS` from normalized states, shape (12, n, m).
+
+    Compiled from the same law functions as the scipy engine's outputs; rows with
+    ``ok`` false are NaN.
+    """
+    global _outputs_kernel
+    if _outputs_kernel is None:
+        _outputs_kernel = compiled(_outputs_py, inline=False)
+    ok = np.ascontiguousarray(ok, dtype=np.bool_)
+    cols = np.empty((len(OUTPUT_COLUMNS),) + states.shape[1:])
+    _outputs_kernel(states, np.ascontiguousarray(params), np.ascontiguousarray(target),
+                    np.ascontiguousarray(theta_shift, dtype=float), ok, cols)
+    cols[:, ~ok] = np.nan
+    return cols
+
+
+def _prepare_py(start, params, target, y0, theta_shift, kind):
+    """Compiled :func:`bikepark.sim.case.initial_state` over a chunk (same source:
+    ``initial_polar`` and ``polar_to_normalized``); ``start`` rows are
+    ``x0, y0, theta0, v0``."""
+    for i in range(start.shape[0]):
+        k, rho, delta, gamma, shift = initial_polar(
+            start[i, 0], start[i, 1], start[i, 2], start[i, 3],
+            (target[i, 0], target[i, 1], target[i, 2]))
+        kind[i] = k
+        if k != KIND_EXCLUDED:
+            theta_shift[i] = shift
+        if k == KIND_RUN:
+            _, bd, bz, bv = polar_to_normalized(rho, delta, gamma, start[i, 3], params[i, 0],
+                                                params[i, 1])
+            y0[i, 0] = math.log(rho)
+            y0[i, 1] = bd
+            y0[i, 2] = bz
+            y0[i, 3] = bv
+
+
+_prepare_kernel = None
+
+
+def prepare(cases: Sequence[Case]):
+    """Initial states and parameters of a chunk of paper's-loop cases, for the kernels.
+
+    Returns
+    -------
+    y0 : ndarray, shape (n, 4)
+        ``ln rho0, bar_delta0, bar_z0, bar_v0`` (NaN for parked/excluded cases).
+    params : ndarray, shape (n, 5)
+        ``k1, k2, k3, k4, L``.
+    target : ndarray, shape (n, 3)
+    theta_shift : ndarray, shape (n,)
+    kind : ndarray of int64, shape (n,)
+        :data:`bikepark.plant.bicycle.KIND_RUN`, ``KIND_PARKED`` or ``KIND_EXCLUDED``.
+    """
+    global _prepare_kernel
+    if _prepare_kernel is None:
+        _prepare_kernel = compiled(_prepare_py, inline=False)
+    n = len(cases)
+    y0 = np.full((n, 4), np.nan)
+    start = np.array([(c.x0, c.y0, c.theta0, c.v0) for c in cases], dtype=float).reshape(n, 4)
+    params = np.array([c.controller.as_array() for c in cases], dtype=float).reshape(n, -1)
+    target = np.array([c.target for c in cases], dtype=float).reshape(n, 3)
+    theta_shift = np.zeros(n)
+    kind = np.zeros(n, dtype=np.int64)
+    if n:
+        _prepare_kernel(start, params, target, y0, theta_shift, kind)
+    return y0, params, target, theta_shift, kind
+
+
+def _cartesian_params(case: Case, shift: float) -> np.ndarray:
+    """One row of the Cartesian loops' parameters, in the layout of ``models.P_*``."""
+    sensing, plant = case.sensing, case.plant
+    ts = sensing.sample_time or 0.0
+    row = np.zeros(models.P_CONTROLLER)
+    (row[models.P_STEER_LIMIT], row[models.P_STEER_RATE], row[models.P_STEER_LAG],
+     row[models.P_ACCEL_LIMIT], row[models.P_ACCEL_RATE],
+     row[models.P_ACCEL_LAG]) = plant.actuator_array()
+    row[models.P_WHEELBASE] = plant.wheelbase
+    row[models.P_DELAY] = plant.delay
+    row[models.P_SAMPLE_TIME] = ts
+    row[models.P_TARGET_X], row[models.P_TARGET_Y], row[models.P_TARGET_THETA] = case.target
+    row[models.P_THETA_SHIFT] = shift
+    row[models.P_RHO0] = math.hypot(case.x0 - case.target[0], case.y0 - case.target[1])
+    row[models.P_QUEUE] = models.queue_slots(plant.delay, ts) if ts else 0
+    row[models.P_N_SAMPLES] = control_samples(case)
+    row[models.P_NOISY] = 1.0 if sensing.noisy else 0.0
+    return np.concatenate([row, case.controller.as_array()])
+
+
+def _run_cartesian(cases, keys, t, method, rtol, atol, max_steps, first_step):
+    """The Cartesian-loop cases of one controller type and sensing kind."""
+    sampled = cases[0].sensing.sampled
+    model = models.cartesian_model(cases[0].controller.TYPE, sampled)
+    n = len(cases)
+    y0 = np.zeros((n, model.n_states))
+    P = np.zeros((n, model.n_params))
+    kind = np.zeros(n, dtype=np.int64)
+    for i, c in enumerate(cases):
+        k, _, _, _, shift = bicycle.initial_polar(c.x0, c.y0, c.theta0, c.v0, c.target)
+        kind[i] = k
+        y0[i, :4] = (c.x0, c.y0, c.theta0, c.v0)
+        P[i] = _cartesian_params(c, float(shift))
+    data = None
+    work = 0
+    if sampled:
+        work = models.work_size(int(P[:, models.P_QUEUE].max()))
+        if any(c.sensing.noisy for c in cases):
+            width = 4 * max(control_samples(c) for c in cases)
+            data = np.zeros((n, width))
+            for i, c in enumerate(cases):
+                if c.sensing.noisy:
+                    noise = measurement_noise(c, keys[i]).reshape(-1)
+                    data[i, :noise.size] = noise
+    active = kind == bicycle.KIND_RUN
+    out, code, t_reached, _, n_done = integrate(model, y0, P, t, active, data, method, rtol,
+                                                atol, max_steps, False, first_step,
+                                                work)
+    return out, code, t_reached, n_done, kind
+
+
+def simulate_chunk_numba(cases: Sequence[Case], rtol: float | None = None,
+                         atol: float | None = None, method: str = DEFAULT_METHOD,
+                         max_steps: int = DEFAULT_MAX_STEPS, parallel: bool = False,
+                         keys: Sequence[int] | None = None) -> ChunkResult:
+    """Simulate a chunk with the compiled engine (see the module docstring).
+
+    Parameters
+    ----------
+    cases : sequence of Case
+        Cases sharing ``horizon`` and ``dt``.
+    rtol, atol : float, optional
+        Tolerances of ``method``; the loop's defaults when omitted
+        (:data:`DEFAULT_TOLERANCES`, :data:`CARTESIAN_TOLERANCES`).
+    method : {"Tsit5", "RK45", "DOP853"}
+        Runge-Kutta pair.
+    max_steps : int
+        Cap on attempted steps per case; a case that needs more fails.
+    parallel : bool
+        Use ``numba.prange`` threads over the paper's-loop cases (the runner uses
+        processes instead).
+    keys : sequence of int, optional
+        Noise stream per case (default :func:`noise_key`).
+
+    Returns
+    -------
+    ChunkResult
+    """
+    t = check_chunk(cases)
+    n = len(cases)
+    resolve(method, rtol, atol)  # validate early, whatever the loops
+    result = ChunkResult.empty(t, n)
+    if keys is None:
+        keys = [noise_key(c) if c.sensing.noisy else 0 for c in cases]
+    groups: dict[tuple, list[int]] = {}
+    for i, c in enumerate(cases):
+        if c.loop == LOOP_NORMALIZED:
+            key = (LOOP_NORMALIZED,)
+        else:
+            key = ("cartesian", c.controller.TYPE, c.sensing.sampled)
+        groups.setdefault(key, []).append(i)
+    for key, idx in groups.items():
+        sub = [cases[i] for i in idx]
+        if key[0] == LOOP_NORMALIZED:
+            rt, at = resolve(method, rtol, atol, LOOP_NORMALIZED)
+            y0, params, target, shift, kind = prepare(sub)
+            states, code, t_reached, _ = integrate_normalized(
+                y0, params, t, kind == bicycle.KIND_RUN, method, rt, at, max_steps, parallel)
+            cols = outputs(states, params, target, shift, code == CODE_OK)
+            n_done = np.where(code == CODE_OK, len(t), 0)
+        else:
+            rt, at = resolve(method, rtol, atol, "cartesian")
+            cols, code, t_reached, n_done, kind = _run_cartesian(
+                sub, [keys[i] for i in idx], t, method, rt, at, max_steps, DEFAULT_FIRST_STEP)
+        _fill(result, idx, sub, cols, code, t_reached, n_done, kind, method, rt, at, max_steps)
+    return result
+
+
+def _fill(result, idx, cases, cols, code, t_reached, n_done, kind, method, rtol, atol,
+          max_steps):
+    t = result.t
+    for j, i in enumerate(idx):
+        if kind[j] == bicycle.KIND_EXCLUDED:
+            result.status[i], result.message[i] = STATUS_EXCLUDED, excluded_message(cases[j])
+            continue
+        if kind[j] == bicycle.KIND_PARKED:
+            c = cases[j]
+            parked = parked_columns(t, c.target[0], c.target[1], c.theta0)
+            for name, row in result.columns.items():
+                row[i] = parked[name]
+            result.status[i], result.message[i] = STATUS_OK, ""
+            result.n_valid[i] = len(t)
+            continue
+        if code[j] in (CODE_OK, CODE_DIVERGED):
+            for k, name in enumerate(OUTPUT_COLUMNS):
+                result.columns[name][i] = cols[k, j]
+            result.status[i], result.message[i] = STATUS_OK, ""
+            result.n_valid[i] = int(n_done[j])
+            result.diverged[i] = code[j] == CODE_DIVERGED
+            continue
+        reason = FAIL_REASONS[int(code[j])].format(max_steps=max_steps)
+        result.status[i] = STATUS_FAILED
+        result.message[i] = (f"SimulationError: integrator failed at t={t_reached[j]:.6g} "
+                             f"({method}, rtol={rtol:g}, atol={atol:g}): {reason}")
+
+
+_summary_kernel = None
+
+
+def summarize(result: ChunkResult, cases: Sequence[Case]):
+    """:func:`bikepark.sim.metrics.summarize_chunk` compiled, over a chunk's ok rows.
+
+    Returns
+    -------
+    summary : dict of str to ndarray, shape (n_cases,)
+        Keys :data:`bikepark.sim.metrics.SUMMARY_COLUMNS` (``outcome`` as its code,
+        ``cusps`` as a float); NaN for rows not ok or not finite.
+    finite : ndarray of bool, shape (n_cases,)
+    """
+    global _summary_kernel
+    if _summary_kernel is None:
+        _summary_kernel = compiled(metrics.summarize_chunk, inline=False)
+    return summarize_with(_summary_kernel, result, cases)

@@ -1,0 +1,529 @@
+"""The compiled adaptive Runge-Kutta integrator, written once and bound per model.
+
+One integrator serves every closed loop of bikepark. A *model* (:mod:`.models`)
+supplies its state count and six hooks, compiled with numba; :func:`build_kernels`
+binds them and a Runge-Kutta tableau (:mod:`.tableaus`) into a copy of the kernels
+below, as compile-time constants, so each (model, method) pair is its own machine code
+with the hooks inlined:
+
+``MODEL_START(i, lane, y0, P, data, p, w, y) -> (code, t_event)``
+    Load case ``i`` into ``lane``: its state ``y[lane]``, its parameters ``p[lane]``
+    and its work slots ``w[lane]``; return the time of its first event.
+``MODEL_RHS(t, y, lane, p, w, K, row) -> ok``
+    ``K[lane, row] = f(t, y[lane])``; False if a component is not finite.
+``MODEL_WEIGHT(y, y_new, lane, p) -> float``
+    Factor on the error weights of a step from ``y`` to ``y_new``.
+``MODEL_EVENT(i, lane, t, y, P, data, p, w) -> (code, t_event)``
+    Apply what happens at the event time ``t`` (a sample of the controller, a command
+    arriving, an actuator's rate limit ending) and return the next event's time. The
+    integrator never steps across an event, and the right-hand side is re-evaluated
+    after one (the inputs may jump there).
+``MODEL_RECORD(i, jj, t, ys, lane, p, w, out)``
+    Write the output columns of sample ``jj`` (time ``t``, state ``ys[lane]``) into
+    ``out[:, i, jj]``.
+``MODEL_DIVERGED(ys, lane, p) -> bool``
+    The last sample recorded, ``ys[lane]``, is past a divergence bound: the case stops
+    there.
+
+The pieces of a step are separate functions: the stages (:func:`_stages_py`), the
+error norm (:func:`_error_norm_py`), the step-size control (in the main loop) and the
+dense output (:func:`_dense_coefficients_py`, :func:`_interpolate_py`). The step-size
+controller, the initial step and the dense output are scipy's
+(:mod:`scipy.integrate._ivp.rk`). Outputs on the case grid come from the dense
+output, not from stopping at each sample.
+
+Error norm: scipy's weighted RMS norm with weights ``atol + rtol |y_k|``, times the
+model's ``MODEL_WEIGHT``. For the range-normalized loop that factor is
+``1 / max(1, rho)`` [1/m] (``docs/numerics.md``, "error weights").
+
+:data:`N_LANES` cases are integrated side by side in one loop, their stages
+interleaved: each stage of a Runge-Kutta step waits for the previous one, and two
+independent chains let the CPU overlap one case's right-hand side with the other's.
+Every case still takes exactly the steps it would take alone, so results do not depend
+on the lanes (``tests/test_engine.py``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from .compiler import specialize
+from .tableaus import TABLEAUS
+
+#: Per-case status codes of the kernels.
+CODE_OK, CODE_NONFINITE, CODE_STEP_SMALL, CODE_MAX_STEPS, CODE_SKIP, CODE_DIVERGED = range(6)
+FAIL_REASONS = {
+    CODE_NONFINITE: "non-finite state or right-hand side",
+    CODE_STEP_SMALL: "required step size is less than spacing between numbers",
+    CODE_MAX_STEPS: "maximum number of steps ({max_steps}) exceeded",
+}
+
+#: Cases integrated side by side in one loop of the kernels (see the module docstring).
+N_LANES = 2
+#: Cases per work item of the prange kernel.
+PARALLEL_BLOCK = 8
+#: Events closer than ``EVENT_MERGE (1 + |t|)`` to the current time are applied now, and
+#: output samples that close before an event are recorded after it [-]: an event time and
+#: a sample time computed in different ways may differ by a few ulps.
+EVENT_MERGE = 1e-12
+
+# Placeholders: build_kernels binds the model's hooks and constants and the method's
+# tableau in a copy of this module's namespace, as compile-time constants.
+N = NP = None
+MODEL_START = MODEL_RHS = MODEL_WEIGHT = MODEL_EVENT = MODEL_RECORD = MODEL_DIVERGED = None
+DENSE = ORDER = N_STAGES = N_EXT = N_DENSE = None
+A = B = C = E = E3 = D = None
+_solve_range = _initial_step = _stages = _error_norm = _dense_coefficients = None
+_interpolate = _finish = _rms = _apply_events = _rhs_cold = None
+
+
+def _rms_py(v, lane, n):
+    acc = 0.0
+    for k in range(n):
+        acc += v[lane, k] * v[lane, k]
+    return math.sqrt(acc / n)
+
+
+def _initial_step_py(lane, rtol, atol, t, t_bound, first_step, y, f, ytmp, K, scale, err,
+                     err3, p, w):
+    """``f = rhs(t, y)`` and scipy's ``select_initial_step`` for ``lane``, then the cap
+    ``first_step`` (if > 0). Returns ``(code, first step [s], evaluations)``."""
+    n = N
+    evals = 1
+    if not _rhs_cold(t, y, lane, p, w, K, 0):
+        return CODE_NONFINITE, 0.0, evals
+    for k in range(n):
+        f[lane, k] = K[lane, 0, k]
+    for k in range(n):
+        scale[lane, k] = atol + abs(y[lane, k]) * rtol
+        err[lane, k] = y[lane, k] / scale[lane, k]
+        err3[lane, k] = f[lane, k] / scale[lane, k]
+    d0 = _rms(err, lane, n)
+    d1 = _rms(err3, lane, n)
+    if d0 < 1e-5 or d1 < 1e-5:
+        h0 = 1e-6
+    else:
+        h0 = 0.01 * d0 / d1
+    h0 = min(h0, t_bound - t)
+    for k in range(n):
+        ytmp[lane, k] = y[lane, k] + h0 * f[lane, k]
+    evals += 1
+    if not _rhs_cold(t + h0, ytmp, lane, p, w, K, 1):
+        return CODE_NONFINITE, 0.0, evals
+    for k in range(n):
+        err[lane, k] = (K[lane, 1, k] - f[lane, k]) / scale[lane, k]
+    d2 = _rms(err, lane, n) / h0
+    if d1 <= 1e-15 and d2 <= 1e-15:
+        h1 = max(1e-6, h0 * 1e-3)
+    else:
+        h1 = (0.01 / max(d1, d2)) ** (1.0 / (ORDER + 1))
+    h_abs = min(100.0 * h0, h1, t_bound - t)
+    if first_step > 0.0:
+        h_abs = min(h_abs, first_step)
+    return CODE_OK, h_abs, evals
+
+
+def _stages_py(s, lane, t, h, y, y_new, ytmp, K, p, w):
+    """Stage ``s`` of a step of ``lane`` (the last one gives ``y_new`` and its FSAL
+    derivative); False if the right-hand side is not finite. One call of the
+    right-hand side, so it is inlined once."""
+    n = N
+    if s < N_STAGES:
+        for k in range(n):
+            acc = 0.0
+            for q in range(s):
+                acc += A[s, q] * K[lane, q, k]
+            ytmp[lane, k] = y[lane, k] + h * acc
+        arg = ytmp
+        ts = t + C[s] * h
+    else:
+        for k in range(n):
+            acc = 0.0
+            for q in range(N_STAGES):
+                acc += B[q] * K[lane, q, k]
+            y_new[lane, k] = y[lane, k] + h * acc
+        arg = y_new
+        ts = t + h
+    return MODEL_RHS(ts, arg, lane, p, w, K, s)
+
+
+def _rhs_cold_py(t, y, lane, p, w, K, row):
+    """The right-hand side where speed does not matter (first step, after an event, the
+    extra stages of DOP853's dense output): a call, not an inlined copy, which keeps
+    compile times down."""
+    return MODEL_RHS(t, y, lane, p, w, K, row)
+
+
+def _error_norm_py(lane, h_abs, rtol, atol, weight, y, y_new, K, scale, err, err3):
+    """scipy's error norm of the step just taken (RMS; DOP853: its 5th/3rd-order blend)."""
+    n = N
+    for k in range(n):
+        scale[lane, k] = (atol + max(abs(y[lane, k]), abs(y_new[lane, k])) * rtol) * weight
+        acc = 0.0
+        acc3 = 0.0
+        for q in range(N_STAGES + 1):
+            acc += E[q] * K[lane, q, k]
+            acc3 += E3[q] * K[lane, q, k]
+        err[lane, k] = acc / scale[lane, k]
+        err3[lane, k] = acc3 / scale[lane, k]
+    if DENSE == 0:
+        return _rms(err, lane, n) * h_abs
+    e5 = 0.0
+    e3 = 0.0
+    for k in range(n):
+        e5 += err[lane, k] * err[lane, k]
+        e3 += err3[lane, k] * err3[lane, k]
+    if e5 == 0.0 and e3 == 0.0:
+        return 0.0
+    return h_abs * e5 / math.sqrt((e5 + 0.01 * e3) * n)
+
+
+def _dense_coefficients_py(lane, hl, t_old, y, y_old, f, ytmp, K, F, p, w):
+    """Coefficients ``F`` of the step's dense output; DOP853 evaluates its three extra
+    stages here. Returns ``(ok, evaluations)``."""
+    n = N
+    if DENSE == 0:
+        # RK45 layout: Q = h K^T P, y = y_old + Q (x, x^2, x^3, x^4)
+        for k in range(n):
+            for r in range(N_DENSE):
+                acc = 0.0
+                for q in range(N_STAGES + 1):
+                    acc += K[lane, q, k] * D[q, r]
+                F[r, k] = hl * acc
+        return True, 0
+    evals = 0
+    for s in range(N_STAGES + 1, N_EXT):
+        for k in range(n):
+            acc = 0.0
+            for q in range(s):
+                acc += A[s, q] * K[lane, q, k]
+            ytmp[lane, k] = y_old[lane, k] + hl * acc
+        evals += 1
+        if not _rhs_cold(t_old + C[s] * hl, ytmp, lane, p, w, K, s):
+            return False, evals
+    for k in range(n):
+        dy = y[lane, k] - y_old[lane, k]
+        F[0, k] = dy
+        F[1, k] = hl * K[lane, 0, k] - dy
+        F[2, k] = 2.0 * dy - hl * (f[lane, k] + K[lane, 0, k])
+        for r in range(N_DENSE):
+            acc = 0.0
+            for q in range(N_EXT):
+                acc += D[r, q] * K[lane, q, k]
+            F[3 + r, k] = hl * acc
+    return True, evals
+
+
+def _interpolate_py(lane, x, y_old, F, ys):
+    """``ys[lane]`` at the fraction ``x`` of the step from the dense coefficients."""
+    n = N
+    if DENSE == 0:
+        for k in range(n):
+            acc = F[N_DENSE - 1, k]
+            for r in range(N_DENSE - 2, -1, -1):
+                acc = acc * x + F[r, k]
+            ys[lane, k] = y_old[lane, k] + acc * x
+        return
+    for k in range(n):
+        acc = 0.0
+        for r in range(6, -1, -1):
+            acc += F[r, k]
+            if (6 - r) % 2 == 0:
+                acc *= x
+            else:
+                acc *= 1.0 - x
+        ys[lane, k] = acc + y_old[lane, k]
+
+
+def _finish_py(i, code, t, evals, jj, status, t_reached, nfev, n_done):
+    """Record case ``i``'s end: status, time reached, evaluations, samples written."""
+    status[i] = code
+    t_reached[i] = t
+    nfev[i] = evals
+    n_done[i] = jj
+
+
+def _apply_events_py(i, lane, t, t_event, y, P, data, p, w):
+    """Apply every event due at ``t`` (within :data:`EVENT_MERGE`); the next event time."""
+    tiny = EVENT_MERGE * (1.0 + abs(t))
+    code = CODE_OK
+    while code == CODE_OK and t_event <= t + tiny:
+        code, t_event = MODEL_EVENT(i, lane, t, y, P, data, p, w)
+    return code, t_event
+
+
+def _solve_range_py(lo, hi, y0, P, data, active, t_samples, rtol, atol, max_steps,
+                    first_step, nw, out, status, t_reached, nfev, n_done):
+    """Integrate cases ``lo .. hi-1``, :data:`N_LANES` at a time; outputs into
+    ``out[:, i, :]`` through ``MODEL_RECORD``.
+
+    scipy's ``RungeKutta._step_impl`` per case (error norm: see the module
+    docstring), with the stages of the cases in the lanes interleaved, steps ending at
+    the model's events. Fills ``status``, ``t_reached``, ``nfev`` and ``n_done`` (the
+    samples written) per case.
+    """
+    n = N
+    m = t_samples.shape[0]
+    t_bound = t_samples[m - 1]
+    n_stages = N_STAGES
+    error_exponent = -1.0 / (ORDER + 1)
+    K = np.empty((N_LANES, N_EXT, n))
+    y = np.empty((N_LANES, n))
+    y_new = np.empty((N_LANES, n))
+    y_old = np.empty((N_LANES, n))
+    ytmp = np.empty((N_LANES, n))
+    ys = np.empty((N_LANES, n))
+    f = np.empty((N_LANES, n))
+    scale = np.empty((N_LANES, n))
+    err = np.empty((N_LANES, n))
+    err3 = np.empty((N_LANES, n))
+    F = np.empty((7, n))
+    p = np.empty((N_LANES, NP))
+    w = np.zeros((N_LANES, nw))
+    case = np.zeros(N_LANES, dtype=np.int64)
+    busy = np.zeros(N_LANES, dtype=np.bool_)
+    fresh = np.zeros(N_LANES, dtype=np.bool_)  # the next attempt starts a new step
+    go = np.zeros(N_LANES, dtype=np.bool_)  # the lane attempts a step in this round
+    rejected = np.zeros(N_LANES, dtype=np.bool_)
+    t = np.zeros(N_LANES)
+    t_new = np.zeros(N_LANES)
+    t_ev = np.zeros(N_LANES)
+    h = np.zeros(N_LANES)
+    h_abs = np.zeros(N_LANES)
+    min_step = np.zeros(N_LANES)
+    j = np.zeros(N_LANES, dtype=np.int64)
+    steps = np.zeros(N_LANES, dtype=np.int64)
+    evals = np.zeros(N_LANES, dtype=np.int64)
+    nxt = lo
+    while True:
+        # every idle lane takes the next active case
+        n_busy = 0
+        for lane in range(N_LANES):
+            while not busy[lane] and nxt < hi:
+                i = nxt
+                nxt += 1
+                if not active[i]:
+                    status[i] = CODE_SKIP
+                    continue
+                code, te = MODEL_START(i, lane, y0, P, data, p, w, y)
+                if code == CODE_OK:
+                    code, te = _apply_events(i, lane, 0.0, te, y, P, data, p, w)
+                if code != CODE_OK:
+                    _finish(i, code, 0.0, 0, 0, status, t_reached, nfev, n_done)
+                    continue
+                for k in range(n):
+                    ys[lane, k] = y[lane, k]
+                MODEL_RECORD(i, 0, t_samples[0], ys, lane, p, w, out)
+                code, h_first, ev = _initial_step(lane, rtol, atol, 0.0, t_bound, first_step,
+                                                  y, f, ytmp, K, scale, err, err3, p, w)
+                if code != CODE_OK:
+                    _finish(i, code, 0.0, ev, 1, status, t_reached, nfev, n_done)
+                    continue
+                case[lane] = i
+                busy[lane] = True
+                fresh[lane] = True
+                t[lane] = 0.0
+                t_ev[lane] = te
+                h_abs[lane] = h_first
+                j[lane] = 1
+                steps[lane] = 0
+                evals[lane] = ev
+            if busy[lane]:
+                n_busy += 1
+        if n_busy == 0:
+            return
+        # the step size of each lane's attempt (scipy RungeKutta._step_impl)
+        for lane in range(N_LANES):
+            go[lane] = False
+            if not busy[lane]:
+                continue
+            if fresh[lane]:
+                min_step[lane] = 10.0 * abs(np.nextafter(t[lane], np.inf) - t[lane])
+                if h_abs[lane] < min_step[lane]:
+                    h_abs[lane] = min_step[lane]
+                rejected[lane] = False
+                fresh[lane] = False
+            steps[lane] += 1
+            if steps[lane] > max_steps:
+                _finish(case[lane], CODE_MAX_STEPS, t[lane], evals[lane], j[lane], status,
+                        t_reached, nfev, n_done)
+                busy[lane] = False
+                continue
+            if h_abs[lane] < min_step[lane]:
+                _finish(case[lane], CODE_STEP_SMALL, t[lane], evals[lane], j[lane], status,
+                        t_reached, nfev, n_done)
+                busy[lane] = False
+                continue
+            tn = t[lane] + h_abs[lane]
+            if tn > t_bound:
+                tn = t_bound
+            if tn > t_ev[lane]:
+                tn = t_ev[lane]
+            t_new[lane] = tn
+            h[lane] = tn - t[lane]
+            h_abs[lane] = abs(h[lane])
+            for k in range(n):
+                K[lane, 0, k] = f[lane, k]
+            go[lane] = True
+        # the stages, interleaved across lanes
+        for s in range(1, n_stages + 1):
+            for lane in range(N_LANES):
+                if not go[lane]:
+                    continue
+                ok = _stages(s, lane, t[lane], h[lane], y, y_new, ytmp, K, p, w)
+                evals[lane] += 1
+                if not ok:
+                    _finish(case[lane], CODE_NONFINITE, t[lane], evals[lane], j[lane], status,
+                            t_reached, nfev, n_done)
+                    busy[lane] = False
+                    go[lane] = False
+        # error norm, step-size control, acceptance and dense output, lane by lane
+        for lane in range(N_LANES):
+            if not go[lane]:
+                continue
+            error_norm = _error_norm(lane, h_abs[lane], rtol, atol,
+                                     MODEL_WEIGHT(y, y_new, lane, p), y, y_new, K, scale, err,
+                                     err3)
+            if error_norm >= 1.0:
+                h_abs[lane] *= max(0.2, 0.9 * error_norm ** error_exponent)
+                rejected[lane] = True
+                continue
+            if error_norm == 0.0:
+                factor = 10.0
+            else:
+                factor = min(10.0, 0.9 * error_norm ** error_exponent)
+            if rejected[lane]:
+                factor = min(1.0, factor)
+            h_abs[lane] *= factor
+            # accept
+            fresh[lane] = True
+            i = case[lane]
+            t_old = t[lane]
+            tl = t_new[lane]
+            t[lane] = tl
+            hl = h[lane]
+            for k in range(n):
+                y_old[lane, k] = y[lane, k]
+                y[lane, k] = y_new[lane, k]
+                f[lane, k] = K[lane, n_stages, k]
+            jj = j[lane]
+            tiny = EVENT_MERGE * (1.0 + abs(tl))
+            event_now = t_ev[lane] <= tl + tiny
+            if t_samples[jj] > tl and not event_now:
+                continue
+            # dense output on (t_old, t] (before an event: on (t_old, t - tiny))
+            if t_samples[jj] <= tl:
+                exact = t_samples[jj] == tl and (event_now or jj + 1 == m
+                                                  or t_samples[jj + 1] > tl)
+                if not (exact or (event_now and t_samples[jj] >= tl - tiny)):
+                    ok, ev = _dense_coefficients(lane, hl, t_old, y, y_old, f, ytmp, K, F, p, w)
+                    evals[lane] += ev
+                    if not ok:
+                        _finish(i, CODE_NONFINITE, tl, evals[lane], jj, status, t_reached,
+                                nfev, n_done)
+                        busy[lane] = False
+                        continue
+                    inv_h = 1.0 / hl
+                    while jj < m and ((event_now and t_samples[jj] < tl - tiny)
+                                      or (not event_now and t_samples[jj] <= tl)):
+                        if DENSE == 0:
+                            _interpolate(lane, (t_samples[jj] - t_old) * inv_h, y_old, F, ys)
+                        else:
+                            _interpolate(lane, (t_samples[jj] - t_old) / hl, y_old, F, ys)
+                        MODEL_RECORD(i, jj, t_samples[jj], ys, lane, p, w, out)
+                        jj += 1
+            if event_now:
+                code, te = _apply_events(i, lane, tl, t_ev[lane], y, P, data, p, w)
+                t_ev[lane] = te
+                evals[lane] += 1
+                if code == CODE_OK and not _rhs_cold(tl, y, lane, p, w, K, 0):
+                    code = CODE_NONFINITE
+                if code != CODE_OK:
+                    _finish(i, code, tl, evals[lane], jj, status, t_reached, nfev, n_done)
+                    busy[lane] = False
+                    continue
+                for k in range(n):
+                    f[lane, k] = K[lane, 0, k]
+                if jj < m and t_samples[jj] <= tl + tiny and t_samples[jj] >= tl - tiny:
+                    for k in range(n):
+                        ys[lane, k] = y[lane, k]
+                    MODEL_RECORD(i, jj, t_samples[jj], ys, lane, p, w, out)
+                    jj += 1
+            elif jj < m and t_samples[jj] == tl:
+                for k in range(n):
+                    ys[lane, k] = y[lane, k]
+                MODEL_RECORD(i, jj, t_samples[jj], ys, lane, p, w, out)
+                jj += 1
+            recorded = jj > j[lane]
+            j[lane] = jj
+            if recorded and MODEL_DIVERGED(ys, lane, p):
+                _finish(i, CODE_DIVERGED, tl, evals[lane], jj, status, t_reached, nfev, n_done)
+                busy[lane] = False
+            elif jj >= m:
+                _finish(i, CODE_OK, tl, evals[lane], jj, status, t_reached, nfev, n_done)
+                busy[lane] = False
+
+
+def _solve_chunk_py(y0, P, data, active, t_samples, rtol, atol, max_steps, first_step, nw,
+                    out, status, t_reached, nfev, n_done):
+    _solve_range(0, y0.shape[0], y0, P, data, active, t_samples, rtol, atol, max_steps,
+                 first_step, nw, out, status, t_reached, nfev, n_done)
+
+
+def _solve_chunk_parallel_py(y0, P, data, active, t_samples, rtol, atol, max_steps,
+                             first_step, nw, out, status, t_reached, nfev, n_done):
+    n = y0.shape[0]
+    n_blocks = (n + PARALLEL_BLOCK - 1) // PARALLEL_BLOCK
+    for b in numba.prange(n_blocks):
+        lo = b * PARALLEL_BLOCK
+        _solve_range(lo, min(n, lo + PARALLEL_BLOCK), y0, P, data, active, t_samples, rtol,
+                     atol, max_steps, first_step, nw, out, status, t_reached, nfev, n_done)
+
+
+#: Helper kernels, specialized in this order (each may call the previous ones).
+_HELPERS = ("_rms", "_finish", "_rhs_cold", "_apply_events", "_initial_step", "_stages",
+            "_error_norm", "_dense_coefficients", "_interpolate", "_solve_range")
+#: Helpers compiled as calls, not inlined: the cold paths, and the kernel itself.
+_CALLED = ("_rhs_cold", "_apply_events", "_initial_step", "_dense_coefficients",
+           "_solve_range")
+
+
+def build_kernels(model, method: str, parallel: bool = False) -> dict:
+    """The kernels of ``model`` integrated with ``method``.
+
+    Parameters
+    ----------
+    model : Model
+        The hooks and constants (:class:`bikepark.sim.engines.numba.models.Model`).
+    method : {"Tsit5", "RK45", "DOP853"}
+    parallel : bool
+        Also build the ``numba.prange`` kernel (threads over blocks of cases).
+
+    Returns
+    -------
+    dict
+        ``"serial"`` (and ``"parallel"``): dispatchers with the signature of
+        :func:`_solve_chunk_py`.
+    """
+    dense, order, n_stages, A_, B_, C_, E_, E3_, D_ = TABLEAUS[method]
+    namespace = dict(globals())
+    namespace.update(
+        DENSE=dense, ORDER=order, N_STAGES=n_stages, N_EXT=A_.shape[0],
+        N_DENSE=D_.shape[0] if dense == 1 else D_.shape[1], A=A_, B=B_, C=C_, E=E_,
+        E3=E3_, D=D_, N=model.n_states, NP=model.n_params, MODEL_START=model.start,
+        MODEL_RHS=model.rhs, MODEL_WEIGHT=model.weight, MODEL_EVENT=model.event,
+        MODEL_RECORD=model.record, MODEL_DIVERGED=model.diverged,
+    )
+    suffix = f"{model.name}_{method}"
+    for name in _HELPERS:
+        inline = "never" if name in _CALLED else "always"
+        namespace[name] = specialize(globals()[f"{name}_py"], namespace, suffix,
+                                     inline=inline)
+    kernels = {"serial": specialize(_solve_chunk_py, namespace, suffix)}
+    if parallel:
+        kernels["parallel"] = specialize(_solve_chunk_parallel_py, namespace, suffix,
+                                         parallel=True)
+    return kernels

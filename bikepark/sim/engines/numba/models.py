@@ -1,0 +1,443 @@
+"""The closed loops the compiled integrator knows, as hooks (:mod:`.integrator`).
+
+``normalized``
+    The paper's closed loop in ``(ln rho, bar_delta, bar_z, bar_v)``
+    (:func:`bikepark.controllers.polar_bicycle.closed_loop_normalized`). Its samples
+    are the four states; :func:`bikepark.sim.engines.numba.engine.outputs` turns them
+    into the output columns afterwards.
+``continuous_<controller>``
+    The Cartesian plant (true wheelbase) with its actuator chain (saturation; a lag,
+    with or without a rate limit) and a controller evaluated on the true state,
+    continuously. States: ``x, y, theta, v``, the controller's four state slots, the
+    applied steering angle and acceleration (used only where the actuator lags).
+``sampled_<controller>``
+    The same plant under sampled-data control: at ``t_k = k Ts`` the controller
+    measures (with noise), updates its state and computes a command, which takes effect
+    ``delay`` later and is held; each actuator follows its closed form on every hold
+    segment (:func:`bikepark.plant.actuators.hold_response`). States: ``x, y, theta,
+    v``; the events are the samples, the arrivals and the ends of rate-limited ramps.
+
+The semantics are stated in ``docs/realism.md``. Layouts of the per-case parameters
+``P`` and the per-lane work ``w`` are the ``P_*`` and ``W_*`` constants below.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from ....controllers import CONTROLLERS, STATE_SLOTS
+from ....controllers.base import unwrap_to
+from ....controllers.polar_bicycle import closed_loop_normalized
+from ....plant.actuators import hold_corner, hold_response, lag_derivative, saturate
+from ....plant.bicycle import wrap_angle
+from ...case import DIVERGED_RANGE_FACTOR, DIVERGED_RANGE_OFFSET, DIVERGED_SPEED
+from .compiler import compiled
+from .integrator import CODE_NONFINITE, CODE_OK
+
+
+@dataclass(frozen=True)
+class Model:
+    """A closed loop for :func:`bikepark.sim.engines.numba.integrator.build_kernels`."""
+
+    name: str
+    n_states: int
+    n_params: int
+    n_out: int
+    start: object
+    rhs: object
+    weight: object
+    event: object
+    record: object
+    diverged: object
+
+
+# ---------------------------------------------------------------------------
+# The paper's loop in range-normalized coordinates
+# ---------------------------------------------------------------------------
+
+#: Parameters of the normalized loop per case: ``k1, k2, k3, k4, L``.
+NORMALIZED_PARAMS = 5
+
+
+def _normalized_start(i, lane, y0, P, data, p, w, y):
+    for k in range(4):
+        y[lane, k] = y0[i, k]
+    for k in range(NORMALIZED_PARAMS):
+        p[lane, k] = P[i, k]
+    return CODE_OK, math.inf
+
+
+def _normalized_rhs(t, y, lane, p, w, K, row):
+    """``K[lane, row] = closed_loop_normalized(y[lane])``; False if not finite.
+
+    Indices rather than array views: numba reference-counts views, and that cost per
+    stage is comparable to the law itself.
+    """
+    a, b, c, d = closed_loop_normalized(y[lane, 0], y[lane, 1], y[lane, 2], y[lane, 3],
+                                        p[lane, 0], p[lane, 1], p[lane, 2], p[lane, 3],
+                                        p[lane, 4])
+    K[lane, row, 0] = a
+    K[lane, row, 1] = b
+    K[lane, row, 2] = c
+    K[lane, row, 3] = d
+    return math.isfinite(a + b + c + d)
+
+
+def _normalized_weight(y, y_new, lane, p):
+    """``1 / max(1, rho)`` over the step: the stored x, y, theta, v carry rho times the
+    errors of the normalized states (``docs/numerics.md``, "error weights")."""
+    return 1.0 / max(1.0, math.exp(max(y[lane, 0], y_new[lane, 0])))
+
+
+def _no_event(i, lane, t, y, P, data, p, w):
+    return CODE_OK, math.inf
+
+
+def _normalized_record(i, jj, t, ys, lane, p, w, out):
+    for k in range(4):
+        out[k, i, jj] = ys[lane, k]
+
+
+def _never_diverged(y, lane, p):
+    return False
+
+
+# ---------------------------------------------------------------------------
+# The Cartesian loop: plant, actuators, controller
+# ---------------------------------------------------------------------------
+
+# Per-case parameters P[i] (and per-lane p[lane]) of the Cartesian loops.
+P_WHEELBASE, P_STEER_LIMIT, P_STEER_RATE, P_STEER_LAG = 0, 1, 2, 3
+P_ACCEL_LIMIT, P_ACCEL_RATE, P_ACCEL_LAG, P_DELAY, P_SAMPLE_TIME = 4, 5, 6, 7, 8
+P_TARGET_X, P_TARGET_Y, P_TARGET_THETA, P_THETA_SHIFT, P_RHO0 = 9, 10, 11, 12, 13
+P_QUEUE, P_N_SAMPLES, P_NOISY = 14, 15, 16
+#: First of the controller's own parameters (``p`` of the controller's functions).
+P_CONTROLLER = 17
+
+# Per-lane work slots w[lane] of the Cartesian loops.
+W_XC = 0  # the controller's state, STATE_SLOTS slots
+W_NEXT_SAMPLE = 4  # index k of the next sampling instant
+W_NEXT_ARRIVAL = 5  # index of the next command to take effect
+W_STEER_T0, W_STEER_U0, W_STEER_TARGET, W_STEER_CORNER = 6, 7, 8, 9  # hold segment
+W_ACCEL_T0, W_ACCEL_U0, W_ACCEL_TARGET, W_ACCEL_CORNER = 10, 11, 12, 13
+W_ACCEL_CMD, W_STEER_CMD = 14, 15  # the latest command computed
+W_DELTA = 16  # delta of the previous output sample (to unwrap it)
+W_QUEUE = 17  # commands in flight: (a, phi) per slot, P_QUEUE slots
+#: Work slots before the command queue.
+N_WORK_FIXED = W_QUEUE
+
+# Continuous-loop state layout: x, y, theta, v, the controller's slots, phi, a.
+S_XC = 4
+S_STEER = S_XC + STATE_SLOTS
+S_ACCEL = S_STEER + 1
+N_CONTINUOUS = S_ACCEL + 1
+
+# Placeholders bound per controller type (compiled(..., bindings=...)).
+CTRL_INITIAL = CTRL_UPDATE = CTRL_DERIVATIVE = CTRL_OUTPUT = CTRL_LYAPUNOV = None
+
+
+def _state_tuple(w, lane, off):
+    return (w[lane, off], w[lane, off + 1], w[lane, off + 2], w[lane, off + 3])
+
+
+def _diverged(y, lane, p):
+    rho = math.hypot(y[lane, 0] - p[lane, P_TARGET_X], y[lane, 1] - p[lane, P_TARGET_Y])
+    return (abs(y[lane, 3]) > DIVERGED_SPEED
+            or rho > DIVERGED_RANGE_FACTOR * p[lane, P_RHO0] + DIVERGED_RANGE_OFFSET)
+
+
+def _record_common(i, jj, t, x, y, theta, v, accel, steer, accel_cmd, steer_cmd, lane, p, w,
+                   out):
+    """The twelve output columns of a Cartesian loop's sample."""
+    tx = p[lane, P_TARGET_X]
+    ty = p[lane, P_TARGET_Y]
+    tth = p[lane, P_TARGET_THETA]
+    rho = math.hypot(x - tx, y - ty)
+    delta = wrap_angle(math.atan2(-(y - ty), -(x - tx)) - tth)
+    if jj > 0:
+        delta = unwrap_to(delta, w[lane, W_DELTA])
+    w[lane, W_DELTA] = delta
+    gamma = delta - (theta + p[lane, P_THETA_SHIFT]) + tth
+    out[0, i, jj] = x
+    out[1, i, jj] = y
+    out[2, i, jj] = theta
+    out[3, i, jj] = v
+    out[4, i, jj] = accel
+    out[5, i, jj] = steer
+    out[6, i, jj] = accel_cmd
+    out[7, i, jj] = steer_cmd
+    out[8, i, jj] = rho
+    out[9, i, jj] = delta
+    out[10, i, jj] = gamma
+    out[11, i, jj] = CTRL_LYAPUNOV(rho, delta, gamma, v, p[lane, P_CONTROLLER:])
+
+
+def _load_case(i, lane, y0, P, p, y):
+    for k in range(p.shape[1]):
+        p[lane, k] = P[i, k]
+    for k in range(4):
+        y[lane, k] = y0[i, k]
+
+
+# -- continuous control --------------------------------------------------------------
+
+
+def _continuous_start(i, lane, y0, P, data, p, w, y):
+    _load_case(i, lane, y0, P, p, y)
+    meas = (y[lane, 0], y[lane, 1], y[lane, 2], y[lane, 3])
+    target = (p[lane, P_TARGET_X], p[lane, P_TARGET_Y], p[lane, P_TARGET_THETA])
+    xc = CTRL_INITIAL(meas, target, p[lane, P_CONTROLLER:])
+    for k in range(STATE_SLOTS):
+        y[lane, S_XC + k] = xc[k]
+    y[lane, S_STEER] = 0.0
+    y[lane, S_ACCEL] = 0.0
+    return CODE_OK, math.inf
+
+
+def _continuous_inputs(t, y, lane, p):
+    """``(a_cmd, phi_cmd, a, phi, xc')`` of the continuous loop at state ``y[lane]``."""
+    meas = (y[lane, 0], y[lane, 1], y[lane, 2], y[lane, 3])
+    target = (p[lane, P_TARGET_X], p[lane, P_TARGET_Y], p[lane, P_TARGET_THETA])
+    xc = (y[lane, S_XC], y[lane, S_XC + 1], y[lane, S_XC + 2], y[lane, S_XC + 3])
+    cp = p[lane, P_CONTROLLER:]
+    a_cmd, phi_cmd = CTRL_OUTPUT(t, xc, meas, target, cp)
+    dxc = CTRL_DERIVATIVE(t, xc, meas, target, cp)
+    phi = saturate(phi_cmd, p[lane, P_STEER_LIMIT])
+    if p[lane, P_STEER_LAG] > 0.0:
+        phi = y[lane, S_STEER]
+    a = saturate(a_cmd, p[lane, P_ACCEL_LIMIT])
+    if p[lane, P_ACCEL_LAG] > 0.0:
+        a = y[lane, S_ACCEL]
+    return a_cmd, phi_cmd, a, phi, dxc
+
+
+def _continuous_rhs(t, y, lane, p, w, K, row):
+    a_cmd, phi_cmd, a, phi, dxc = _continuous_inputs(t, y, lane, p)
+    theta = y[lane, 2]
+    v = y[lane, 3]
+    K[lane, row, 0] = v * math.cos(theta)
+    K[lane, row, 1] = v * math.sin(theta)
+    K[lane, row, 2] = v * math.tan(phi) / p[lane, P_WHEELBASE]
+    K[lane, row, 3] = a
+    for k in range(STATE_SLOTS):
+        K[lane, row, S_XC + k] = dxc[k]
+    dphi = 0.0
+    lag = p[lane, P_STEER_LAG]
+    if lag > 0.0:
+        dphi = lag_derivative(phi, saturate(phi_cmd, p[lane, P_STEER_LIMIT]), lag,
+                              p[lane, P_STEER_RATE])
+    da = 0.0
+    lag = p[lane, P_ACCEL_LAG]
+    if lag > 0.0:
+        da = lag_derivative(a, saturate(a_cmd, p[lane, P_ACCEL_LIMIT]), lag,
+                            p[lane, P_ACCEL_RATE])
+    K[lane, row, S_STEER] = dphi
+    K[lane, row, S_ACCEL] = da
+    acc = 0.0
+    for k in range(N_CONTINUOUS):
+        acc += K[lane, row, k]
+    return math.isfinite(acc)
+
+
+def _unit_weight(y, y_new, lane, p):
+    return 1.0
+
+
+def _continuous_record(i, jj, t, ys, lane, p, w, out):
+    a_cmd, phi_cmd, a, phi, dxc = _continuous_inputs(t, ys, lane, p)
+    _record_common(i, jj, t, ys[lane, 0], ys[lane, 1], ys[lane, 2], ys[lane, 3], a, phi,
+                   a_cmd, phi_cmd, lane, p, w, out)
+
+
+# -- sampled-data control ------------------------------------------------------------
+
+
+def _applied(t, lane, p, w):
+    """Applied ``(a, phi)`` at ``t`` from the current hold segments."""
+    a, _ = hold_response(w[lane, W_ACCEL_U0], w[lane, W_ACCEL_TARGET], p[lane, P_ACCEL_LAG],
+                         p[lane, P_ACCEL_RATE], t - w[lane, W_ACCEL_T0])
+    phi, _ = hold_response(w[lane, W_STEER_U0], w[lane, W_STEER_TARGET],
+                           p[lane, P_STEER_LAG], p[lane, P_STEER_RATE],
+                           t - w[lane, W_STEER_T0])
+    return a, phi
+
+
+def _sampled_start(i, lane, y0, P, data, p, w, y):
+    _load_case(i, lane, y0, P, p, y)
+    for k in range(w.shape[1]):
+        w[lane, k] = 0.0
+    # actuators start at 0 (straight wheels, no acceleration) until a command arrives
+    w[lane, W_STEER_CORNER] = math.inf
+    w[lane, W_ACCEL_CORNER] = math.inf
+    return CODE_OK, 0.0
+
+
+def _next_event(lane, p, w):
+    ts = p[lane, P_SAMPLE_TIME]
+    t_sample = w[lane, W_NEXT_SAMPLE] * ts
+    if w[lane, W_NEXT_SAMPLE] >= p[lane, P_N_SAMPLES]:
+        t_sample = math.inf
+    t_arrival = math.inf
+    if w[lane, W_NEXT_ARRIVAL] < w[lane, W_NEXT_SAMPLE]:
+        t_arrival = w[lane, W_NEXT_ARRIVAL] * ts + p[lane, P_DELAY]
+    return min(t_sample, t_arrival, w[lane, W_STEER_CORNER], w[lane, W_ACCEL_CORNER])
+
+
+def _sampled_event(i, lane, t, y, P, data, p, w):
+    """Everything due at ``t``: ramps ending, commands arriving, the controller sampling."""
+    tiny = 1e-12 * (1.0 + abs(t))
+    ts = p[lane, P_SAMPLE_TIME]
+    queue = int(p[lane, P_QUEUE])
+    if w[lane, W_STEER_CORNER] <= t + tiny:
+        w[lane, W_STEER_CORNER] = math.inf
+    if w[lane, W_ACCEL_CORNER] <= t + tiny:
+        w[lane, W_ACCEL_CORNER] = math.inf
+    # the next command in flight takes effect: a new hold segment per input
+    if (w[lane, W_NEXT_ARRIVAL] < w[lane, W_NEXT_SAMPLE]
+            and w[lane, W_NEXT_ARRIVAL] * ts + p[lane, P_DELAY] <= t + tiny):
+        k = int(w[lane, W_NEXT_ARRIVAL])
+        slot = W_QUEUE + 2 * (k % queue)
+        a_now, phi_now = _applied(t, lane, p, w)
+        a_target = saturate(w[lane, slot], p[lane, P_ACCEL_LIMIT])
+        phi_target = saturate(w[lane, slot + 1], p[lane, P_STEER_LIMIT])
+        w[lane, W_ACCEL_T0] = t
+        w[lane, W_ACCEL_U0] = a_now
+        w[lane, W_ACCEL_TARGET] = a_target
+        w[lane, W_ACCEL_CORNER] = t + hold_corner(a_now, a_target, p[lane, P_ACCEL_LAG],
+                                                  p[lane, P_ACCEL_RATE])
+        w[lane, W_STEER_T0] = t
+        w[lane, W_STEER_U0] = phi_now
+        w[lane, W_STEER_TARGET] = phi_target
+        w[lane, W_STEER_CORNER] = t + hold_corner(phi_now, phi_target, p[lane, P_STEER_LAG],
+                                                  p[lane, P_STEER_RATE])
+        w[lane, W_NEXT_ARRIVAL] = k + 1
+    # the controller samples
+    if (w[lane, W_NEXT_SAMPLE] < p[lane, P_N_SAMPLES]
+            and w[lane, W_NEXT_SAMPLE] * ts <= t + tiny):
+        k = int(w[lane, W_NEXT_SAMPLE])
+        x = y[lane, 0]
+        yy = y[lane, 1]
+        theta = y[lane, 2]
+        v = y[lane, 3]
+        if p[lane, P_NOISY] > 0.0:
+            x += data[i, 4 * k]
+            yy += data[i, 4 * k + 1]
+            theta += data[i, 4 * k + 2]
+            v += data[i, 4 * k + 3]
+        meas = (x, yy, theta, v)
+        target = (p[lane, P_TARGET_X], p[lane, P_TARGET_Y], p[lane, P_TARGET_THETA])
+        cp = p[lane, P_CONTROLLER:]
+        if k == 0:
+            xc = CTRL_INITIAL(meas, target, cp)
+        else:
+            xc = CTRL_UPDATE(t, _state_tuple(w, lane, W_XC), meas, target, cp)
+        for s in range(STATE_SLOTS):
+            w[lane, W_XC + s] = xc[s]
+        a_cmd, phi_cmd = CTRL_OUTPUT(t, xc, meas, target, cp)
+        if not (math.isfinite(a_cmd) and math.isfinite(phi_cmd)):
+            return CODE_NONFINITE, t
+        slot = W_QUEUE + 2 * (k % queue)
+        w[lane, slot] = a_cmd
+        w[lane, slot + 1] = phi_cmd
+        w[lane, W_ACCEL_CMD] = a_cmd
+        w[lane, W_STEER_CMD] = phi_cmd
+        w[lane, W_NEXT_SAMPLE] = k + 1
+    return CODE_OK, _next_event(lane, p, w)
+
+
+def _sampled_rhs(t, y, lane, p, w, K, row):
+    a, phi = _applied(t, lane, p, w)
+    theta = y[lane, 2]
+    v = y[lane, 3]
+    K[lane, row, 0] = v * math.cos(theta)
+    K[lane, row, 1] = v * math.sin(theta)
+    K[lane, row, 2] = v * math.tan(phi) / p[lane, P_WHEELBASE]
+    K[lane, row, 3] = a
+    return math.isfinite(K[lane, row, 0] + K[lane, row, 1] + K[lane, row, 2] + a)
+
+
+def _sampled_record(i, jj, t, ys, lane, p, w, out):
+    a, phi = _applied(t, lane, p, w)
+    _record_common(i, jj, t, ys[lane, 0], ys[lane, 1], ys[lane, 2], ys[lane, 3], a, phi,
+                   w[lane, W_ACCEL_CMD], w[lane, W_STEER_CMD], lane, p, w, out)
+
+
+# ---------------------------------------------------------------------------
+# Building the models
+# ---------------------------------------------------------------------------
+
+_MODELS: dict[str, Model] = {}
+
+
+def normalized_model() -> Model:
+    """The paper's loop in range-normalized coordinates (four states, four outputs)."""
+    if "normalized" not in _MODELS:
+        _MODELS["normalized"] = Model(
+            "normalized", 4, NORMALIZED_PARAMS, 4, compiled(_normalized_start),
+            compiled(_normalized_rhs), compiled(_normalized_weight), compiled(_no_event),
+            compiled(_normalized_record), compiled(_never_diverged))
+    return _MODELS["normalized"]
+
+
+def _controller_bindings(controller: str) -> dict:
+    """The controller's functions, each compiled as its own function (called, not
+    inlined: the law is large, and inlining it at every call site of the loop's hooks
+    costs minutes of compile time for no measurable speed)."""
+    funcs = CONTROLLERS[controller].functions
+    return {name: compiled(getattr(funcs, attr), inline=False)
+            for name, attr in (("CTRL_INITIAL", "initial_state"), ("CTRL_UPDATE", "update"),
+                               ("CTRL_DERIVATIVE", "derivative"), ("CTRL_OUTPUT", "output"),
+                               ("CTRL_LYAPUNOV", "lyapunov"))}
+
+
+def cartesian_model(controller: str, sampled: bool) -> Model:
+    """The Cartesian loop with the controller type ``controller`` (a key of
+    :data:`bikepark.controllers.CONTROLLERS`), continuous or sampled."""
+    name = f"{'sampled' if sampled else 'continuous'}_{controller}"
+    if name in _MODELS:
+        return _MODELS[name]
+    bindings = _controller_bindings(controller)
+    n_params = P_CONTROLLER + len(CONTROLLERS[controller].parameters)
+
+    def bound(func, inline=False):
+        return compiled(func, inline=inline, bindings=bindings, tag=controller)
+
+    # Only the right-hand side is inlined into the integrator (it runs at every stage);
+    # the other hooks run once per sample or event and are calls, which keeps compile
+    # times down.
+    record_common = bound(_record_common)
+    if sampled:
+        hooks = dict(start=compiled(_sampled_start, inline=False),
+                     rhs=compiled(_sampled_rhs), event=bound(_sampled_event),
+                     record=compiled(_sampled_record, inline=False,
+                                     bindings={"_record_common": record_common},
+                                     tag=controller))
+        n_states = 4
+    else:
+        inputs = bound(_continuous_inputs)
+        hooks = dict(start=bound(_continuous_start),
+                     rhs=compiled(_continuous_rhs, bindings={"_continuous_inputs": inputs},
+                                  tag=controller),
+                     event=compiled(_no_event),
+                     record=compiled(_continuous_record, inline=False,
+                                     bindings={"_continuous_inputs": inputs,
+                                               "_record_common": record_common},
+                                     tag=controller))
+        n_states = N_CONTINUOUS
+    model = Model(name, n_states, n_params, 12, weight=compiled(_unit_weight),
+                  diverged=compiled(_diverged), **hooks)
+    _MODELS[name] = model
+    return model
+
+
+def queue_slots(delay: float, sample_time: float) -> int:
+    """Slots of the command queue for a dead time ``delay`` at period ``sample_time``."""
+    return int(math.floor(delay / sample_time)) + 2
+
+
+def work_size(queue: int) -> int:
+    """Per-lane work slots of the Cartesian loops with ``queue`` command slots."""
+    return N_WORK_FIXED + 2 * queue
+
+

@@ -1,0 +1,289 @@
+"""Per-case summary metrics: each defined once, here, with its unit and its meaning.
+
+:data:`METRICS` is the one list of the summary columns of ``cases.parquet``: name,
+unit, the line ``docs/data.md`` shows (``make docs`` writes that table from here) and
+the column type. :func:`summarize_case` computes all of them for one trajectory, in
+scalar loops that numba compiles from the same bytecode
+(:mod:`bikepark.sim.engines.numba`); the scipy engine runs the same function in
+Python. To add a metric: append it to :data:`METRICS`, compute it in
+:func:`summarize_case`, run ``make docs``.
+
+Conventions: a trajectory may stop early (a ``diverged`` case); every metric is taken
+over its ``n`` valid samples. Rates are finite differences of the stored columns on the
+output grid: where an input jumps (a held command without rate limit or lag) they
+measure ``jump / dt``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..plant.bicycle import wrap_angle
+
+
+@dataclass(frozen=True)
+class Metric:
+    """One summary column: ``kind`` is ``"float"``, ``"int"`` or ``"outcome"``;
+    ``theorem1`` marks columns that exist only where Theorem 1 applies (null elsewhere)."""
+
+    name: str
+    unit: str
+    doc: str
+    kind: str = "float"
+    theorem1: bool = False
+
+
+#: Outcome codes of :func:`summarize_case` and their names in ``cases.parquet``.
+OUTCOME_PARKED, OUTCOME_NOT_PARKED, OUTCOME_DIVERGED = 0, 1, 2
+OUTCOMES = ("parked", "not_parked", "diverged")
+
+METRICS = (
+    Metric("outcome", "-", "`parked` (within `park_tolerance` at the end and from `t_park` "
+           "on), `not_parked`, or `diverged` (stopped past a divergence bound, "
+           "docs/realism.md)", kind="outcome"),
+    Metric("t_end", "s", "time the case stopped: the horizon, or the first sample past a "
+           "divergence bound"),
+    Metric("x_final", "m", "x at `t_end`"),
+    Metric("y_final", "m", "y at `t_end`"),
+    Metric("theta_final", "rad", "theta at `t_end` (continuous, not wrapped)"),
+    Metric("v_final", "m/s", "v at `t_end`"),
+    Metric("rho_final", "m", "distance to the target at `t_end` (final position error)"),
+    Metric("heading_error_final", "rad", "`abs(wrap(theta - theta*))` at `t_end` (final "
+           "heading error)"),
+    Metric("t_park", "s", "first sample time after which `rho`, the heading error and "
+           "`abs(v)` stay within `park_tolerance` to the end; null if not parked"),
+    Metric("t_rho", "s", "first sample time after which `rho < park_tolerance.rho` holds to "
+           "the end; null if never"),
+    Metric("peak_abs_steer", "rad", "max `abs(steer)` (applied steering angle)"),
+    Metric("peak_abs_steer_cmd", "rad", "max `abs(steer_cmd)` (commanded steering angle)"),
+    Metric("peak_abs_steer_rate", "rad/s", "max `abs(d steer / dt)`, finite differences on "
+           "the output grid"),
+    Metric("peak_abs_steer_rate_cmd", "rad/s", "max `abs(d steer_cmd / dt)`, finite "
+           "differences on the output grid"),
+    Metric("peak_abs_accel", "m/s^2", "max `abs(accel)` (applied acceleration)"),
+    Metric("peak_abs_accel_cmd", "m/s^2", "max `abs(accel_cmd)` (commanded acceleration)"),
+    Metric("peak_abs_jerk", "m/s^3", "max `abs(d accel / dt)`, finite differences on the "
+           "output grid"),
+    Metric("peak_abs_jerk_cmd", "m/s^3", "max `abs(d accel_cmd / dt)`, finite differences "
+           "on the output grid"),
+    Metric("steer_saturated", "-", "fraction of samples with `abs(steer_cmd)` above "
+           "`steer_limit` (0 without a limit)"),
+    Metric("accel_saturated", "-", "fraction of samples with `abs(accel_cmd)` above "
+           "`accel_limit` (0 without a limit)"),
+    Metric("path_length", "m", "trapezoidal integral of `abs(v)` up to `t_end`"),
+    Metric("cusps", "-", "direction reversals: sign changes of v with hysteresis "
+           "`CUSP_HYSTERESIS` (from above +1 mm/s to below -1 mm/s or back)", kind="int"),
+    Metric("V0", "-", "`V(0)` (eq. CLF_singular)", theorem1=True),
+    Metric("bound_ratio", "-", "`max_t V(t) / (V(0) exp(-2 lam t))`; Theorem 1 says at "
+           "most 1; null for a parked start", theorem1=True),
+)
+
+#: Names of :data:`METRICS`, in order: the summary columns of ``cases.parquet``.
+SUMMARY_COLUMNS = tuple(m.name for m in METRICS)
+#: Row of each metric in the ``out`` array of :func:`summarize_case`.
+INDEX = {m.name: k for k, m in enumerate(METRICS)}
+
+# Row indices as module constants (numba compiles them in).
+I_OUTCOME, I_T_END = INDEX["outcome"], INDEX["t_end"]
+I_X, I_Y, I_THETA, I_V = INDEX["x_final"], INDEX["y_final"], INDEX["theta_final"], INDEX["v_final"]
+I_RHO, I_HEADING = INDEX["rho_final"], INDEX["heading_error_final"]
+I_T_PARK, I_T_RHO = INDEX["t_park"], INDEX["t_rho"]
+I_STEER, I_STEER_CMD = INDEX["peak_abs_steer"], INDEX["peak_abs_steer_cmd"]
+I_STEER_RATE, I_STEER_RATE_CMD = INDEX["peak_abs_steer_rate"], INDEX["peak_abs_steer_rate_cmd"]
+I_ACCEL, I_ACCEL_CMD = INDEX["peak_abs_accel"], INDEX["peak_abs_accel_cmd"]
+I_JERK, I_JERK_CMD = INDEX["peak_abs_jerk"], INDEX["peak_abs_jerk_cmd"]
+I_STEER_SAT, I_ACCEL_SAT = INDEX["steer_saturated"], INDEX["accel_saturated"]
+I_PATH, I_CUSPS = INDEX["path_length"], INDEX["cusps"]
+I_V0, I_BOUND = INDEX["V0"], INDEX["bound_ratio"]
+N_METRICS = len(METRICS)
+
+#: Hysteresis of the cusp count [m/s]: the vanishing tail of a converged run is no cusp.
+CUSP_HYSTERESIS = 1e-3
+#: Tolerance above 1 before a case's ``bound_ratio`` counts as exceeding Theorem 1's bound.
+BOUND_TOLERANCE = 1e-6
+
+
+def _peak_abs(u, n):
+    peak = 0.0
+    for j in range(n):
+        a = abs(u[j])
+        if a > peak:
+            peak = a
+    return peak
+
+
+def _peak_abs_rate(t, u, n):
+    peak = 0.0
+    for j in range(1, n):
+        r = abs((u[j] - u[j - 1]) / (t[j] - t[j - 1]))
+        if r > peak:
+            peak = r
+    return peak
+
+
+def _fraction_above(u, limit, n):
+    if not limit < math.inf:
+        return 0.0
+    count = 0
+    for j in range(n):
+        if abs(u[j]) > limit:
+            count += 1
+    return count / n
+
+
+def summarize_case(t, n, x, y, theta, v, accel, steer, accel_cmd, steer_cmd, rho, delta,
+                   gamma, V, growth, target_theta, tol_rho, tol_theta, tol_v, steer_limit,
+                   accel_limit, diverged, out):
+    """Every metric of :data:`METRICS` for one trajectory; False if a value is not finite.
+
+    Parameters
+    ----------
+    t : ndarray, shape (m,)
+        Sample times [s].
+    n : int
+        Valid samples (``m``, or fewer for a case that stopped early).
+    x, y, theta, v, accel, steer, accel_cmd, steer_cmd, rho, delta, gamma, V : ndarray
+        The trajectory columns (``docs/data.md``), at least ``n`` samples each.
+    growth : ndarray, shape (m,) or (0,)
+        ``exp(2 lam t)`` where Theorem 1 applies, else empty (its columns are NaN).
+    target_theta : float
+        theta* [rad].
+    tol_rho, tol_theta, tol_v : float
+        The park tolerance [m, rad, m/s].
+    steer_limit, accel_limit : float
+        The plant's saturation limits (``inf`` for none) [rad, m/s^2].
+    diverged : bool
+        The case stopped past a divergence bound.
+    out : ndarray, shape (N_METRICS,)
+        Filled in :data:`METRICS` order (``outcome`` as its code, ``cusps`` as a float).
+
+    Returns
+    -------
+    bool
+        Every value of the ``n`` samples is finite (else ``out`` is left NaN).
+    """
+    for k in range(N_METRICS):
+        out[k] = np.nan
+    for j in range(n):
+        if not (math.isfinite(x[j]) and math.isfinite(y[j]) and math.isfinite(theta[j])
+                and math.isfinite(v[j]) and math.isfinite(accel[j])
+                and math.isfinite(steer[j]) and math.isfinite(accel_cmd[j])
+                and math.isfinite(steer_cmd[j]) and math.isfinite(rho[j])
+                and math.isfinite(delta[j]) and math.isfinite(gamma[j])):
+            return False
+    last_bad_park = -1
+    last_bad_rho = -1
+    path = 0.0
+    cusps = 0
+    last_sign = 0
+    for j in range(n):
+        r = rho[j]
+        vj = v[j]
+        if not (r < tol_rho and abs(vj) < tol_v
+                and abs(wrap_angle(theta[j] - target_theta)) < tol_theta):
+            last_bad_park = j
+        if not r < tol_rho:
+            last_bad_rho = j
+        if j > 0:
+            path += 0.5 * (abs(vj) + abs(v[j - 1])) * (t[j] - t[j - 1])
+        sign = 1 if vj > CUSP_HYSTERESIS else (-1 if vj < -CUSP_HYSTERESIS else 0)
+        if sign != 0:
+            if last_sign != 0 and sign != last_sign:
+                cusps += 1
+            last_sign = sign
+    last = n - 1
+    out[I_T_END] = t[last]
+    out[I_X] = x[last]
+    out[I_Y] = y[last]
+    out[I_THETA] = theta[last]
+    out[I_V] = v[last]
+    out[I_RHO] = rho[last]
+    out[I_HEADING] = abs(wrap_angle(theta[last] - target_theta))
+    parked = last_bad_park + 1 < n and not diverged
+    out[I_T_PARK] = t[last_bad_park + 1] if parked else np.nan
+    out[I_T_RHO] = t[last_bad_rho + 1] if last_bad_rho + 1 < n else np.nan
+    if diverged:
+        out[I_OUTCOME] = OUTCOME_DIVERGED
+    elif parked:
+        out[I_OUTCOME] = OUTCOME_PARKED
+    else:
+        out[I_OUTCOME] = OUTCOME_NOT_PARKED
+    out[I_STEER] = _peak_abs(steer, n)
+    out[I_STEER_CMD] = _peak_abs(steer_cmd, n)
+    out[I_STEER_RATE] = _peak_abs_rate(t, steer, n)
+    out[I_STEER_RATE_CMD] = _peak_abs_rate(t, steer_cmd, n)
+    out[I_ACCEL] = _peak_abs(accel, n)
+    out[I_ACCEL_CMD] = _peak_abs(accel_cmd, n)
+    out[I_JERK] = _peak_abs_rate(t, accel, n)
+    out[I_JERK_CMD] = _peak_abs_rate(t, accel_cmd, n)
+    out[I_STEER_SAT] = _fraction_above(steer_cmd, steer_limit, n)
+    out[I_ACCEL_SAT] = _fraction_above(accel_cmd, accel_limit, n)
+    out[I_PATH] = path
+    out[I_CUSPS] = cusps
+    if growth.shape[0] > 0:
+        V0 = V[0]
+        out[I_V0] = V0
+        if V0 > 0:
+            ratio_max = -np.inf
+            for j in range(n):
+                ratio = V[j] * growth[j] / V0
+                if math.isfinite(ratio) and ratio > ratio_max:
+                    ratio_max = ratio
+            out[I_BOUND] = ratio_max
+    return True
+
+
+def summarize_chunk(t, n_valid, cols, lam, target_theta, tolerance, limits, diverged, rows,
+                    out, finite):
+    """:func:`summarize_case` over the rows of a chunk.
+
+    Parameters
+    ----------
+    t : ndarray, shape (m,)
+        Sample times [s].
+    n_valid : ndarray of int64, shape (n,)
+        Valid samples per case.
+    cols : ndarray, shape (12, n, m)
+        The output columns in :data:`bikepark.sim.trajectory.OUTPUT_COLUMNS` order.
+    lam : ndarray, shape (n,)
+        Theorem 1's lambda [1/s] where it applies, NaN elsewhere.
+    target_theta : ndarray, shape (n,)
+        theta* [rad].
+    tolerance : ndarray, shape (n, 3)
+        Park tolerance ``rho, theta, v`` [m, rad, m/s].
+    limits : ndarray, shape (n, 2)
+        ``steer_limit, accel_limit`` (``inf`` for none) [rad, m/s^2].
+    diverged : ndarray of bool, shape (n,)
+    rows : ndarray of bool, shape (n,)
+        Rows to summarize (the others stay NaN, ``finite`` false).
+    out : ndarray, shape (N_METRICS, n)
+    finite : ndarray of bool, shape (n,)
+    """
+    m = t.shape[0]
+    growth = np.empty(m)
+    no_growth = np.empty(0)
+    growth_lam = np.nan
+    for i in range(cols.shape[1]):
+        for k in range(N_METRICS):
+            out[k, i] = np.nan
+        finite[i] = False
+        if not rows[i]:
+            continue
+        g = no_growth
+        if math.isfinite(lam[i]):
+            if lam[i] != growth_lam:  # exp(2 lambda t), shared by the cases of one gain set
+                growth_lam = lam[i]
+                for j in range(m):
+                    growth[j] = np.exp(2.0 * growth_lam * t[j])
+            g = growth
+        one = np.empty(N_METRICS)
+        finite[i] = summarize_case(
+            t, n_valid[i], cols[0, i], cols[1, i], cols[2, i], cols[3, i], cols[4, i],
+            cols[5, i], cols[6, i], cols[7, i], cols[8, i], cols[9, i], cols[10, i],
+            cols[11, i], g, target_theta[i], tolerance[i, 0], tolerance[i, 1],
+            tolerance[i, 2], limits[i, 0], limits[i, 1], diverged[i], one)
+        for k in range(N_METRICS):
+            out[k, i] = one[k]
