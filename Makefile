@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 STAMP_TEST := $(VENV)/.installed-test
 
-.PHONY: paper test lint bench grid clean
+.PHONY: paper test lint bench grid docs clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -35,6 +35,10 @@ lint: $(STAMP_TEST)
 
 bench: $(STAMP_TEST)
 	$(PY) benchmarks/bench.py
+
+# The generated parts of the docs (the table of summary columns in docs/data.md).
+docs: $(STAMP)
+	$(PY) -c "from bikepark.iotools import rundir; rundir.update_docs('docs/data.md')"
 
 # The region-of-attraction sweep (2,704 cases) and its report.
 grid: $(STAMP)

@@ -719,7 +719,7 @@ def main(argv=None) -> int:
     floor_thr = 1e9 / (mean_nfev * thr)
     _, _, _, (_, _, _, nfev_rk45) = timed(
         lambda: en.integrate_normalized(y0, params, t, method="RK45"), 1)
-    floor_issue = 2e9 / (float(nfev_rk45.mean()) * thr)
+    floor_rk45 = 2e9 / (float(nfev_rk45.mean()) * thr)
     line(f"RHS evaluations per case, {en.DEFAULT_METHOD} (mean / max)",
          f"{mean_nfev:.0f} / {nfev.max()}")
     line("one RHS, compiled: independent / 1 chain / 2 chains",
@@ -727,14 +727,14 @@ def main(argv=None) -> int:
     line(f"floor per core at {en.DEFAULT_METHOD}'s evaluations (independent)",
          f"{floor_thr:.0f} cases/s")
     line("1-core integrate cpu time / that floor", f"{cpu_i / n * floor_thr:.2f}")
-    line(f"issue's floor: 2 cores at RK45's {nfev_rk45.mean():.0f} evaluations",
-         f"{floor_issue:.0f} cases/s = {floor_issue * w2i / n:.2f} x the 2-process rate "
+    line(f"floor: 2 cores at RK45's {nfev_rk45.mean():.0f} evaluations",
+         f"{floor_rk45:.0f} cases/s = {floor_rk45 * w2i / n:.2f} x the 2-process rate "
          "(goal <= 1.4)")
     cores = rhs_capacity(y0, params, repeats)
     line("cores delivered: 2 processes' RHS throughput / 1 process's",
          f"{cores:.2f} (2.00 = two free cores)")
     line("same floor on the cores delivered / 2-process rate",
-         f"{floor_issue * cores / 2:.0f} cases/s = {floor_issue * cores / 2 * w2i / n:.2f} x")
+         f"{floor_rk45 * cores / 2:.0f} cases/s = {floor_rk45 * cores / 2 * w2i / n:.2f} x")
 
     print("\nmethod choice (integrate only, 1 core; first step capped at 1 ms unless 'auto'):")
     fs = en.DEFAULT_FIRST_STEP

@@ -11,8 +11,8 @@ of the spec matter) and writes, into the output directory:
     ``analytic`` (the hand Jacobian, ``docs/linearization.md``); ``wn`` [rad/s]
     and ``zeta`` [-] from :func:`control.damp`.
 ``rates.csv``
-    ``group, k1..k4, wheelbase, guarantee, slowest_eigenvalue, fitted,
-    fitted_over_guarantee, fit_t0, fit_t1, fit_points, fit_rms, below_guarantee,
+    ``group, k1..k4, wheelbase, lam, slowest_eigenvalue, fitted,
+    fitted_over_lam, fit_t0, fit_t1, fit_points, fit_rms, below_guarantee,
     jacobian_error`` (rates in 1/s).
 ``controllability.csv``
     ``group, wheelbase, operating_point, x, y, theta, v, accel, steer, rank,
@@ -41,8 +41,8 @@ from .analysis import linearization as analysis
 
 EIGENVALUE_COLUMNS = ("group", "k1", "k2", "k3", "k4", "wheelbase", "index", "real", "imag",
                       "wn", "zeta", "source")
-RATE_COLUMNS = ("group", "k1", "k2", "k3", "k4", "wheelbase", "guarantee", "slowest_eigenvalue",
-                "fitted", "fitted_over_guarantee", "fit_t0", "fit_t1", "fit_points", "fit_rms",
+RATE_COLUMNS = ("group", "k1", "k2", "k3", "k4", "wheelbase", "lam", "slowest_eigenvalue",
+                "fitted", "fitted_over_lam", "fit_t0", "fit_t1", "fit_points", "fit_rms",
                 "below_guarantee", "jacobian_error")
 CONTROLLABILITY_COLUMNS = ("group", "wheelbase", "operating_point", "x", "y", "theta", "v",
                            "accel", "steer", "rank", "n_states", "controllable", "sigma_min")
@@ -92,9 +92,9 @@ def rate_rows(result: analysis.Analysis) -> list[dict]:
     for g in result.gain_sets:
         r = g.rates
         rows.append({
-            **_gain_fields(g), "guarantee": r.guarantee,
+            **_gain_fields(g), "lam": r.lam,
             "slowest_eigenvalue": r.slowest_eigenvalue, "fitted": r.fitted,
-            "fitted_over_guarantee": r.fitted / r.guarantee, "fit_t0": r.fit_t0,
+            "fitted_over_lam": r.fitted / r.lam, "fit_t0": r.fit_t0,
             "fit_t1": r.fit_t1, "fit_points": r.fit_points, "fit_rms": r.fit_rms,
             "below_guarantee": r.below_guarantee, "jacobian_error": g.jacobian_error,
         })
@@ -174,7 +174,7 @@ def markdown(result: analysis.Analysis, checks: list[analysis.CrossCheck]) -> st
         out.append(
             f"| {g.group} | {k1:g} | {k2:g} | {k3:g} | {k4:g} | {g.controller.wheelbase:g} | "
             f"{eigs} | "
-            f"{g.jacobian_error:.1e} | {r.guarantee:.4g} | {r.slowest_eigenvalue:.4g} | "
+            f"{g.jacobian_error:.1e} | {r.lam:.4g} | {r.slowest_eigenvalue:.4g} | "
             f"{r.fitted:.4g} | {'BELOW GUARANTEE' if r.below_guarantee else 'ok'} |"
         )
     out += ["", f"{flagged} of {len(result.gain_sets)} gain sets have a fitted rate below "

@@ -176,12 +176,12 @@ def test_below_guarantee_flag():
 def test_rates_of_the_paper_gains(name):
     g = PAPER[name]
     r = analysis.rates(g)
-    assert r.guarantee == pytest.approx(g.lam)
+    assert r.lam == pytest.approx(g.lam)
     assert r.slowest_eigenvalue == pytest.approx({"forward": 0.6, "reverse": 0.5}[name])
     # the nonlinear tail decays at the linearization's slowest rate (a few % of fitting
     # error from the oscillatory pair), well above the guarantee
     assert r.fitted == pytest.approx(r.slowest_eigenvalue, rel=0.05)
-    assert not r.below_guarantee and r.fitted > r.guarantee
+    assert not r.below_guarantee and r.fitted > r.lam
     assert r.fit_points > 100
 
 

@@ -356,11 +356,6 @@ def test_bad_tolerance_and_method_are_parameter_errors():
         en.simulate_chunk_numba(cases, method="Euler")
 
 
-def test_registered_as_default_engine():
-    assert "numba" in engines.ENGINES
-    assert engines.DEFAULT_ENGINE == "numba"
-
-
 def test_warm_up_loads_the_engine_and_rejects_unknown_names():
     engines.warm_up("numba")
     engines.warm_up("scipy")

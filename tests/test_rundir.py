@@ -115,7 +115,8 @@ def test_trajectory_schema_and_order(run_dir):
 
 
 def test_trajectory_rows_equal_direct_simulation(run_dir):
-    """Second path: the stored rows are simulate()'s output for that case."""
+    """Storage loses nothing: the stored rows are bit-equal to simulate()'s output (what
+    the scipy engine computed)."""
     df = pq.read_table(run_dir / rundir.TRAJECTORIES).to_pandas()
     for cs in spec.expand(spec.loads_spec(SPEC)):
         traj = simulate(cs.case)
@@ -248,3 +249,13 @@ def test_a_run_of_the_old_format_says_how_to_redo_it(run_dir, tmp_path):
     rundir.write_json({**manifest, "format": "bikepark-run/1"}, copy / rundir.MANIFEST)
     with pytest.raises(rundir.RunDirError, match="bikepark-run/1.*bikepark run SPEC --out"):
         rundir.open_run(copy)
+
+
+def test_docs_list_every_summary_column_as_the_registry_says():
+    """docs/data.md's table is generated from bikepark.sim.metrics (run `make docs`)."""
+    from conftest import ROOT
+
+    text = (ROOT / "docs" / "data.md").read_text()
+    assert rundir.summary_columns_markdown() in text, "docs/data.md is stale: run make docs"
+    for m in metrics.METRICS:
+        assert f"| `{m.name}` |" in text

@@ -291,3 +291,44 @@ def test_excluded_set_is_not_a_spec_error():
     # a grid through the target: validation passes, the runner records 'excluded'
     s = loads_spec(with_line("y: [1.0, -1.0]", "y: [0.0, 1.0]").replace("v: 0.0", "v: 1.0"))
     assert len(expand(s)) == 2
+
+
+@pytest.mark.parametrize("changes,path", [
+    ({"rtol": -1.0}, "options.rtol"), ({"chunk_size": 0}, "options.chunk_size"),
+    ({"engine": "euler"}, "options.engine"), ({"atol": float("nan")}, "options.atol"),
+])
+def test_options_are_validated_however_they_are_made(changes, path):
+    """The YAML loader and with_options() go through the same checks (Options)."""
+    s = loads_spec(BASE)
+    with pytest.raises(SpecError, match=path):
+        s.with_options(**changes)
+    with pytest.raises(SpecError, match=path):
+        spec.Options(**changes)
+
+
+@pytest.mark.parametrize("section,value,path,rule", [
+    ("plant", "{steer_limit: {degrees: 95}}", "plant.steer_limit", "< 90 degrees"),
+    ("plant", "{steer_lag: -0.1}", "plant.steer_lag", "steer_lag >= 0"),
+    ("plant", "{delay: 0.1}", "plant.delay", "needs sampled control"),
+    ("plant", "{steer_rate_limit: 0.4}", "plant.steer_rate_limit", "needs a lag"),
+    ("sensing", "{sample_time: 0}", "sensing.sample_time", "sample_time > 0"),
+    ("sensing", "{noise: {x: -0.1}}", "sensing.noise.x", "noise std >= 0"),
+    ("sensing", "{noise: {x: 0.1}}", "sensing.noise", "needs sampled control"),
+    ("sensing", "{seed: 1.5}", "sensing.seed", "integer"),
+    ("park_tolerance", "{rho: 0.1, theta: 0.1}", "park_tolerance.v", "missing"),
+    ("park_tolerance", "{rho: [0.1, 0.2], theta: 0.1, v: 0.1}", "park_tolerance.rho",
+     "one value"),
+])
+def test_bad_realism_sections(section, value, path, rule):
+    msg = error_of(BASE + f"{section}: {value}\n")
+    assert f": {path}" in msg and rule in msg, msg
+
+
+def test_realism_sweeps_enter_the_product():
+    s = loads_spec(BASE + "plant: {steer_limit: {degrees: [30, 35, null]}, delay: [0, 0.1]}\n"
+                   "sensing: {sample_time: 0.02, seed: [1, 2]}\n")
+    assert s.n_cases == 2 * 3 * 2 * 2 and s.realistic
+    limits = {c.case.plant.steer_limit for c in expand(s)}
+    assert limits == {math.radians(30), math.radians(35), None}
+    assert {c.case.sensing.seed for c in expand(s)} == {1, 2}
+    assert len({c.case_id for c in expand(s)}) == s.n_cases

@@ -355,7 +355,7 @@ class Rates:
 
     Attributes
     ----------
-    guarantee : float
+    lam : float
         Theorem 1's ``lambda = min(k1, k1 (k2-1), k3, k4)``.
     slowest_eigenvalue : float
         ``-max Re(eig A)`` of the linearization at the origin.
@@ -370,10 +370,10 @@ class Rates:
     fit_rms : float
         RMS residual of the fit of ``ln |Theta|_S`` [-].
     below_guarantee : bool
-        ``fitted < (1 - RATE_FLAG_RTOL) guarantee``.
+        ``fitted < (1 - RATE_FLAG_RTOL) lam``.
     """
 
-    guarantee: float
+    lam: float
     slowest_eigenvalue: float
     fitted: float
     fit_t0: float
@@ -383,9 +383,9 @@ class Rates:
     below_guarantee: bool
 
 
-def below_guarantee(fitted: float, guarantee: float, rtol: float = RATE_FLAG_RTOL) -> bool:
-    """Whether a fitted rate is below Theorem 1's guarantee: ``fitted < (1 - rtol) lambda``."""
-    return bool(fitted < (1.0 - rtol) * guarantee)
+def below_guarantee(fitted: float, lam: float, rtol: float = RATE_FLAG_RTOL) -> bool:
+    """Whether a fitted rate is below Theorem 1's guarantee: ``fitted < (1 - rtol) lam``."""
+    return bool(fitted < (1.0 - rtol) * lam)
 
 
 def theta_norm(traj: Trajectory, controller: PolarBicycle) -> np.ndarray:

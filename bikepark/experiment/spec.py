@@ -491,8 +491,18 @@ def _hint(key, allowed) -> str:
     return f"; did you mean {close[0]!r}?" if close else ""
 
 
+_PLAIN_KEY = re.compile(r"^[A-Za-z0-9_.\-]+$")
+
+
+def _key(key) -> str:
+    """A key as it appears in a key path: plain keys as they are, others quoted and
+    escaped (a key with a newline or a control character stays on one line)."""
+    text = str(key)
+    return text if _PLAIN_KEY.match(text) else json.dumps(text)[:40]
+
+
 def _join(path: str, key: str) -> str:
-    return f"{path}.{key}" if path else str(key)
+    return f"{path}.{_key(key)}" if path else _key(key)
 
 
 def _check_keys(ctx: _Ctx, mapping, path: str, allowed, required=()) -> None:
@@ -827,11 +837,11 @@ def _group(ctx: _Ctx, name: str, value, top: dict, options: Options) -> Group:
                                          angle=(k == "theta"), max_linspace=max_linspace))
              for k in INITIAL_KEYS]
     group = Group(name, controller, target, horizon, dt, park, tuple(axes))
-    _check_combinations(ctx, group, path)
+    _check_combinations(ctx, group, sections["plant"][1], sections["sensing"][1])
     return group
 
 
-def _check_combinations(ctx: _Ctx, group: Group, path: str) -> None:
+def _check_combinations(ctx: _Ctx, group: Group, plant_path: str, sensing_path: str) -> None:
     """Build one case per combination of the plant and sensing sweeps (the start does
     not matter here), so a combination bikepark cannot integrate is a spec error."""
     import itertools
@@ -848,9 +858,10 @@ def _check_combinations(ctx: _Ctx, group: Group, path: str) -> None:
         try:
             group._build(chosen)
         except ParameterError as exc:
-            where = {"delay": "plant.delay", "noise": "sensing.noise",
-                     "sample_time": "sensing.sample_time"}.get(exc.name, f"plant.{exc.name}")
-            raise ctx.error(_join(path, where), exc.rule, exc.value) from None
+            field = exc.name.split(".")[0]
+            where = (_join(sensing_path, field) if field in SENSING_KEYS
+                     else _join(plant_path, field))
+            raise ctx.error(where, exc.rule, exc.value) from None
 
 
 def parse_spec(data, source: str = "<string>") -> Spec:

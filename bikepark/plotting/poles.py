@@ -34,7 +34,7 @@ def plot_pole_map(eigenvalues, rates, ax=None, title="Closed loop at the target:
         Rows of ``eigenvalues.csv``: ``group, k1..k4, wheelbase, real, imag,
         source`` (``linearize`` drawn as hollow circles, ``analytic`` as crosses).
     rates : pandas.DataFrame
-        Rows of ``rates.csv``: ``group, k1..k4, wheelbase, guarantee``; Theorem
+        Rows of ``rates.csv``: ``group, k1..k4, wheelbase, lam``; Theorem
         1's ``lambda`` is drawn as a dashed vertical line at ``Re s = -lambda``
         in the gain set's colour: every pole lies on or left of its line.
     ax : matplotlib.axes.Axes, optional
@@ -73,7 +73,7 @@ def plot_pole_map(eigenvalues, rates, ax=None, title="Closed loop at the target:
                 ax.scatter(part["real"], part["imag"], marker=marker, linewidths=1.2,
                            label=(label if source == "linearize" and legend else None),
                            zorder=3, **kw)
-            lam = float(rates[[_key(r) == key for _, r in rates.iterrows()]]["guarantee"].iloc[0])
+            lam = float(rates[[_key(r) == key for _, r in rates.iterrows()]]["lam"].iloc[0])
             ax.axvline(-lam, color=color, linestyle="--", linewidth=1.0, zorder=2)
         ax.axvline(0.0, color="black", linewidth=0.8, zorder=1)
         ax.axhline(0.0, color="black", linewidth=0.8, zorder=1)

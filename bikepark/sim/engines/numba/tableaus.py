@@ -96,7 +96,7 @@ def tsit5_tableau():
 def load_tableaus() -> dict:
     """The tableaus of :data:`METHOD_CODES`, read from scipy once per machine.
 
-    Importing :mod:`scipy.integrate` costs 0.3-0.8 s per process, more than
+    Importing :mod:`scipy.integrate` costs more per process than
     loading the compiled kernels; the arrays are therefore kept in a small
     ``.npz`` next to the compile cache, keyed on the size and mtime of scipy's
     ``rk.py`` and ``dop853_coefficients.py`` (found without importing scipy).
