@@ -45,7 +45,6 @@ from bikepark.sim.case import Case, initial_state
 from bikepark.sim.engines.numba import engine as en
 from bikepark.sim.engines.numba.compiler import compiled
 from bikepark.sim.engines.numba.integrator import CODE_OK
-from bikepark.sim.trajectory import OUTPUT_COLUMNS
 
 ROOT = Path(__file__).resolve().parent.parent
 FORWARD = PolarBicycle(0.6, 1.4, 1.0, 2.0, 4.5)
@@ -82,7 +81,7 @@ def line(label: str, value: str) -> None:
 
 def state_columns(states, params, target, shift, ok):
     cols = en.outputs(states, params, target, shift, ok)
-    return {name: cols[OUTPUT_COLUMNS.index(name)] for name in STATE}
+    return {name: cols[en.NORMALIZED_OUTPUTS.index(name)] for name in STATE}
 
 
 def max_error(result_columns, ref_columns, rows=None) -> float:

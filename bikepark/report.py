@@ -603,8 +603,23 @@ def ordered_cases(cases):
     return cases.iloc[order].reset_index(drop=True)
 
 
+def representative_cases(cases, at_most: int = 6) -> list[str]:
+    """Ids of a few ``ok`` cases of the Cartesian loop that show each outcome: per group,
+    the first case of each outcome (diverged, not parked, parked), at most ``at_most``."""
+    ok = cases[(cases["status"] == "ok") & (cases["loop"] == "cartesian")]
+    chosen = []
+    for outcome in ("diverged", "not_parked", "parked"):
+        for _, sub in ok[ok["outcome"] == outcome].groupby("group", sort=False):
+            chosen.append(sub["case_id"].iloc[0])
+    return list(dict.fromkeys(chosen))[:at_most]
+
+
 def build_figures(run: Run):
     """All report pages, in PDF order, as ``(name, Figure)`` pairs.
+
+    Runs with cases on the Cartesian loop (a plant with limits, sampled control, another
+    wheelbase) also get the outcome pages (:mod:`bikepark.plotting.outcomes`); Theorem 1's
+    pages appear only where it applies (cases with ``lam``).
 
     Returns
     -------
@@ -613,12 +628,21 @@ def build_figures(run: Run):
         The streaming pass (its extrema feed ``metrics.json``).
     """
     from .plotting import figures as F
+    from .plotting import outcomes as O
 
     cases = run.cases
     small = len(cases) <= PAPER_MAX_CASES
+    certified = bool(cases["lam"].notna().any())
+    realistic = bool((cases["loop"] == "cartesian").any())
+    representative = representative_cases(cases) if realistic else []
     keep = cases["case_id"].tolist() if small else extreme_cases(cases)
+    keep = list(dict.fromkeys(keep + representative))
     scan = scan_trajectories(run, keep_ids=keep)
     pages = [("summary", summary_figure(run))]
+    if realistic:
+        pages.append(("outcomes", F.plot_text_page(
+            f"Outcomes by group: {run.name}", [("Outcomes", O.outcome_overview(cases))],
+            figsize=(11.69, 8.27))))
     have_traj = len(scan.case_ids) > 0
     if have_traj and small:
         sel = ordered_cases(cases)
@@ -626,16 +650,29 @@ def build_figures(run: Run):
         pages.append(("fig2_trajectories", F.plot_trajectories(sel, traj)))
         pages.append(("fig3_theta_v", F.plot_theta_v(sel, traj)))
         pages.append(("fig4_inputs", F.plot_inputs(sel, traj)))
-        pages.append(("run_clf", F.plot_clf(sel, traj)))
+        if certified:
+            pages.append(("run_clf", F.plot_clf(sel, traj)))
         pages.append(("run_rho", F.plot_rho(sel, traj)))
     elif have_traj:
-        ext = cases.set_index("case_id").loc[keep].reset_index()
+        ext = cases.set_index("case_id").loc[extreme_cases(cases)].reset_index()
         pages.append(("run_extremes", F.plot_trajectories(
             ext, scan.kept, outline_instants=2,
             title=f"Trajectories of the extreme cases ({len(ext)} of {len(cases)})")))
         band = trajectory_band(run, scan)
-        pages.append(("run_clf", F.plot_clf_band(band)))
+        if certified:
+            pages.append(("run_clf", F.plot_clf_band(band)))
         pages.append(("run_rho", F.plot_rho_band(band)))
+    if realistic:
+        if any(O.swept_settings(cases).values()):
+            pages.append(("realism_success", O.plot_success_curves(cases)))
+            pages.append(("realism_saturation", O.plot_success_curves(
+                cases, quantity="steer_saturated")))
+        if any(sub[["x0", "y0"]].drop_duplicates().shape[0] >= 4
+               for _, sub in F.map_panels(cases)):
+            pages.append(("realism_outcome_map", O.plot_outcome_map(cases)))
+        if representative and have_traj and {"steer_cmd", "accel_cmd"} <= set(scan.kept):
+            rep = cases.set_index("case_id").loc[representative].reset_index()
+            pages.append(("realism_inputs", O.plot_inputs_commanded_applied(rep, scan.kept)))
     panels = F.map_panels(cases)
     if any(len(sub) >= 4 for _, sub in panels):
         for metric in F.MAP_METRICS:

@@ -97,7 +97,7 @@ def test_output_kernel_equals_outputs_from_normalized(sample):
     states, code, _, _ = en.integrate_normalized(y0, params, c.times)
     cols = en.outputs(states, params, target, shift, code == integrator.CODE_OK)
     ref = reference.outputs_from_normalized(c, c.times, *states[:, 0], theta_shift=shift[0])
-    for k, name in enumerate(OUTPUT_COLUMNS):
+    for k, name in enumerate(en.NORMALIZED_OUTPUTS):
         np.testing.assert_allclose(cols[k, 0], ref[name], rtol=1e-12, atol=1e-12)
 
 
@@ -205,11 +205,11 @@ def test_default_tolerances_meet_the_bar_on_a_broad_sample():
     for i in (0, 55, 271, 313):  # the reference itself, against scipy's solve_ivp
         traj = reference.simulate(cases[i], rtol=1e-12, atol=1e-14)
         for name in STATE:
-            assert np.max(np.abs(ref[OUTPUT_COLUMNS.index(name), i] - traj[name])) < 1e-8
+            assert np.max(np.abs(ref[en.NORMALIZED_OUTPUTS.index(name), i] - traj[name])) < 1e-8
     states, code, _, _ = en.integrate_normalized(y0, params, t, active)
     assert np.all(code[active] == integrator.CODE_OK)
     got = en.outputs(states, params, target, shift, code == integrator.CODE_OK)
-    rows = [OUTPUT_COLUMNS.index(name) for name in STATE]
+    rows = [en.NORMALIZED_OUTPUTS.index(name) for name in STATE]
     assert np.nanmax(np.abs(got[rows] - ref[rows])) <= BAR
 
 
@@ -375,12 +375,12 @@ def _summarize(t, cols, lam=np.nan, tol=(0.01, ONE_DEGREE, 0.01), limits=(np.inf
                n_valid=None, diverged=False, compiled_kernel=True):
     """Run the summary kernel (compiled or interpreted) on one synthetic trajectory."""
     m = len(t)
-    stacked = np.stack([cols[c][None, :] for c in OUTPUT_COLUMNS])
+    stacked = [cols[c][None, :] for c in OUTPUT_COLUMNS]
     out = np.empty((metrics.N_METRICS, 1))
     finite = np.zeros(1, dtype=np.bool_)
     kernel = compiled(metrics.summarize_chunk, inline=False) if compiled_kernel \
         else metrics.summarize_chunk
-    kernel(t, np.array([m if n_valid is None else n_valid]), stacked, np.array([lam]),
+    kernel(t, np.array([m if n_valid is None else n_valid]), *stacked, np.array([lam]),
            np.zeros(1), np.array([tol], dtype=float), np.array([limits], dtype=float),
            np.array([diverged]), np.ones(1, dtype=np.bool_), out, finite)
     return {name: out[k, 0] for k, name in enumerate(metrics.SUMMARY_COLUMNS)}, finite[0]

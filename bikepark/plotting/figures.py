@@ -556,20 +556,99 @@ def plot_rho_band(band, ax=None):
     return fig
 
 
+#: Parameter columns that are not settings (the start, the noise stream, the bookkeeping).
+NOT_SETTINGS = ("case_id", "group", "x0", "y0", "theta0", "v0", "sensing_seed", "status",
+                "message", "lam", "loop")
+#: Settings shown in other units: column -> (label, unit, scale).
+DISPLAY = {
+    "plant_steer_limit": ("steering limit", "deg", 180 / math.pi),
+    "plant_steer_rate_limit": ("steering rate limit", "deg/s", 180 / math.pi),
+    "plant_steer_lag": ("steering lag", "s", 1.0),
+    "plant_accel_limit": ("acceleration limit", "m/s²", 1.0),
+    "plant_accel_rate_limit": ("jerk limit", "m/s³", 1.0),
+    "plant_accel_lag": ("acceleration lag", "s", 1.0),
+    "plant_delay": ("dead time", "s", 1.0),
+    "plant_wheelbase": ("plant wheelbase", "m", 1.0),
+    "sensing_sample_time": ("sample time", "s", 1.0),
+    "sensing_noise_x": ("position noise x (std)", "m", 1.0),
+    "sensing_noise_y": ("position noise y (std)", "m", 1.0),
+    "sensing_noise_theta": ("heading noise (std)", "deg", 180 / math.pi),
+    "sensing_noise_v": ("speed noise (std)", "m/s", 1.0),
+}
+def setting_columns(cases) -> list[str]:
+    """Parameter columns of the rows, in column order (the start, the noise stream, the
+    bookkeeping and the summary metrics aside)."""
+    from ..sim.metrics import SUMMARY_COLUMNS
+
+    return [c for c in cases.columns if c not in NOT_SETTINGS and c not in SUMMARY_COLUMNS]
+
+
+def _distinct_values(series) -> list:
+    values = series.tolist()
+    seen = []
+    for v in values:
+        key = None if v is None or (isinstance(v, float) and math.isnan(v)) else v
+        if key not in seen:
+            seen.append(key)
+    return seen
+
+
+def swept_settings(cases) -> dict[str, list[str]]:
+    """``group -> settings it sweeps`` (columns with more than one value in the group)."""
+    out = {}
+    for group, sub in cases.groupby("group", sort=False):
+        out[group] = [c for c in setting_columns(cases) if len(_distinct_values(sub[c])) > 1]
+    return out
+
+
+def _label(column: str) -> tuple[str, str, float]:
+    if column in DISPLAY:
+        return DISPLAY[column]
+    return column, "", 1.0
+
+
+def _value_text(value, scale: float) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "none"
+    if isinstance(value, str):
+        return value
+    return f"{value * scale:.3g}"
+
+
+def _order(values):
+    """Sorted values with ``None`` (no limit) last."""
+    finite = sorted(v for v in values if v is not None)
+    return finite + ([None] if None in values else [])
+
+
 def map_panels(cases):
-    """Group cases into map panels: one per (group, theta0, gain set), sorted.
+    """Panels of a map over the start position: one per group and combination of its
+    swept settings and of theta0 and v0 (only the start's position varies in a panel).
 
     Returns
     -------
     list of (str, DataFrame)
-        Panel title and its cases.
     """
-    keys = ["group", "theta0", "k1", "k2", "k3", "k4"]
     panels = []
-    for key, sub in cases.groupby(keys, sort=True):
-        group, theta0 = key[0], key[1]
-        title = f"{group}: θ0 = {math.degrees(theta0):.0f}°, {gains_label(sub.iloc[0])}"
-        panels.append((title, sub))
+    swept = swept_settings(cases)
+    for group, sub in cases.groupby("group", sort=False):
+        keys = [c for c in ("theta0", "v0")
+                if c in sub.columns and len(_distinct_values(sub[c])) > 1] + swept[group]
+        if not keys:
+            panels.append((group, sub))
+            continue
+        frame = sub.copy()
+        for k in keys:
+            frame[k] = frame[k].astype(object).where(frame[k].notna(), "none")
+        for values, part in frame.groupby(keys, sort=False, dropna=False):
+            values = values if isinstance(values, tuple) else (values,)
+            parts = []
+            for k, v in zip(keys, values, strict=True):
+                name, unit, scale = _label(k) if k not in ("theta0", "v0") else \
+                    (("θ0", "deg", 180 / math.pi) if k == "theta0" else ("v0", "m/s", 1.0))
+                parts.append(f"{name} {_value_text(None if v == 'none' else v, scale)}"
+                             f"{' ' + unit if unit and v != 'none' else ''}")
+            panels.append((f"{group}: " + ", ".join(parts), sub.loc[part.index]))
     return panels
 
 

@@ -236,8 +236,9 @@ def summarize_case(t, n, x, y, theta, v, accel, steer, accel_cmd, steer_cmd, rho
     return True
 
 
-def summarize_chunk(t, n_valid, cols, lam, target_theta, tolerance, limits, diverged, rows,
-                    out, finite):
+def summarize_chunk(t, n_valid, x, y, theta, v, accel, steer, accel_cmd, steer_cmd, rho, delta,
+                    gamma, V, lam, target_theta, tolerance, limits, diverged, rows, out,
+                    finite):
     """:func:`summarize_case` over the rows of a chunk.
 
     Parameters
@@ -246,8 +247,8 @@ def summarize_chunk(t, n_valid, cols, lam, target_theta, tolerance, limits, dive
         Sample times [s].
     n_valid : ndarray of int64, shape (n,)
         Valid samples per case.
-    cols : ndarray, shape (12, n, m)
-        The output columns in :data:`bikepark.sim.trajectory.OUTPUT_COLUMNS` order.
+    x, y, theta, v, accel, steer, accel_cmd, steer_cmd, rho, delta, gamma, V : ndarray
+        The output columns (:data:`bikepark.sim.trajectory.OUTPUT_COLUMNS`), shape (n, m).
     lam : ndarray, shape (n,)
         Theorem 1's lambda [1/s] where it applies, NaN elsewhere.
     target_theta : ndarray, shape (n,)
@@ -266,7 +267,7 @@ def summarize_chunk(t, n_valid, cols, lam, target_theta, tolerance, limits, dive
     growth = np.empty(m)
     no_growth = np.empty(0)
     growth_lam = np.nan
-    for i in range(cols.shape[1]):
+    for i in range(x.shape[0]):
         for k in range(N_METRICS):
             out[k, i] = np.nan
         finite[i] = False
@@ -281,9 +282,9 @@ def summarize_chunk(t, n_valid, cols, lam, target_theta, tolerance, limits, dive
             g = growth
         one = np.empty(N_METRICS)
         finite[i] = summarize_case(
-            t, n_valid[i], cols[0, i], cols[1, i], cols[2, i], cols[3, i], cols[4, i],
-            cols[5, i], cols[6, i], cols[7, i], cols[8, i], cols[9, i], cols[10, i],
-            cols[11, i], g, target_theta[i], tolerance[i, 0], tolerance[i, 1],
-            tolerance[i, 2], limits[i, 0], limits[i, 1], diverged[i], one)
+            t, n_valid[i], x[i], y[i], theta[i], v[i], accel[i], steer[i], accel_cmd[i],
+            steer_cmd[i], rho[i], delta[i], gamma[i], V[i], g, target_theta[i],
+            tolerance[i, 0], tolerance[i, 1], tolerance[i, 2], limits[i, 0], limits[i, 1],
+            diverged[i], one)
         for k in range(N_METRICS):
             out[k, i] = one[k]

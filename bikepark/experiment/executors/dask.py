@@ -263,13 +263,42 @@ class DaskExecutor:
                 yield report
         finally:
             # Ctrl-C, an error, or the consumer stopping: cancel what is still running;
-            # completed chunks are on disk already.
+            # completed chunks are on disk already. The completion tracker is emptied first
+            # and the teardown's own logging muted: a future still tracked when the
+            # connection closes makes tornado log a CommClosedError traceback (distributed
+            # 2026.11), which is noise once the run has stopped.
+            stopping = bool(in_flight)
             if in_flight:
                 client.cancel([f for f, _ in in_flight.values()])
-            if owned:
-                client.close()
-                if cluster is not None:
-                    cluster.close()
+            done.clear()
+            with _quiet_teardown(stopping):
+                if owned:
+                    client.close()
+                    if cluster is not None:
+                        cluster.close()
+
+
+class _quiet_teardown:
+    """Raise the level of tornado's and distributed's loggers while a stopped run closes
+    its client (``active`` false: no change)."""
+
+    NAMES = ("tornado.application", "tornado.general", "distributed", "asyncio")
+
+    def __init__(self, active: bool):
+        self.active = active
+        self.saved: list = []
+
+    def __enter__(self):
+        if self.active:
+            for name in self.NAMES:
+                log = logging.getLogger(name)
+                self.saved.append((log, log.level))
+                log.setLevel(logging.CRITICAL)
+        return self
+
+    def __exit__(self, *exc):
+        for log, level in self.saved:
+            log.setLevel(level)
 
 
 def _prepend(first, rest):

@@ -87,10 +87,7 @@ def summarize_with(kernel, result: ChunkResult, cases: Sequence[Case]):
     """``kernel`` (:func:`bikepark.sim.metrics.summarize_chunk`, compiled or not) on a
     chunk: the arrays it takes, built from the cases."""
     n = len(cases)
-    m = len(result.t)
-    cols = np.empty((len(OUTPUT_COLUMNS), n, m))
-    for k, name in enumerate(OUTPUT_COLUMNS):
-        cols[k] = result.columns[name]
+    cols = [np.ascontiguousarray(result.columns[name]) for name in OUTPUT_COLUMNS]
     lam = np.array([np.nan if c.lam is None else c.lam for c in cases], dtype=float)
     target_theta = np.array([c.target[2] for c in cases], dtype=float)
     tol = np.array([(c.park_tolerance.rho, c.park_tolerance.theta, c.park_tolerance.v)
@@ -101,7 +98,7 @@ def summarize_with(kernel, result: ChunkResult, cases: Sequence[Case]):
     rows = np.array([s == STATUS_OK for s in result.status], dtype=np.bool_)
     out = np.empty((metrics.N_METRICS, n))
     finite = np.zeros(n, dtype=np.bool_)
-    kernel(np.ascontiguousarray(result.t), np.ascontiguousarray(result.n_valid), cols, lam,
+    kernel(np.ascontiguousarray(result.t), np.ascontiguousarray(result.n_valid), *cols, lam,
            target_theta, tol, limits, np.ascontiguousarray(result.diverged), rows, out,
            finite)
     return dict(zip(metrics.SUMMARY_COLUMNS, out, strict=True)), finite

@@ -72,10 +72,13 @@ from .tableaus import METHOD_CODES
 #: benchmark workload and on seeded samples with winding starts, reverse gains,
 #: v0 != 0 and moved targets (tests/test_engine.py, benchmarks/RESULTS.md).
 DEFAULT_TOLERANCES = {"Tsit5": (8e-9, 8e-9), "RK45": (4e-9, 4e-9), "DOP853": (3e-11, 3e-11)}
-#: Default tolerances of the Cartesian loops per method (states in output units);
-#: tests/test_realism.py holds them to the same 1e-6 bar.
-CARTESIAN_TOLERANCES = {"Tsit5": (1e-9, 1e-9), "RK45": (5e-10, 5e-10),
-                        "DOP853": (1e-11, 1e-11)}
+#: Default tolerances of the Cartesian loops per method (states in output units), under
+#: continuous and under sampled control; tests/test_realism.py holds them to the same 1e-6
+#: bar. Continuous control needs the tighter ones: saturation and rate limits put kinks
+#: into its right-hand side, which the steps cross; sampled control stops at every event.
+CONTINUOUS_TOLERANCES = {"Tsit5": (2e-10, 2e-10), "RK45": (1e-10, 1e-10),
+                         "DOP853": (1e-12, 1e-12)}
+SAMPLED_TOLERANCES = {"Tsit5": (1e-8, 1e-8), "RK45": (5e-9, 5e-9), "DOP853": (1e-10, 1e-10)}
 DEFAULT_METHOD = "Tsit5"
 #: Default cap on the number of steps (accepted and rejected) per case.
 DEFAULT_MAX_STEPS = 200_000
@@ -100,11 +103,13 @@ def _kernel(model: models.Model, method: str, parallel: bool):
     return _KERNELS[key]
 
 
-def resolve(method: str, rtol, atol, loop: str = LOOP_NORMALIZED):
-    """``(rtol, atol)`` of ``method`` for ``loop`` with defaults filled in and checked."""
+def resolve(method: str, rtol, atol, loop: str = LOOP_NORMALIZED, sampled: bool = False):
+    """``(rtol, atol)`` of ``method`` for ``loop`` (and continuous or ``sampled`` control on
+    the Cartesian loop) with defaults filled in and checked."""
     if method not in METHOD_CODES:
         raise ParameterError("method", method, f"one of {', '.join(METHOD_CODES)}")
-    table = DEFAULT_TOLERANCES if loop == LOOP_NORMALIZED else CARTESIAN_TOLERANCES
+    table = (DEFAULT_TOLERANCES if loop == LOOP_NORMALIZED
+             else SAMPLED_TOLERANCES if sampled else CONTINUOUS_TOLERANCES)
     d_rtol, d_atol = table[method]
     rtol = d_rtol if rtol is None else float(rtol)
     atol = d_atol if atol is None else float(atol)
@@ -217,9 +222,13 @@ def integrate_normalized(y0, params, t, active=None, method: str = DEFAULT_METHO
     return states, code, t_reached, nfev
 
 
+#: The output columns of the paper's loop (the commanded inputs are the applied ones).
+NORMALIZED_OUTPUTS = tuple(c for c in OUTPUT_COLUMNS if c not in ("accel_cmd", "steer_cmd"))
+
+
 def _outputs_py(states, params, target, theta_shift, ok, cols):
-    """The output columns (:data:`OUTPUT_COLUMNS`) from normalized states, compiled from
-    the law's own functions; the commanded inputs equal the applied ones."""
+    """The output columns :data:`NORMALIZED_OUTPUTS` from normalized states, compiled from
+    the law's own functions."""
     n_cases = states.shape[1]
     m = states.shape[2]
     for i in range(n_cases):
@@ -242,19 +251,17 @@ def _outputs_py(states, params, target, theta_shift, ok, cols):
             cols[3, i, j] = v
             cols[4, i, j] = accel
             cols[5, i, j] = steer
-            cols[6, i, j] = accel
-            cols[7, i, j] = steer
-            cols[8, i, j] = rho
-            cols[9, i, j] = delta
-            cols[10, i, j] = gamma
-            cols[11, i, j] = clf(rho, bd, bz, bv)
+            cols[6, i, j] = rho
+            cols[7, i, j] = delta
+            cols[8, i, j] = gamma
+            cols[9, i, j] = clf(rho, bd, bz, bv)
 
 
 _outputs_kernel = None
 
 
 def outputs(states, params, target, theta_shift, ok) -> np.ndarray:
-    """Output columns :data:`OUTPUT_COLUMNS` from normalized states, shape (12, n, m).
+    """Output columns :data:`NORMALIZED_OUTPUTS` from normalized states, shape (10, n, m).
 
     Compiled from the same law functions as the scipy engine's outputs; rows with
     ``ok`` false are NaN.
@@ -263,7 +270,7 @@ def outputs(states, params, target, theta_shift, ok) -> np.ndarray:
     if _outputs_kernel is None:
         _outputs_kernel = compiled(_outputs_py, inline=False)
     ok = np.ascontiguousarray(ok, dtype=np.bool_)
-    cols = np.empty((len(OUTPUT_COLUMNS),) + states.shape[1:])
+    cols = np.empty((len(NORMALIZED_OUTPUTS),) + states.shape[1:])
     _outputs_kernel(states, np.ascontiguousarray(params), np.ascontiguousarray(target),
                     np.ascontiguousarray(theta_shift, dtype=float), ok, cols)
     cols[:, ~ok] = np.nan
@@ -356,7 +363,7 @@ def _run_cartesian(cases, keys, t, method, rtol, atol, max_steps, first_step):
         y0[i, :4] = (c.x0, c.y0, c.theta0, c.v0)
         P[i] = _cartesian_params(c, float(shift))
     data = None
-    work = 0
+    work = models.N_WORK_FIXED  # the output's delta unwrapping uses a work slot
     if sampled:
         work = models.work_size(int(P[:, models.P_QUEUE].max()))
         if any(c.sensing.noisy for c in cases):
@@ -376,7 +383,8 @@ def _run_cartesian(cases, keys, t, method, rtol, atol, max_steps, first_step):
 def simulate_chunk_numba(cases: Sequence[Case], rtol: float | None = None,
                          atol: float | None = None, method: str = DEFAULT_METHOD,
                          max_steps: int = DEFAULT_MAX_STEPS, parallel: bool = False,
-                         keys: Sequence[int] | None = None) -> ChunkResult:
+                         keys: Sequence[int] | None = None,
+                         force_cartesian: bool = False) -> ChunkResult:
     """Simulate a chunk with the compiled engine (see the module docstring).
 
     Parameters
@@ -385,7 +393,8 @@ def simulate_chunk_numba(cases: Sequence[Case], rtol: float | None = None,
         Cases sharing ``horizon`` and ``dt``.
     rtol, atol : float, optional
         Tolerances of ``method``; the loop's defaults when omitted
-        (:data:`DEFAULT_TOLERANCES`, :data:`CARTESIAN_TOLERANCES`).
+        (:data:`DEFAULT_TOLERANCES`, :data:`CONTINUOUS_TOLERANCES`,
+        :data:`SAMPLED_TOLERANCES`).
     method : {"Tsit5", "RK45", "DOP853"}
         Runge-Kutta pair.
     max_steps : int
@@ -395,6 +404,9 @@ def simulate_chunk_numba(cases: Sequence[Case], rtol: float | None = None,
         processes instead).
     keys : sequence of int, optional
         Noise stream per case (default :func:`noise_key`).
+    force_cartesian : bool
+        Run the paper's setting on the Cartesian loop too (a cross-check of the two loops;
+        such cases get no Theorem 1 columns from :func:`summarize`).
 
     Returns
     -------
@@ -403,38 +415,58 @@ def simulate_chunk_numba(cases: Sequence[Case], rtol: float | None = None,
     t = check_chunk(cases)
     n = len(cases)
     resolve(method, rtol, atol)  # validate early, whatever the loops
-    result = ChunkResult.empty(t, n)
     if keys is None:
         keys = [noise_key(c) if c.sensing.noisy else 0 for c in cases]
     groups: dict[tuple, list[int]] = {}
     for i, c in enumerate(cases):
-        if c.loop == LOOP_NORMALIZED:
+        if c.loop == LOOP_NORMALIZED and not force_cartesian:
             key = (LOOP_NORMALIZED,)
         else:
             key = ("cartesian", c.controller.TYPE, c.sensing.sampled)
         groups.setdefault(key, []).append(i)
+    result = None
     for key, idx in groups.items():
         sub = [cases[i] for i in idx]
         if key[0] == LOOP_NORMALIZED:
             rt, at = resolve(method, rtol, atol, LOOP_NORMALIZED)
             y0, params, target, shift, kind = prepare(sub)
             states, code, t_reached, _ = integrate_normalized(
-                y0, params, t, kind == bicycle.KIND_RUN, method, rt, at, max_steps, parallel)
+                y0, params, t, kind == KIND_RUN, method, rt, at, max_steps, parallel)
             cols = outputs(states, params, target, shift, code == CODE_OK)
             n_done = np.where(code == CODE_OK, len(t), 0)
         else:
-            rt, at = resolve(method, rtol, atol, "cartesian")
+            rt, at = resolve(method, rtol, atol, "cartesian", sampled=key[2])
             cols, code, t_reached, n_done, kind = _run_cartesian(
                 sub, [keys[i] for i in idx], t, method, rt, at, max_steps, DEFAULT_FIRST_STEP)
-        _fill(result, idx, sub, cols, code, t_reached, n_done, kind, method, rt, at, max_steps)
+        if result is None and len(idx) == n:  # one loop for the whole chunk: no copies
+            result = ChunkResult(t, _columns(cols), ["failed"] * n, ["not simulated"] * n,
+                                 np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.bool_))
+        else:
+            if result is None:
+                result = ChunkResult.empty(t, n)
+            rows = np.asarray(idx)
+            for name, values in _columns(cols).items():
+                result.columns[name][rows] = values
+        _fill(result, idx, sub, code, t_reached, n_done, kind, method, rt, at, max_steps)
     return result
 
 
-def _fill(result, idx, cases, cols, code, t_reached, n_done, kind, method, rtol, atol,
-          max_steps):
+def _columns(cols) -> dict:
+    """The output columns by name from a kernel's stacked array; the paper's loop's ten
+    columns get the commanded inputs as the applied ones (the same arrays)."""
+    if cols.shape[0] == len(OUTPUT_COLUMNS):
+        return dict(zip(OUTPUT_COLUMNS, cols, strict=True))
+    out = dict(zip(NORMALIZED_OUTPUTS, cols, strict=True))
+    out["accel_cmd"], out["steer_cmd"] = out["accel"], out["steer"]
+    return {name: out[name] for name in OUTPUT_COLUMNS}
+
+
+def _fill(result, idx, cases, code, t_reached, n_done, kind, method, rtol, atol, max_steps):
+    """Statuses, messages and valid samples of one loop's cases; parked starts get their
+    constant rows, other non-ok rows are NaN already."""
     t = result.t
     for j, i in enumerate(idx):
-        if kind[j] == bicycle.KIND_EXCLUDED:
+        if kind[j] == KIND_EXCLUDED:
             result.status[i], result.message[i] = STATUS_EXCLUDED, excluded_message(cases[j])
             continue
         if kind[j] == bicycle.KIND_PARKED:
@@ -446,8 +478,6 @@ def _fill(result, idx, cases, cols, code, t_reached, n_done, kind, method, rtol,
             result.n_valid[i] = len(t)
             continue
         if code[j] in (CODE_OK, CODE_DIVERGED):
-            for k, name in enumerate(OUTPUT_COLUMNS):
-                result.columns[name][i] = cols[k, j]
             result.status[i], result.message[i] = STATUS_OK, ""
             result.n_valid[i] = int(n_done[j])
             result.diverged[i] = code[j] == CODE_DIVERGED

@@ -128,8 +128,7 @@ def _initial_step_py(lane, rtol, atol, t, t_bound, first_step, y, f, ytmp, K, sc
 
 def _stages_py(s, lane, t, h, y, y_new, ytmp, K, p, w):
     """Stage ``s`` of a step of ``lane`` (the last one gives ``y_new`` and its FSAL
-    derivative); False if the right-hand side is not finite. One call of the
-    right-hand side, so it is inlined once."""
+    derivative); False if the right-hand side is not finite."""
     n = N
     if s < N_STAGES:
         for k in range(n):
@@ -137,17 +136,13 @@ def _stages_py(s, lane, t, h, y, y_new, ytmp, K, p, w):
             for q in range(s):
                 acc += A[s, q] * K[lane, q, k]
             ytmp[lane, k] = y[lane, k] + h * acc
-        arg = ytmp
-        ts = t + C[s] * h
-    else:
-        for k in range(n):
-            acc = 0.0
-            for q in range(N_STAGES):
-                acc += B[q] * K[lane, q, k]
-            y_new[lane, k] = y[lane, k] + h * acc
-        arg = y_new
-        ts = t + h
-    return MODEL_RHS(ts, arg, lane, p, w, K, s)
+        return MODEL_RHS(t + C[s] * h, ytmp, lane, p, w, K, s)
+    for k in range(n):
+        acc = 0.0
+        for q in range(N_STAGES):
+            acc += B[q] * K[lane, q, k]
+        y_new[lane, k] = y[lane, k] + h * acc
+    return MODEL_RHS(t + h, y_new, lane, p, w, K, N_STAGES)
 
 
 def _rhs_cold_py(t, y, lane, p, w, K, row):

@@ -1,0 +1,251 @@
+"""Figures of outcomes: success against the swept settings, outcome maps, saturation,
+commanded against applied inputs (matplotlib, no pyplot).
+
+Every function takes ``cases.parquet`` rows (and, for the inputs, long-format
+trajectories) as DataFrames and an optional ``ax``/``axes``, and returns the Figure.
+Which settings a group sweeps is read off the rows (:func:`swept_settings`): the
+parameter columns that take more than one value inside a group, the start and the noise
+seed aside.
+"""
+
+from __future__ import annotations
+
+import math
+
+import matplotlib as mpl
+import numpy as np
+from matplotlib.figure import Figure
+
+from .figures import (
+    CASE_COLORS,
+    STYLE,
+    _distinct_values,
+    _label,
+    _new_figure,
+    _order,
+    _value_text,
+    map_panels,
+    swept_settings,
+)
+
+#: Colours of the outcomes (and of failed/excluded cases) in maps and bars.
+OUTCOME_COLORS = {"parked": "#2ca02c", "not_parked": "#ff7f0e", "diverged": "#d62728",
+                  "failed": "#000000", "excluded": "#bdbdbd"}
+#: z of the Wilson score interval (95 %).
+WILSON_Z = 1.959963984540054
+
+
+def wilson_interval(successes: int, n: int, z: float = WILSON_Z) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion (95 % by default)."""
+    if n == 0:
+        return math.nan, math.nan
+    p = successes / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def success_table(cases, column: str):
+    """Per value of ``column``: cases, outcomes, success rate and its Wilson interval.
+
+    Only non-excluded cases count; failed cases count as not successful.
+    """
+    import pandas as pd
+
+    rows = []
+    sub = cases[cases["status"] != "excluded"]
+    keys = sub[column].where(sub[column].notna(), None)
+    for value in _order(_distinct_values(keys)):
+        sel = sub[(keys.isna()) if value is None else (keys == value)]
+        n = len(sel)
+        parked = int((sel["outcome"] == "parked").sum())
+        lo, hi = wilson_interval(parked, n)
+        rows.append({"value": value, "n": n, "parked": parked,
+                     "not_parked": int((sel["outcome"] == "not_parked").sum()),
+                     "diverged": int((sel["outcome"] == "diverged").sum()),
+                     "failed": int((sel["status"] == "failed").sum()),
+                     "rate": parked / n if n else math.nan, "lo": lo, "hi": hi,
+                     "steer_saturated": float(sel["steer_saturated"].mean()),
+                     "accel_saturated": float(sel["accel_saturated"].mean())})
+    table = pd.DataFrame(rows)
+    if len(table):  # keep None (no limit) as None, not NaN
+        table["value"] = pd.Series([r["value"] for r in rows], dtype=object)
+    return table
+
+
+def _sweeps(cases):
+    """``[(column, [(group, DataFrame), ...]), ...]``: for each swept setting the groups
+    that sweep it (cases of other groups are not mixed in)."""
+    by_column: dict[str, list] = {}
+    swept = swept_settings(cases)
+    for group, sub in cases.groupby("group", sort=False):
+        for column in swept[group]:
+            by_column.setdefault(column, []).append((group, sub))
+    return list(by_column.items())
+
+
+def plot_success_curves(cases, axes=None, quantity: str = "rate"):
+    """Success rate (``quantity="rate"``, with 95 % Wilson intervals) or time saturated
+    (``"steer_saturated"``, ``"accel_saturated"``) against each swept setting, one panel
+    per setting, one line per group that sweeps it.
+
+    Returns
+    -------
+    Figure
+    """
+    sweeps = _sweeps(cases)
+    n = max(len(sweeps), 1)
+    ncols = min(n, 3)
+    nrows = math.ceil(n / ncols)
+    with mpl.rc_context(STYLE):
+        fig, axs = _new_figure(axes, (4.2 * ncols + 0.6, 3.4 * nrows + 0.8), nrows=nrows,
+                               ncols=ncols)
+        for ax, (column, groups) in zip(axs, sweeps, strict=False):
+            label, unit, scale = _label(column)
+            values = _order(list(dict.fromkeys(
+                v for _, sub in groups for v in success_table(sub, column)["value"])))
+            position = {v: k for k, v in enumerate(values)}
+            for i, (group, sub) in enumerate(groups):
+                table = success_table(sub, column)
+                x = np.array([position[v] for v in table["value"]], dtype=float)
+                color = CASE_COLORS[i % len(CASE_COLORS)]
+                y = table[quantity].to_numpy(dtype=float)
+                line, = ax.plot(x, y, "o-", color=color, label=group, ms=4)
+                line.set_gid(f"{quantity}:{group}:{column}")
+                if quantity == "rate":
+                    ax.fill_between(x, table["lo"], table["hi"], color=color, alpha=0.15,
+                                    lw=0)
+            ax.set_xticks(np.arange(len(values)), [_value_text(v, scale) for v in values],
+                          fontsize=7.5, rotation=30)
+            ax.set_xlabel(f"{label} [{unit}]" if unit else label)
+            ax.set_ylim(-0.03, 1.03)
+            ax.set_ylabel({"rate": "fraction parked",
+                           "steer_saturated": "fraction of time steering saturated",
+                           "accel_saturated": "fraction of time acceleration saturated"}
+                          .get(quantity, quantity))
+            ax.legend(fontsize=7, loc="best")
+        for ax in list(axs)[len(sweeps):]:
+            ax.set_visible(False)
+        what = {"rate": "Parking success (95 % Wilson intervals over the cases at each value)",
+                "steer_saturated": "Time with the steering command beyond its limit",
+                "accel_saturated": "Time with the acceleration command beyond its limit"}
+        fig.suptitle(what.get(quantity, quantity) + " against each swept setting",
+                     fontsize=10.5)
+    return fig
+
+
+def plot_outcome_map(cases, axes=None, max_panels=16):
+    """Outcome over the start position (x0, y0): parked, not parked, diverged, failed,
+    excluded, one panel per :func:`outcome_panels` (several starts at one position show
+    the share of each outcome as stacked markers).
+
+    Returns
+    -------
+    Figure
+    """
+    panels = [p for p in map_panels(cases) if p[1][["x0", "y0"]].drop_duplicates()
+              .shape[0] >= 4][:max_panels]
+    n = max(len(panels), 1)
+    ncols = min(n, 4)
+    nrows = math.ceil(n / ncols)
+    with mpl.rc_context(STYLE):
+        fig, axs = _new_figure(axes, (3.4 * ncols + 0.6, 3.3 * nrows + 1.0), nrows=nrows,
+                               ncols=ncols)
+        for ax, (title, sub) in zip(axs, panels, strict=False):
+            kind = np.where(sub["status"] == "ok", sub["outcome"].astype(object),
+                            sub["status"].astype(object))
+            for name, color in OUTCOME_COLORS.items():
+                sel = kind == name
+                if not sel.any():
+                    continue
+                marker = {"failed": "x", "excluded": "o"}.get(name, "s")
+                pts = ax.scatter(sub["x0"][sel], sub["y0"][sel], c=color, s=22, marker=marker,
+                                 label=name.replace("_", " "), linewidths=1.0)
+                pts.set_gid(f"outcome:{name}:{title}")
+            tx, ty = sub.iloc[0][["target_x", "target_y"]]
+            ax.plot([tx], [ty], "*", color="black", ms=9)
+            ax.set_aspect("equal", adjustable="box")
+            ax.set_title(title, fontsize=7.5)
+            ax.set_xlabel("x0 [m]")
+            ax.set_ylabel("y0 [m]")
+        for ax in list(axs)[len(panels):]:
+            ax.set_visible(False)
+        handles = [mpl.lines.Line2D([], [], ls="none", marker="s", color=c, label=k.replace(
+            "_", " ")) for k, c in OUTCOME_COLORS.items()]
+        fig.legend(handles=handles, loc="lower center", ncols=5, fontsize=8)
+        fig.suptitle("Outcome over the start position (★: target)", fontsize=10.5)
+    return fig
+
+
+def plot_inputs_commanded_applied(cases, traj, axes=None):
+    """Commanded against applied steering angle and acceleration over time, for a few
+    representative cases (one row per case).
+
+    Returns
+    -------
+    Figure
+    """
+    n = max(len(cases), 1)
+    with mpl.rc_context(STYLE):
+        fig, axs = _new_figure(axes, (10.5, 2.3 * n + 0.8), nrows=n, ncols=2)
+        axs = np.asarray(axs).reshape(n, 2)
+        data = {cid: d.sort_values("t") for cid, d in traj.groupby("case_id", sort=False)}
+        for (ax_s, ax_a), row in zip(axs, cases.itertuples(), strict=False):
+            d = data.get(row.case_id)
+            title = f"{row.group}: ({row.x0:g}, {row.y0:g}) m, {row.outcome}"
+            if d is None:
+                ax_s.set_title(title + " (no trajectory)", fontsize=8)
+                continue
+            for ax, (cmd, applied, scale, unit, limit) in (
+                    (ax_s, ("steer_cmd", "steer", 180 / math.pi, "deg",
+                            getattr(row, "plant_steer_limit", None))),
+                    (ax_a, ("accel_cmd", "accel", 1.0, "m/s²",
+                            getattr(row, "plant_accel_limit", None)))):
+                c, = ax.plot(d["t"], d[cmd] * scale, color="#7f7f7f", lw=1.0,
+                             label="commanded", drawstyle="steps-post")
+                c.set_gid(f"{cmd}:{row.case_id}")
+                a, = ax.plot(d["t"], d[applied] * scale, color="#1f77b4", lw=1.4,
+                             label="applied")
+                a.set_gid(f"{applied}:{row.case_id}")
+                if limit is not None and np.isfinite(limit):
+                    for sign in (1, -1):
+                        ax.axhline(sign * limit * scale, color="#d62728", lw=0.8, ls="--")
+                ax.set_ylabel(f"{'φ' if cmd == 'steer_cmd' else 'a'} [{unit}]")
+                ax.set_title(title, fontsize=8)
+            ax_a.legend(fontsize=7, loc="best")
+        for ax in axs[-1]:
+            ax.set_xlabel("t [s]")
+        fig.suptitle("Commanded (grey, held) and applied (blue) inputs; red dashes: limits",
+                     fontsize=10.5)
+    return fig
+
+
+def outcome_overview(cases):
+    """Counts and rates per group, formatted for the summary pages (strings)."""
+    import pandas as pd
+
+    rows = []
+    for group, sub in cases.groupby("group", sort=False):
+        ok = sub[sub["status"] == "ok"]
+        n = int((sub["status"] != "excluded").sum())
+        parked = int((ok["outcome"] == "parked").sum())
+        lo, hi = wilson_interval(parked, n)
+        t_park = ok.loc[ok["outcome"] == "parked", "t_park"]
+        rows.append({
+            "group": str(group)[:28], "cases": str(len(sub)),
+            "parked": str(parked), "not parked": str(int((ok["outcome"] == "not_parked")
+                                                          .sum())),
+            "diverged": str(int((ok["outcome"] == "diverged").sum())),
+            "failed": str(int((sub["status"] == "failed").sum())),
+            "success [95% CI]": (f"{parked / n:.0%} [{lo:.0%}, {hi:.0%}]" if n else "–"),
+            "t_park med [s]": f"{t_park.median():.3g}" if len(t_park) else "–",
+            "|φ| max [°]": f"{math.degrees(ok['peak_abs_steer'].max()):.3g}" if len(ok)
+            else "–",
+            "steer sat.": f"{ok['steer_saturated'].mean():.0%}" if len(ok) else "–",
+        })
+    return pd.DataFrame(rows)
+
+
+__all__ = ["OUTCOME_COLORS", "Figure", "outcome_overview", "plot_inputs_commanded_applied",
+           "plot_outcome_map", "plot_success_curves", "success_table", "wilson_interval"]

@@ -1,0 +1,103 @@
+"""Outcome figures and tables (bikepark.plotting.outcomes) and the realism pages of the
+report: hand-counted rates, published Wilson intervals, artists that carry the data."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+from matplotlib.figure import Figure
+
+from bikepark.cli import main
+from bikepark.plotting import figures, outcomes
+
+
+@pytest.mark.parametrize("k,n,lo,hi", [
+    (5, 10, 0.2366, 0.7634), (0, 10, 0.0, 0.2775), (10, 10, 0.7225, 1.0),
+    (81, 263, 0.2553, 0.3662),  # Newcombe (1998), Table I
+])
+def test_wilson_interval_matches_published_values(k, n, lo, hi):
+    got = outcomes.wilson_interval(k, n)
+    assert got[0] == pytest.approx(lo, abs=1e-4) and got[1] == pytest.approx(hi, abs=1e-4)
+
+
+def _cases():
+    rows = []
+    for i, (limit, outcome) in enumerate([(0.6, "diverged"), (0.6, "diverged"),
+                                          (1.0, "parked"), (1.0, "diverged"),
+                                          (None, "parked"), (None, "parked")]):
+        rows.append({"case_id": f"c{i}", "group": "g", "x0": float(i % 2), "y0": 1.0,
+                     "theta0": 0.0, "v0": 0.0, "controller": "polar_bicycle", "k1": 0.6,
+                     "plant_steer_limit": limit, "plant_delay": 0.0, "sensing_seed": i,
+                     "target_x": 0.0, "target_y": 0.0, "target_theta": 0.0, "lam": np.nan,
+                     "loop": "cartesian", "status": "ok", "message": "", "outcome": outcome,
+                     "t_park": 3.0 if outcome == "parked" else np.nan,
+                     "peak_abs_steer": 0.5, "steer_saturated": 0.5 if limit else 0.0,
+                     "accel_saturated": 0.0})
+    return pd.DataFrame(rows)
+
+
+def test_swept_settings_and_success_table_by_hand():
+    cases = _cases()
+    assert figures.swept_settings(cases) == {"g": ["plant_steer_limit"]}  # not the seed
+    table = outcomes.success_table(cases, "plant_steer_limit")
+    assert list(table["value"]) == [0.6, 1.0, None]  # none (no limit) last
+    assert list(table["n"]) == [2, 2, 2] and list(table["parked"]) == [0, 1, 2]
+    assert list(table["rate"]) == [0.0, 0.5, 1.0]
+    assert table["lo"][1] == pytest.approx(outcomes.wilson_interval(1, 2)[0])
+
+
+def test_success_curves_draw_the_rates_against_the_swept_values():
+    fig = outcomes.plot_success_curves(_cases())
+    assert isinstance(fig, Figure)
+    ax = fig.axes[0]
+    line = next(ln for ln in ax.get_lines() if ln.get_gid() == "rate:g:plant_steer_limit")
+    np.testing.assert_array_equal(line.get_ydata(), [0.0, 0.5, 1.0])
+    labels = [t.get_text() for t in ax.get_xticklabels()]
+    assert labels == [f"{math.degrees(0.6):.3g}", f"{math.degrees(1.0):.3g}", "none"]
+    assert "[deg]" in ax.get_xlabel()
+
+
+def test_outcome_map_marks_each_outcome():
+    rows = []
+    for i, (x, y) in enumerate((x, y) for x in (-1.0, 0.0, 1.0) for y in (-1.0, 1.0)):
+        rows.append({"case_id": f"c{i}", "group": "g", "x0": x, "y0": y, "theta0": 0.0,
+                     "v0": 0.0, "target_x": 0.0, "target_y": 0.0, "status": "ok",
+                     "outcome": ("parked", "diverged", "not_parked")[i % 3], "lam": np.nan,
+                     "loop": "cartesian"})
+    fig = outcomes.plot_outcome_map(pd.DataFrame(rows))
+    gids = {c.get_gid() for c in fig.axes[0].collections}
+    assert {"outcome:parked:g", "outcome:diverged:g", "outcome:not_parked:g"} == gids
+    pts = next(c for c in fig.axes[0].collections if c.get_gid() == "outcome:diverged:g")
+    np.testing.assert_array_equal(pts.get_offsets(), [[-1.0, 1.0], [1.0, -1.0]])
+
+
+SPEC = """\
+name: real
+wheelbase: 2.7
+target: {x: 0.0, y: 0.0, theta: 0.0}
+horizon: 8.0
+dt: 0.05
+cases:
+  limit:
+    plant: {steer_limit: {degrees: [35, 89]}}
+    gains: {k1: 0.6, k2: 1.4, k3: 1.0, k4: 2.0}
+    initial: {x: [-3.0, 0.0, 3.0], y: [1.0, -1.0], theta: 0.0, v: 0.0}
+"""
+
+
+def test_report_of_a_realism_run_has_the_outcome_pages(tmp_path):
+    spec = tmp_path / "real.yaml"
+    spec.write_text(SPEC)
+    runner = CliRunner()
+    res = runner.invoke(main, ["run", str(spec), "--out", str(tmp_path / "run"), "-q"])
+    assert res.exit_code == 0, res.output
+    res = runner.invoke(main, ["report", str(tmp_path / "run"), "--format", "png"])
+    assert res.exit_code == 0, res.output
+    names = {p.name for p in (tmp_path / "run" / "report").iterdir()}
+    assert {"outcomes.png", "realism_success.png", "realism_saturation.png",
+            "realism_outcome_map.png", "realism_inputs.png"} <= names
+    assert "run_clf.png" not in names  # no case on Theorem 1's loop
