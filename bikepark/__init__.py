@@ -18,6 +18,6 @@ LAYERS = (
     ("iotools",),                       # the run-directory format
     ("experiment",),                    # specs, the runner, executors
     ("plotting",),                      # figures (matplotlib, no pyplot)
-    ("report", "analyze"),              # what the commands produce
+    ("report", "analyze", "animate"),   # what the commands produce
     ("cli", "__main__"),                # the command line
 )

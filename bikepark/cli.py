@@ -167,3 +167,63 @@ def report_cmd(run_dir, out_dir, fmt, check_file):
     if problems:
         click.echo(f"metrics differ from {check_file}:\n  " + "\n  ".join(problems), err=True)
         sys.exit(1)
+
+
+class _FrameBar:
+    """A click progress bar for :func:`bikepark.animate.animate_run` (``progress``), shown
+    on a terminal for clips of more than :data:`BAR_MIN_FRAMES` frames."""
+
+    BAR_MIN_FRAMES = 50
+
+    def __init__(self):
+        self._bar = None
+
+    def __call__(self, done: int, total: int) -> None:
+        import sys
+
+        if self._bar is None:
+            if total <= self.BAR_MIN_FRAMES or not sys.stderr.isatty():
+                return
+            self._bar = click.progressbar(length=total, label="rendering", file=sys.stderr,
+                                          show_pos=True, show_eta=True)
+            self._bar.__enter__()
+        self._bar.update(done - self._bar.pos)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.__exit__(None, None, None)
+            self._bar = None
+
+
+@main.command("animate")
+@click.argument("run_dir", metavar="RUN", type=click.Path())
+@click.option("--out", "out", type=click.Path(dir_okay=False), required=True,
+              help="Output file: FILE.gif (Pillow) or FILE.mp4 (ffmpeg: the system's or "
+                   "pip install 'bikepark[video]').")
+@click.option("--case", "case_ids", multiple=True, metavar="ID",
+              help="A case id of RUN/cases.parquet (or a unique prefix); repeat for "
+                   "several, side by side [default: the first 4 ok cases].")
+@click.option("--group", default=None, metavar="NAME", help="Only cases of this group.")
+@click.option("--fps", type=float, default=12.0, show_default=True, metavar="N",
+              help="Frames per second of the clip.")
+@click.option("--speed", type=float, default=1.0, show_default=True, metavar="X",
+              help="Simulated seconds per second of clip.")
+@click.option("--trail", is_flag=True,
+              help="Draw the whole path so far [default: its last 3 s].")
+@click.option("--size", default="640x360", show_default=True, metavar="WxH",
+              help="Frame size in pixels.")
+def animate_cmd(run_dir, out, case_ids, group, fps, speed, trail, size):
+    """Render a clip (GIF or MP4) of cases of the run directory RUN: the cars to scale,
+    their paths, the targets, a clock and gauges of v, a and phi."""
+    from . import animate
+    from .errors import BikeparkError
+
+    bar = _FrameBar()
+    try:
+        result = animate.animate_run(run_dir, out, case_ids, group, fps, speed, trail,
+                                     animate.parse_size(size), progress=bar)
+    except BikeparkError as exc:
+        raise _BadInput(str(exc)) from None
+    finally:
+        bar.close()
+    click.echo(result.summary())
