@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 
 import matplotlib as mpl
 import numpy as np
+from matplotlib.artist import Artist
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Polygon, Rectangle
@@ -175,6 +176,26 @@ class Track:
         return {c: float(np.interp(t, tt, v)) for c, v in self.columns.items()}
 
 
+class _Background(Artist):
+    """A whole-figure RGBA image drawn pixel for pixel at the lower-left corner, under
+    every axes (what :meth:`ParkingAnimation.bake` rendered once); unlike
+    :meth:`~matplotlib.figure.Figure.figimage` it is never resampled, which costs as much
+    as the rest of a frame."""
+
+    zorder = -1
+
+    def __init__(self, rgba: np.ndarray):
+        super().__init__()
+        self._rgba = np.ascontiguousarray(rgba[::-1])  # Agg draws rows bottom-up
+
+    def draw(self, renderer) -> None:
+        if not self.get_visible():
+            return
+        gc = renderer.new_gc()
+        renderer.draw_image(gc, 0, 0, self._rgba)
+        gc.restore()
+
+
 @dataclass
 class _Panel:
     """The artists of one case."""
@@ -190,8 +211,6 @@ class _Panel:
     status: object
     #: Per gauge: (column, cmd column, scale, range, bar, cmd line, text, symbol, unit).
     gauges: list = field(default_factory=list)
-    #: Fixed artists drawn over the live ones (the limits on the gauges).
-    overlays: list = field(default_factory=list)
 
 
 class ParkingAnimation:
@@ -223,26 +242,47 @@ class ParkingAnimation:
         self._clock = clock
         self._clock_format = clock_format
         self._trail = trail
+        #: Fixed artists drawn after a live one of their axes (found by :meth:`bake`).
+        self.overlays: list = []
 
     def _live(self) -> list:
-        """The artists a frame changes, and those drawn over them (the limits)."""
+        """The artists a frame changes."""
         live = [self._clock]
         for p in self._panels:
             live += [p.body, p.wheels, p.wheels_cmd, p.rear_axle, p.front_axle, p.path,
-                     p.status, *p.overlays]
+                     p.status]
             for g in p.gauges:
                 live += list(g[4:7])
         return live
 
+    def _overlays(self, live) -> list:
+        """The fixed artists an axes draws after one of its live artists (the limit marks
+        on the gauges): an axes draws its children sorted by zorder, stably, so these
+        must be drawn every frame, over the live ones, to give the same pixels."""
+        ids = {id(a) for a in live}
+        out = []
+        for ax in self.fig.axes:
+            children = [a for a in ax.get_children() if a is not ax.patch and a.get_visible()]
+            seen_live = False
+            for a in sorted(children, key=lambda a: a.get_zorder()):
+                if id(a) in ids:
+                    seen_live = True
+                elif seen_live:
+                    out.append(a)
+        return out
+
     def bake(self) -> None:
         """Render everything no frame changes once, into a background image
-        (:meth:`matplotlib.figure.Figure.figimage`, not resampled), and hide it: a frame
+        (:class:`_Background`, blitted as is), and hide it: a frame
         then draws only :meth:`_live` artists over it. The pixels are those of drawing the
-        whole figure (every live artist lies above every baked one), at a fraction of the
-        cost (text is what a frame costs)."""
+        whole figure, at a fraction of the cost (text is what a frame costs): the fixed
+        artists an axes draws after a live one stay (:meth:`_overlays`); the live ones are
+        clipped to their axes, which do not overlap, and the clock is drawn above the
+        figure's other texts."""
         from matplotlib.backends.backend_agg import FigureCanvasAgg
 
-        live = self._live()
+        self.overlays = self._overlays(self._live())
+        live = self._live() + self.overlays
         ids = {id(a) for a in live}
         shown = [(a, a.get_visible()) for a in live]
         for a, _ in shown:
@@ -259,7 +299,7 @@ class ParkingAnimation:
         for text in self.fig.texts:
             if id(text) not in ids:
                 text.set_visible(False)
-        self.fig.figimage(background, xo=0, yo=0, origin="upper", zorder=-1)
+        self.fig.add_artist(_Background(background))
 
     @property
     def n_frames(self) -> int:
@@ -459,7 +499,7 @@ def animate_cases(cases, traj, fps: float = 12.0, speed: float = 1.0, trail: boo
         pad = 4.0
         band = 1.5 * fs + pad
         clock = fig.text(pad / W, 1 - (pad + 0.1 * fs) / H, "", ha="left", va="top",
-                         fontsize=1.1 * fs * pt, fontweight="bold", gid="clock")
+                         fontsize=1.1 * fs * pt, fontweight="bold", gid="clock", zorder=3.5)
         step = speed / fps
         clock_format = "t = {:.%df} s" % max(1, math.ceil(-math.log10(step) - 1e-9))
         right = f"×{speed:g}" + (f" · {title}" if title else "")
@@ -469,23 +509,26 @@ def animate_cases(cases, traj, fps: float = 12.0, speed: float = 1.0, trail: boo
         cell_w, cell_h = (W - pad) / cols, (H - band) / rows
         gauge_w = float(np.clip(0.3 * cell_w, 70.0, 220.0))
         ranges = _gauge_ranges(tracks)
-        layout = []
-        for i, tr in enumerate(tracks):
-            r, c = divmod(i, cols)
-            x0, top = pad + c * cell_w, H - band - r * cell_h
+        heads = []
+        for tr in tracks:
             label = _label(tr.row)
             head_fs = fs * 0.95
             lines = [label]
             if len(label) * 0.55 * head_fs > cell_w - pad and "; " in label:
                 lines = label.split("; ", 1)
             longest = max(len(s) for s in lines)
-            head_fs = min(head_fs, (cell_w - pad) / (0.55 * longest))
-            head_h = len(lines) * 1.2 * head_fs + 2.0
+            heads.append((lines, min(head_fs, (cell_w - pad) / (0.55 * longest))))
+        # one header height for all, so every map has the same size, limits and scale
+        head_h = max(len(lines) * 1.2 * head_fs + 2.0 for lines, head_fs in heads)
+        map_w = max(cell_w - gauge_w - 2 * pad, 10.0)
+        map_h = max(cell_h - head_h - 2 * pad, 10.0)
+        layout = []
+        for i, (lines, head_fs) in enumerate(heads):
+            r, c = divmod(i, cols)
+            x0, top = pad + c * cell_w, H - band - r * cell_h
             fig.text(x0 / W, top / H, "\n".join(lines), ha="left", va="top",
                      fontsize=head_fs * pt, color=CASE_COLORS[i % len(CASE_COLORS)],
                      linespacing=1.1)
-            map_w = max(cell_w - gauge_w - 2 * pad, 10.0)
-            map_h = max(cell_h - head_h - 2 * pad, 10.0)
             layout.append((x0, top - head_h - pad - map_h, map_w, map_h, head_fs))
         lo, hi = _body_extent(tracks)
         xlim, ylim = _limits(lo, hi, layout[0][2], layout[0][3])
@@ -497,7 +540,7 @@ def animate_cases(cases, traj, fps: float = 12.0, speed: float = 1.0, trail: boo
             panels.append(_map_panel(ax, tr, color, xlim, ylim, bar_len, fs * pt))
             gx = x0 + map_w + pad
             gax = fig.add_axes((gx / W, y0 / H, (gauge_w - pad) / W, map_h / H))
-            panels[-1].gauges, panels[-1].overlays = _gauges(gax, tr, color, ranges, fs * pt)
+            panels[-1].gauges = _gauges(gax, tr, color, ranges, fs * pt)
         anim = ParkingAnimation(fig, panels, times, fps, speed, clock, clock_format, trail)
         anim.draw_frame(0)
         if bake:
@@ -529,7 +572,7 @@ def _map_panel(ax, tr: Track, color, xlim, ylim, bar_len: float, fontsize: float
     L = float(row.plant_wheelbase)
     ax.set_xlim(*xlim)
     ax.set_ylim(*ylim)
-    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_aspect("equal", adjustable="box")
     ax.set_autoscale_on(False)
     ax.set_xticks([])
     ax.set_yticks([])
@@ -565,21 +608,21 @@ def _map_panel(ax, tr: Track, color, xlim, ylim, bar_len: float, fontsize: float
                         capstyle="butt", gid=f"wheels:{cid}")
     ax.add_collection(wh)
     status = ax.text(0.03, 0.96, "", transform=ax.transAxes, ha="left", va="top",
-                     fontsize=0.9 * fontsize, gid=f"status:{cid}")
+                     fontsize=0.9 * fontsize, gid=f"status:{cid}", clip_on=True)
     return _Panel(tr, color, car, rear, front, wh, ghost, path, status)
 
 
 def _gauges(ax, tr: Track, color, ranges, fontsize: float) -> list:
     """Three gauges of one case (v, a, phi): a bar from 0 to the applied value, a tick at
-    the commanded one, the limits where the plant has them; returns the gauges and the
-    limit marks."""
+    the commanded one, the limits where the plant has them (marks on the bar, the value
+    under its right end)."""
     cid = tr.row.case_id
     ax.set_xlim(-1.08, 1.08)
     ax.set_ylim(0.0, 3.0)
     ax.set_axis_off()
-    out, overlays = [], []
+    out = []
     for j, (sym, col, cmd_col, unit, scale, limit_col) in enumerate(GAUGES):
-        yc = 2.3 - j  # bar centre; the text above it
+        yc = 2.45 - 0.95 * j  # bar centre; the value above it, the limit below
         span = ranges[col]
         ax.add_patch(Rectangle((-1.0, yc - 0.1), 2.0, 0.2, fc=_mix(GREY, 0.25), ec="none",
                                zorder=1))
@@ -590,16 +633,16 @@ def _gauges(ax, tr: Track, color, ranges, fontsize: float) -> list:
         cmd_line, = ax.plot([0.0, 0.0], [yc - 0.18, yc + 0.18], color="black", lw=1.2,
                             zorder=4, gid=f"gauge_cmd:{col}:{cid}", visible=False)
         text = ax.text(-1.0, yc + 0.2, "", ha="left", va="bottom", fontsize=0.9 * fontsize,
-                       gid=f"gauge_text:{col}:{cid}")
+                       gid=f"gauge_text:{col}:{cid}", clip_on=True)
         lim = _limit(tr.row, limit_col)
         if lim is not None:
             x = min(lim * scale / span, 1.0)
             marks, = ax.plot([-x, x], [yc, yc], ls="none", marker="|", ms=9, mew=1.6,
                              color=LIMIT_COLOR, zorder=5, gid=f"limit:{col}:{cid}")
-            overlays.append(marks)
-            ax.text(1.0, yc + 0.2, f"±{lim * scale:.3g}{'' if unit == '°' else ' '}{unit}", ha="right",
-                    va="bottom", fontsize=0.8 * fontsize, color=LIMIT_COLOR,
+            sep = "" if unit == "°" else " "
+            ax.text(1.0, yc - 0.16, f"limit ±{lim * scale:.3g}{sep}{unit}", ha="right",
+                    va="top", fontsize=0.8 * fontsize, color=LIMIT_COLOR,
                     gid=f"limit_text:{col}:{cid}")
         out.append((col, cmd_col if cmd_col in tr.columns else None, scale, span, bar,
                     cmd_line, text, sym, unit))
-    return out, overlays
+    return out
