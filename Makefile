@@ -20,12 +20,14 @@ $(STAMP_TEST): pyproject.toml | $(PY)
 	touch $@ $(STAMP)
 
 # The paper's benchmark from scratch: run, python-control analysis, report (PDF, PNGs,
-# metrics.json) into reports/paper/, and a table of the four cases on stdout.
+# metrics.json) into reports/paper/, a table of the four cases on stdout, and the clip of
+# the four cases side by side, reports/paper/parking.gif (for the README).
 paper: $(STAMP)
 	rm -rf runs/paper
 	$(VENV)/bin/bikepark run experiments/paper.yaml --out runs/paper
 	$(VENV)/bin/bikepark analyze experiments/paper.yaml --out runs/paper/analysis
 	$(VENV)/bin/bikepark report runs/paper --out reports/paper
+	$(VENV)/bin/bikepark animate runs/paper --out reports/paper/parking.gif --size 800x450 --fps 12
 
 test: $(STAMP_TEST)
 	$(PY) -m pytest

@@ -10,7 +10,8 @@ Printed in one run: per-case solve_ivp (``simulate.simulate``, on a subset,
 extrapolated), python-control ``input_output_response`` (subset), the numba
 engine on 1 core, on 2 processes and on 2 prange threads, the right-hand-side
 floor, the max error against the tight reference, compile times (cold/warm, in
-a fresh cache directory), peak RSS and the end-to-end ``bikepark run`` figures.
+a fresh cache directory), peak RSS, the end-to-end ``bikepark run`` figures and the
+seconds per frame of ``bikepark animate``.
 Times are medians over repeats (wall clock; CPU time of this process in
 brackets where it is meaningful): the machine is shared, so wall-clock minima
 and CPU times are printed as well.
@@ -617,6 +618,52 @@ def bench_dask(repeats: int = 3, workers: int = 2, dt: float = 0.05, chunk_size:
 # ---------------------------------------------------------------------------
 
 
+def bench_animate(workdir: Path, n_frames: int, repeats: int, size=(800, 450), fps=12.0):
+    """Seconds per frame of ``bikepark animate`` on the paper's four cases at the size of
+    ``make paper``'s clip: drawing a frame with the fixed artists baked (what the command
+    does) against drawing the whole figure (the baseline, same process), and the whole
+    command per frame (read, draw, quantize, GIF encoding) on a clip of ``n_frames``."""
+    import matplotlib as mpl
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from bikepark import animate
+    from bikepark.experiment import runner, spec
+    from bikepark.iotools import rundir
+    from bikepark.plotting.animation import REQUIRED_COLUMNS, animate_cases
+    from bikepark.plotting.figures import STYLE
+
+    run_dir = workdir / "paper"
+    runner.run(spec.load_spec(ROOT / "experiments" / "paper.yaml"), run_dir, workers=1,
+               progress="quiet")
+    run = rundir.open_run(run_dir)
+    traj = rundir.read_trajectories(run, run.cases["case_id"], list(REQUIRED_COLUMNS))
+    frames = np.linspace(0, 20.0 * fps, n_frames).astype(int)
+    rows = []
+    with mpl.rc_context(STYLE):
+        for label, bake in (("frame, fixed artists baked", True),
+                            ("frame, whole figure (baseline)", False)):
+            anim = animate_cases(run.cases, traj, fps=fps, size=size, bake=bake)
+            canvas = FigureCanvasAgg(anim.fig)
+            per = []
+            for _ in range(repeats):
+                for k in frames:
+                    t0 = time.perf_counter()
+                    anim.draw_frame(int(k))
+                    canvas.draw()
+                    per.append(time.perf_counter() - t0)
+            rows.append((label, statistics.median(per)))
+    speed = 20.0 / (n_frames / fps)  # the 20 s in n_frames frames
+    per = []
+    for i in range(repeats):
+        t0 = time.perf_counter()
+        res = animate.animate_run(run_dir, workdir / f"clip{i}.gif", fps=fps, speed=speed,
+                                  size=size)
+        per.append((time.perf_counter() - t0) / res.n_frames)
+    rows.append((f"bikepark animate, whole command ({res.n_frames} frames, GIF)",
+                 statistics.median(per)))
+    return rows
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer repeats and smaller subsets")
@@ -787,6 +834,14 @@ def main(argv=None) -> int:
             line(label, f"{wall:6.2f} s (min {low:.2f})  {rate:7.0f} cases/s  x{ratio:.2f}")
     except ImportError as exc:
         print(f"\ndask executor: not available ({exc})")
+    n_frames = 24 if args.quick else 60
+    print(f"\nbikepark animate: the paper's 4 cases, 800x450 px, seconds per frame "
+          f"(median over {n_frames} frames x 3):")
+    with tempfile.TemporaryDirectory(prefix="bikepark-bench-") as d:
+        rows = bench_animate(Path(d), n_frames, 3)
+    base = rows[1][1]
+    for label, sec in rows:
+        line(label, f"{sec * 1e3:7.1f} ms/frame  x{base / sec:.2f} vs whole figure")
     print(f"\nload average at end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     return 0
 
