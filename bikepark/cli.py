@@ -118,6 +118,38 @@ def run_cmd(ctx, spec_file, out_dir, workers, engine, force, no_trajectories, qu
         click.echo(result.summary())
 
 
+@main.command("tune")
+@click.argument("spec_file", metavar="TUNE", type=click.Path(dir_okay=True))
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
+              help="Tune directory [default: runs/<name>].")
+@click.option("--workers", type=click.IntRange(min=1), default=2, show_default=True,
+              help="Worker processes; 1 runs in-process.")
+@click.option("--force", is_flag=True, help="Overwrite another spec's tune or run in --out.")
+@click.option("--quiet", "-q", is_flag=True, help="No progress lines and no summary.")
+def tune_cmd(spec_file, out_dir, workers, force, quiet):
+    """Choose the controller parameters of the tune spec TUNE by differential evolution
+    over its scenarios (resumable); one progress line per generation."""
+    import sys
+
+    from .errors import BikeparkError
+    from .experiment import runner, tune
+
+    def line(info):
+        click.echo(info.line(), err=True)
+
+    try:
+        s = tune.load_tune_spec(spec_file)
+        result = tune.tune(s, out_dir or f"runs/{s.name}", workers, force=force,
+                           progress=None if quiet else line)
+    except runner.RunInterrupted as exc:
+        click.echo(str(exc), err=True)
+        sys.exit(130)
+    except BikeparkError as exc:
+        raise _BadInput(str(exc)) from None
+    if not quiet:
+        click.echo(result.summary())
+
+
 @main.command("analyze")
 @click.argument("spec_file", metavar="SPEC", type=click.Path(dir_okay=True))
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,

@@ -96,6 +96,44 @@ def _simulate_robust(cases: Sequence[Case], keys, engine, rtol, atol) -> engines
     return out
 
 
+def simulate_summaries(items: Sequence[CaseSpec], engine: str, rtol=None, atol=None):
+    """Simulate cases in memory and keep only their summaries (no trajectory, no file):
+    what :func:`run_chunk` computes for ``cases.parquet``, for callers such as the tuner.
+
+    Cases are simulated in sub-batches sharing ``(horizon, dt)`` with the noise streams of
+    their case ids (:func:`noise_keys`), so a case gives the same summary here as in a
+    run of a spec holding it.
+
+    Returns
+    -------
+    status : list of str
+        One of :data:`bikepark.sim.engines.STATUSES` per case (``failed`` also for a
+        non-finite trajectory).
+    summary : dict of str to ndarray, shape (n_cases,)
+        :data:`bikepark.sim.metrics.SUMMARY_COLUMNS` (``outcome`` as its code); NaN where
+        a case is not ``ok``.
+    """
+    n = len(items)
+    status = [engines.STATUS_FAILED] * n
+    summary = {c: np.full(n, np.nan) for c in metrics.SUMMARY_COLUMNS}
+    by_grid: dict[tuple[float, float], list[int]] = {}
+    for i, cs in enumerate(items):
+        by_grid.setdefault((cs.case.horizon, cs.case.dt), []).append(i)
+    for idx in by_grid.values():
+        sub = [items[i].case for i in idx]
+        res = _simulate_robust(sub, noise_keys([items[i] for i in idx]), engine, rtol, atol)
+        summ, finite = engines.summarize_chunk(res, sub, engine)
+        for j, i in enumerate(idx):
+            st = res.status[j]
+            if st == engines.STATUS_OK and not finite[j]:
+                st = engines.STATUS_FAILED
+            status[i] = st
+            if st == engines.STATUS_OK:
+                for c in metrics.SUMMARY_COLUMNS:
+                    summary[c][i] = summ[c][j]
+    return status, summary
+
+
 def run_chunk(task: ChunkTask, writer=None) -> ChunkReport:
     """Simulate one chunk and write its parts atomically (trajectories first, then summary).
 

@@ -287,12 +287,24 @@ class Group:
         n = len(prefix) + 1
         return {a.path[n:]: a.values for a in self.axes if a.path.startswith(prefix + ".")}
 
-    def case_at(self, k: int) -> Case:
-        """The ``k``-th case of the product (mixed-radix decoding, no list built)."""
+    def chosen_at(self, k: int) -> dict:
+        """``{axis path: value}`` of the ``k``-th case of the product (mixed-radix
+        decoding, no list built)."""
         chosen = {}
         for axis in reversed(self.axes):
             k, r = divmod(k, len(axis.values))
             chosen[axis.path] = axis.values[r]
+        return chosen
+
+    def case_at(self, k: int) -> Case:
+        """The ``k``-th case of the product (mixed-radix decoding, no list built)."""
+        return self._build(self.chosen_at(k))
+
+    def case_with(self, k: int, controller: dict) -> Case:
+        """The ``k``-th case of the product with some controller parameters replaced
+        (``{parameter: value}``; what a tuner's candidate changes)."""
+        chosen = self.chosen_at(k)
+        chosen.update({f"controller.{name}": v for name, v in controller.items()})
         return self._build(chosen)
 
     def _build(self, chosen: dict) -> Case:
@@ -782,6 +794,30 @@ def _park_tolerance(ctx, value, path) -> ParkTolerance:
     return ParkTolerance(**kw)
 
 
+def _time_grid(ctx: _Ctx, horizon_at, dt_at, options: Options) -> tuple[float, float]:
+    """Horizon T and output step dt [s], each given as ``(value, key path)``: positive,
+    T a multiple of dt, within the sample limits."""
+    horizon = _positive(ctx, *horizon_at, "horizon T > 0")
+    dt_value, dt_path = dt_at
+    dt = _positive(ctx, dt_value, dt_path, "dt > 0")
+    if dt > horizon:
+        raise ctx.error(dt_path, f"dt <= horizon ({horizon:g})", dt)
+    ratio = horizon / dt
+    max_samples = options.limit("max_samples")
+    if not ratio + 1 <= max_samples:
+        raise ctx.error(dt_path, f"horizon / dt + 1 = {ratio + 1:.4g} samples per case exceeds "
+                        f"the limit {max_samples} (options.max_samples raises it)", dt)
+    steps = round(ratio)
+    if abs(steps * dt - horizon) > 1e-9 * horizon:
+        raise ctx.error(dt_path, f"horizon ({horizon:g}) must be a multiple of dt", dt)
+    if options.chunk_size * (steps + 1) > MAX_CHUNK_SAMPLES:
+        raise ctx.error("options.chunk_size", f"chunk_size x samples per case = "
+                        f"{options.chunk_size * (steps + 1)} exceeds {MAX_CHUNK_SAMPLES} (a "
+                        "chunk's trajectories are in memory at once); lower chunk_size",
+                        options.chunk_size)
+    return horizon, dt
+
+
 def _group(ctx: _Ctx, name: str, value, top: dict, options: Options) -> Group:
     path = f"cases.{name}"
     _check_keys(ctx, value, path, GROUP_KEYS, required=("initial",))
@@ -799,24 +835,7 @@ def _group(ctx: _Ctx, name: str, value, top: dict, options: Options) -> Group:
                             "group", show_value=False)
     max_linspace = options.limit("max_linspace")
     _positive(ctx, *merged["wheelbase"], "wheelbase L > 0")
-    horizon = _positive(ctx, *merged["horizon"], "horizon T > 0")
-    dt_value, dt_path = merged["dt"]
-    dt = _positive(ctx, dt_value, dt_path, "dt > 0")
-    if dt > horizon:
-        raise ctx.error(dt_path, f"dt <= horizon ({horizon:g})", dt)
-    ratio = horizon / dt
-    max_samples = options.limit("max_samples")
-    if not ratio + 1 <= max_samples:
-        raise ctx.error(dt_path, f"horizon / dt + 1 = {ratio + 1:.4g} samples per case exceeds "
-                        f"the limit {max_samples} (options.max_samples raises it)", dt)
-    steps = round(ratio)
-    if abs(steps * dt - horizon) > 1e-9 * horizon:
-        raise ctx.error(dt_path, f"horizon ({horizon:g}) must be a multiple of dt", dt)
-    if options.chunk_size * (steps + 1) > MAX_CHUNK_SAMPLES:
-        raise ctx.error("options.chunk_size", f"chunk_size x samples per case = "
-                        f"{options.chunk_size * (steps + 1)} exceeds {MAX_CHUNK_SAMPLES} (a "
-                        "chunk's trajectories are in memory at once); lower chunk_size",
-                        options.chunk_size)
+    horizon, dt = _time_grid(ctx, merged["horizon"], merged["dt"], options)
     target = _target(ctx, *merged["target"])
     sections = {}
     for key in SECTIONS:
@@ -927,6 +946,19 @@ def load_spec(path) -> Spec:
     SpecError
         On a missing, unreadable or oversized file, a YAML syntax error or an invalid spec.
     """
+    text, source = read_spec_text(path)
+    return loads_spec(text, source)
+
+
+def read_spec_text(path) -> tuple[str, str]:
+    """The text of the spec file at ``path`` and its name for messages (size limit,
+    UTF-8), as :func:`load_spec` reads it.
+
+    Raises
+    ------
+    SpecError
+        On a missing, unreadable, oversized or non-UTF-8 file.
+    """
     path = Path(path)
     source = str(path)
     limit = max_spec_bytes()
@@ -947,4 +979,4 @@ def load_spec(path) -> Spec:
     except UnicodeDecodeError as exc:
         raise SpecError(f"{source}: not UTF-8 text ({exc.reason} at byte {exc.start})") \
             from None
-    return loads_spec(text, source)
+    return text, source

@@ -24,6 +24,17 @@ kernel crash can tear one, and :func:`chunk_done` detects that (footer, row coun
 chunk's case ids and the Parquet page checksums every file carries), so a resume
 recomputes the chunk. See :func:`atomic_write`.
 
+A *tune directory* (``bikepark tune``, format :data:`TUNE_FORMAT`) holds instead::
+
+    TUNE/manifest.json                     canonical tune spec, hash, versions, result
+    TUNE/tuning.parquet                    every candidate evaluated, generation by generation
+    TUNE/comparison.parquet                winner and the paper's gains, per scenario
+    TUNE/best.yaml                         a `bikepark run` spec of the winner (holdout)
+    TUNE/.generations/gen-NNNNNN.parquet   the candidates of one generation (resume state)
+    TUNE/.lock
+
+:func:`run_kind` tells the two kinds apart; :func:`open_tune` reads a tune directory.
+
 Columns of ``cases.parquet``: ``case_id``, ``group``, the case's parameters (derived
 from its configurations by :func:`case_columns`), ``lam``, ``loop``, ``status``,
 ``message`` and the summary metrics (:data:`bikepark.sim.metrics.METRICS`).
@@ -56,6 +67,12 @@ CASES = "cases.parquet"
 TRAJECTORIES = "trajectories.parquet"
 CHUNKS = ".chunks"
 LOCK = ".lock"
+#: Version of the tune-directory format (``bikepark tune``).
+TUNE_FORMAT = "bikepark-tune/1"
+TUNING = "tuning.parquet"
+COMPARISON = "comparison.parquet"
+BEST_SPEC = "best.yaml"
+GENERATIONS = ".generations"
 #: Parquet codec of every table: LZ4_RAW (the interoperable LZ4 of the Parquet format,
 #: read by pyarrow, pandas, polars and duckdb); writing the parts is most of a
 #: dt = 0.01 run's work, and LZ4_RAW encodes faster than zstd for files within 2%
@@ -402,7 +419,7 @@ def remove_temporaries(run_dir) -> int:
     were removed."""
     n = 0
     run_dir = Path(run_dir)
-    for d in (run_dir, run_dir / TRAJECTORIES, run_dir / CHUNKS):
+    for d in (run_dir, run_dir / TRAJECTORIES, run_dir / CHUNKS, run_dir / GENERATIONS):
         if d.is_dir():
             for p in d.glob(f".*{TMP_SUFFIX}"):
                 p.unlink(missing_ok=True)
@@ -413,13 +430,13 @@ def remove_temporaries(run_dir) -> int:
 def clear_run(run_dir) -> None:
     """Remove bikepark's own files from ``run_dir`` (for ``--force``); keep anything else."""
     run_dir = Path(run_dir)
-    for name in (MANIFEST, CASES):
+    for name in (MANIFEST, CASES, TUNING, COMPARISON, BEST_SPEC):
         target = run_dir / name
         if target.is_dir():
             shutil.rmtree(target)
         else:
             target.unlink(missing_ok=True)
-    for name in (TRAJECTORIES, CHUNKS):
+    for name in (TRAJECTORIES, CHUNKS, GENERATIONS):
         if (run_dir / name).is_dir():
             shutil.rmtree(run_dir / name)
     remove_temporaries(run_dir)
@@ -427,7 +444,8 @@ def clear_run(run_dir) -> None:
 
 def is_foreign(run_dir) -> bool:
     """The directory holds files that are not bikepark's."""
-    own = {MANIFEST, CASES, TRAJECTORIES, CHUNKS, LOCK}
+    own = {MANIFEST, CASES, TRAJECTORIES, CHUNKS, LOCK, TUNING, COMPARISON, BEST_SPEC,
+           GENERATIONS}
     return any(p.name not in own for p in Path(run_dir).iterdir())
 
 
@@ -800,6 +818,109 @@ def read_trajectories(run: Run, case_ids, columns=None):
     if not frames:
         return pd.DataFrame(columns=["case_id", *columns])
     return pd.concat(frames, ignore_index=True)
+
+
+# ---------------------------------------------------------------------------
+# Tune directories (bikepark tune)
+# ---------------------------------------------------------------------------
+
+
+def run_kind(run_dir) -> str | None:
+    """``"tune"`` for a tune directory, ``"run"`` for anything else holding a manifest,
+    ``None`` without a manifest."""
+    manifest = read_manifest(run_dir)
+    if manifest is None:
+        return None
+    return "tune" if manifest.get("format") == TUNE_FORMAT else "run"
+
+
+def generation_path(run_dir, generation: int) -> Path:
+    """The part holding the candidates of ``generation`` (0: the initial population)."""
+    return Path(run_dir) / GENERATIONS / f"gen-{generation:06d}.parquet"
+
+
+def columns_table(columns: dict) -> pa.Table:
+    """A table from ``{name: values}`` (numpy arrays or lists; float NaN stays NaN),
+    in the parent process only (``pa.array`` may import pandas)."""
+    arrays = {}
+    for name, values in columns.items():
+        if isinstance(values, np.ndarray):
+            arrays[name] = pa.array(values)
+        else:
+            arrays[name] = pa.array(list(values))
+    return pa.table(arrays)
+
+
+def write_generation(table: pa.Table, run_dir, generation: int) -> Path:
+    """Write one generation's candidates (durable: a resume trusts every part it reads)."""
+    return write_table(table, generation_path(run_dir, generation))
+
+
+def read_generations(run_dir) -> list[pa.Table]:
+    """The stored generations ``0, 1, ...`` up to the first missing or unreadable part
+    (what a resume replays)."""
+    out = []
+    while True:
+        path = generation_path(run_dir, len(out))
+        if not path.is_file():
+            return out
+        try:
+            out.append(read_table(path))
+        except RunDirError:
+            return out
+
+
+def write_text(text: str, path) -> Path:
+    """Write UTF-8 text atomically (``best.yaml``)."""
+    return atomic_write(path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
+
+
+def write_tune_tables(run_dir, tuning: pa.Table, comparison: pa.Table) -> None:
+    """``tuning.parquet`` and ``comparison.parquet``, atomically and durably."""
+    write_table(tuning, Path(run_dir) / TUNING)
+    write_table(comparison, Path(run_dir) / COMPARISON)
+
+
+@dataclass
+class TuneRun:
+    """A complete tune directory: its manifest and its two tables (pandas)."""
+
+    path: Path
+    manifest: dict
+    tuning: object  # pandas.DataFrame
+    comparison: object  # pandas.DataFrame
+
+    @property
+    def name(self) -> str:
+        spec = self.manifest.get("spec") or {}
+        return str(spec.get("name") or self.path.name)
+
+
+def open_tune(run_dir) -> TuneRun:
+    """Open a complete tune directory for reading.
+
+    Raises
+    ------
+    RunDirError
+        If it is not a complete tune directory of this format, or a file is corrupt.
+    """
+    path = Path(run_dir)
+    if not path.is_dir():
+        raise RunDirError(f"tune directory {str(path)!r} does not exist or is not a directory")
+    manifest = read_manifest(path)
+    if manifest is None or manifest.get("format") != TUNE_FORMAT:
+        raise RunDirError(f"{path}: not a tune directory (its manifest.json is missing or "
+                          f"not of format {TUNE_FORMAT!r})")
+    if manifest.get("status") != "complete":
+        raise RunDirError(f"{path}: the tune is not complete (status "
+                          f"{manifest.get('status')!r}); run the same `bikepark tune` "
+                          "command again to finish it")
+    tables = []
+    for name in (TUNING, COMPARISON):
+        if not (path / name).is_file():
+            raise RunDirError(f"{str(path / name)!r} is missing: not a complete tune directory")
+        tables.append(read_table(path / name).to_pandas())
+    return TuneRun(path, manifest, *tables)
 
 
 # ---------------------------------------------------------------------------

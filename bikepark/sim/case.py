@@ -333,6 +333,11 @@ def initial_state(case: Case) -> InitialState:
                         shift)
 
 
+#: The paper's two gain sets ``(k1, k2, k3, k4)`` (Sec. V): forward parking from rest and
+#: reverse parking from ``v0 = -1.6 m/s``.
+PAPER_GAINS = {"forward": (0.6, 1.4, 1.0, 2.0), "reverse": (1.2, 1.5, 0.4, 0.8)}
+
+
 def paper_cases(horizon: float = 20.0, dt: float = 0.01) -> dict[str, Case]:
     """The paper's parallel-parking benchmark (Sec. V): four cases, L = 4.5 m.
 
@@ -342,8 +347,8 @@ def paper_cases(horizon: float = 20.0, dt: float = 0.01) -> dict[str, Case]:
     from ..controllers import PolarBicycle
 
     cases = {}
-    for label, gains, v0 in (("forward", (0.6, 1.4, 1.0, 2.0), 0.0),
-                             ("reverse", (1.2, 1.5, 0.4, 0.8), -1.6)):
+    for label, v0 in (("forward", 0.0), ("reverse", -1.6)):
+        gains = PAPER_GAINS[label]
         for y0 in (1.0, -1.0):
             cases[f"{label} y0={y0:+g}"] = Case(0.0, y0, 0.0, v0, PolarBicycle(*gains, 4.5),
                                                  target=(0.0, 0.0, 0.0), horizon=horizon,

@@ -25,11 +25,12 @@ def available_cores() -> int:
 
 def make_executor(workers: int | None, start_method: str | None = None,
                   executor: str = "local", scheduler: str | None = None,
-                  warm_engine: str | None = None) -> Executor:
+                  warm_engine: str | None = None, keep_alive: bool = False) -> Executor:
     """Serial executor for one worker, a local pool otherwise; with ``executor="dask"``
     a :class:`bikepark.experiment.executors.dask.DaskExecutor` (a LocalCluster of
     ``workers`` processes, default the core count, or the cluster at ``scheduler``). A
-    local pool's workers load ``warm_engine`` as they start."""
+    local pool's workers load ``warm_engine`` as they start and, with ``keep_alive``,
+    stay between calls of ``map_chunks`` until ``close()``."""
     if executor == "dask":
         from .dask import DaskExecutor
 
@@ -41,7 +42,7 @@ def make_executor(workers: int | None, start_method: str | None = None,
     workers = 2 if workers is None else workers
     if workers == 1:
         return SerialExecutor()
-    return LocalPoolExecutor(workers, start_method, warm_engine)
+    return LocalPoolExecutor(workers, start_method, warm_engine, keep_alive)
 
 
 __all__ = ["EXECUTORS", "START_METHOD_ENV", "ChunkReport", "ChunkTask", "Executor",

@@ -95,10 +95,14 @@ class LocalPoolExecutor:
         :data:`START_METHOD_ENV`, else the platform default.
     warm_engine : str, optional
         Engine the workers load as they start.
+    keep_alive : bool
+        Keep the workers between calls of :meth:`map_chunks` (until :meth:`close`), for a
+        caller that maps many small batches one after the other (the tuner maps one
+        generation at a time); by default the pool ends with each call.
     """
 
     def __init__(self, workers: int = 2, start_method: str | None = None,
-                 warm_engine: str | None = None):
+                 warm_engine: str | None = None, keep_alive: bool = False):
         import multiprocessing
 
         if workers < 1:
@@ -111,6 +115,7 @@ class LocalPoolExecutor:
         self.context = multiprocessing.get_context(method)
         self.start_method = self.context.get_start_method()
         self.warm_engine = warm_engine
+        self.keep_alive = keep_alive
         self._pool = None
 
     def start(self) -> None:
@@ -136,7 +141,9 @@ class LocalPoolExecutor:
         from concurrent.futures.process import BrokenProcessPool
 
         self.start()
-        pool, self._pool = self._pool, None
+        pool = self._pool
+        if not self.keep_alive:
+            self._pool = None
         pending = set()
         tasks = iter(tasks)
         window = 2 * self.workers
@@ -153,13 +160,16 @@ class LocalPoolExecutor:
                 for fut in sorted(finished, key=lambda f: f.result().index):
                     yield fut.result()
         except BrokenProcessPool as exc:
+            self._pool = None
             _terminate(pool)
             raise WorkerError(f"a worker process died ({exc}); completed chunks are kept, "
                               "run the same command again to resume") from None
         except BaseException:
+            self._pool = None
             _terminate(pool)
             raise
-        pool.shutdown(wait=True)
+        if not self.keep_alive:
+            pool.shutdown(wait=True)
 
 
 def _terminate(pool) -> None:
