@@ -55,7 +55,8 @@ the success rate for up to 50 training scenarios.
 is piecewise constant), ``updating="deferred"`` and a map over the worker pool as
 ``workers``, so each generation is one batch and the result does not depend on the
 worker count. Settings not in the spec are fixed here (:data:`DE_SETTINGS`):
-``popsize = budget.population`` (members = population x tuned parameters),
+``popsize = budget.population`` (members = population x tuned parameters, at least 5:
+scipy's rule),
 ``maxiter = budget.generations`` (generation 0 is the initial population), ``tol = atol
 = 0`` (it stops early only when every member has the same energy).
 

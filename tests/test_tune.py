@@ -1,0 +1,248 @@
+"""bikepark tune: spec errors, a known optimum, infeasibility, determinism over worker
+counts, resume, the winner's run spec, the CLI."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+from click.testing import CliRunner
+
+from bikepark.cli import main
+from bikepark.experiment import runner
+from bikepark.experiment import spec as spec_mod
+from bikepark.experiment import tune as T
+from bikepark.iotools import rundir
+
+#: A small study on the realistic plant (Cartesian loop, sampled control).
+REAL = """
+name: tiny
+wheelbase: 2.7
+target: {x: 0.0, y: 0.0, theta: 0.0}
+horizon: 20.0
+dt: 0.1
+plant: {steer_limit: {degrees: 35}, steer_rate_limit: {degrees: 25}, accel_limit: 2.0}
+sensing: {sample_time: 0.02}
+park_tolerance: {rho: 0.1, theta: {degrees: 2}, v: 0.05}
+tune:
+  parameters:
+    k1: {range: [0.05, 5], log: true}
+    k3: {range: [0.05, 5], log: true}
+    k2: 1.4
+    k4: 2.0
+  starts: {x: [-4.0, 4.0], y: [-2.0, 2.0], theta: 0.0, v: 0.0}
+  objective: {minimize: t_park, statistic: mean}
+  constraints: {success_rate: 0.5}
+  budget: {generations: 2, population: 2}
+  seed: 3
+  holdout: {fraction: 0.25}
+"""
+
+#: The paper's loop (ideal plant, continuous control): k1 tuned, the rest fixed.
+IDEAL = """
+name: ideal
+wheelbase: 4.5
+target: {x: 0.0, y: 0.0, theta: 0.0}
+horizon: 20.0
+dt: 0.05
+park_tolerance: {rho: 0.05, theta: {degrees: 2}, v: 0.05}
+tune:
+  parameters:
+    k1: {range: [0.2, 3.0], log: true}
+    k2: 1.4
+    k3: 1.0
+    k4: 2.0
+  starts: {x: 0.0, y: [1.0, -1.0], theta: 0.0, v: 0.0}
+  objective: {minimize: t_park, statistic: mean}
+  budget: {generations: 12, population: 8}
+  seed: 1
+"""
+
+
+def _spec(text, **tune_changes):
+    data = yaml.safe_load(text)
+    data["tune"].update(tune_changes)
+    return T.parse_tune_spec(data, "t.yaml")
+
+
+def _table(path):
+    return rundir.read_table(path)
+
+
+# --- bad input ---------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("change, words", [
+    ({"parameters": {"k1": {"range": [2.0, 1.0]}, "k2": 1.4, "k3": 1.0, "k4": 2.0}},
+     ["tune.parameters.k1.range", "low < high"]),
+    ({"parameters": {"k1": {"range": [1.0, 1.0]}, "k2": 1.4, "k3": 1.0, "k4": 2.0}},
+     ["tune.parameters.k1.range", "low < high"]),
+    ({"parameters": {"k1": 0.6, "k2": {"range": [0.5, 3.0]}, "k3": 1.0, "k4": 2.0}},
+     ["tune.parameters.k2.range", "k2 > 1"]),
+    ({"parameters": {"k1": 0.6, "k2": {"range": [1.0, 3.0]}, "k3": 1.0, "k4": 2.0}},
+     ["tune.parameters.k2.range", "k2 > 1"]),
+    ({"parameters": {"kk1": {"range": [0.1, 1.0]}, "k2": 1.4, "k3": 1.0, "k4": 2.0}},
+     ["tune.parameters.kk1", "unknown parameter", "did you mean 'k1'"]),
+    ({"objective": {"minimize": "t_prak", "statistic": "mean"}},
+     ["tune.objective.minimize", "unknown objective", "did you mean 't_park'"]),
+    ({"objective": {"minimize": "t_park", "statistic": "median"}},
+     ["tune.objective.statistic", "unknown statistic"]),
+    ({"constraints": {"sucess_rate": 0.9}},
+     ["tune.constraints.sucess_rate", "did you mean 'success_rate'"]),
+    ({"parameters": {"k1": {"range": [0.0, 1.0], "log": True}, "k2": 1.4, "k3": 1.0,
+                     "k4": 2.0}}, ["tune.parameters.k1.range"]),
+])
+def test_bad_input_is_one_line(change, words):
+    with pytest.raises(spec_mod.SpecError) as exc:
+        _spec(IDEAL, **change)
+    msg = str(exc.value)
+    assert "\n" not in msg and msg.startswith("t.yaml: ")
+    for w in words:
+        assert w in msg, msg
+
+
+def test_parsed_spec_is_frozen_and_split_is_a_partition():
+    s = _spec(REAL)
+    with pytest.raises(AttributeError):
+        s.seed = 2
+    assert sorted(s.train + s.holdout) == list(range(len(s.scenarios))) == [0, 1, 2, 3]
+    assert len(s.holdout) == 1
+    assert s.objective.penalty == T.DEFAULT_PENALTY_FACTOR * 20.0
+    assert s.fixed() == {"k2": 1.4, "k4": 2.0, "wheelbase": 2.7}
+
+
+# --- the optimum -------------------------------------------------------------------
+
+
+def test_known_optimum_matches_a_dense_grid_of_bikepark_run(tmp_path):
+    """A dense sweep of k1 with the run machinery (others fixed) gives the optimum
+    independently; the tuner must reach the grid's best objective within one output
+    sample (t_park lives on the dt grid), and no grid point may beat it by more."""
+    s = _spec(IDEAL)
+    grid = np.geomspace(0.2, 3.0, 61)
+    run_spec = spec_mod.parse_spec({
+        "name": "grid", "wheelbase": 4.5, "target": {"x": 0.0, "y": 0.0, "theta": 0.0},
+        "horizon": 20.0, "dt": 0.05,
+        "park_tolerance": {"rho": 0.05, "theta": {"degrees": 2}, "v": 0.05},
+        "cases": {"g": {"gains": {"k1": [float(k) for k in grid], "k2": 1.4, "k3": 1.0,
+                                  "k4": 2.0},
+                        "initial": {"x": 0.0, "y": [1.0, -1.0], "theta": 0.0, "v": 0.0}}}})
+    def mean_cost(spec, name):
+        runner.run(spec, tmp_path / name, workers=1, write_trajectories=False,
+                   progress="quiet")
+        cases = pd.read_parquet(tmp_path / name / rundir.CASES)
+        return cases, cases["t_park"].fillna(s.objective.penalty).groupby(cases["k1"]).mean()
+
+    cases, by_k1 = mean_cost(run_spec, "grid")
+    assert len(by_k1) == len(grid) and cases["outcome"].eq("parked").mean() > 0.5
+    result = T.tune(s, tmp_path / "tune", workers=1)
+    best = result.winner_score["objective"]
+    tol = 0.05  # one output sample dt [s]
+    assert abs(best - by_k1.min()) <= tol, (best, by_k1.min())
+    # the winner lies in the grid's best basin: within a sixth of the log range
+    k1 = result.winner["k1"]
+    assert abs(math.log(k1) - math.log(by_k1.idxmin())) < math.log(3.0 / 0.2) / 6
+    # and a run at the winner's k1 gives exactly the tuner's objective
+    at_winner = run_spec.groups[0]
+    axes = tuple(a if a.path != "controller.k1" else spec_mod.Axis(a.path, (k1,))
+                 for a in at_winner.axes)
+    one = spec_mod.Spec("one", (spec_mod.Group(*[getattr(at_winner, f) for f in (
+        "name", "controller", "target", "horizon", "dt", "park_tolerance")], axes),))
+    assert mean_cost(one, "one")[1].iloc[0] == best
+
+
+def test_infeasible_constraint_is_a_result(tmp_path):
+    s = _spec(REAL, constraints={"peak_abs_steer": {"degrees": 0.01}})
+    result = T.tune(s, tmp_path / "t", workers=1)
+    assert result.feasible is False
+    assert "INFEASIBLE" in result.summary()
+    table = pd.read_parquet(tmp_path / "t" / rundir.TUNING)
+    assert not table["feasible"].any() and (table["violation"] > 0).all()
+    assert (table["energy"] > s.objective.penalty).all()
+    manifest = rundir.read_manifest(tmp_path / "t")
+    assert manifest["status"] == "complete" and manifest["result"]["feasible"] is False
+
+
+# --- determinism and resume --------------------------------------------------------
+
+
+def test_same_seed_same_table_with_one_and_two_workers(tmp_path):
+    s = _spec(REAL)
+    T.tune(s, tmp_path / "w1", workers=1)
+    T.tune(s, tmp_path / "w2", workers=2)
+    a, b = _table(tmp_path / "w1" / rundir.TUNING), _table(tmp_path / "w2" / rundir.TUNING)
+    members = max(5, s.population * len(s.bounds))  # scipy's popsize rule
+    assert a.num_rows == (s.generations + 1) * members
+    assert a.equals(b)
+    assert (tmp_path / "w1" / rundir.TUNING).read_bytes() == \
+        (tmp_path / "w2" / rundir.TUNING).read_bytes()
+
+
+def test_resumed_equals_uninterrupted(tmp_path):
+    s = _spec(REAL, budget={"generations": 3, "population": 2})
+    T.tune(s, tmp_path / "full", workers=1)
+
+    def stop_after_one(info):
+        if info.generation == 1:
+            raise KeyboardInterrupt
+
+    with pytest.raises(runner.RunInterrupted):
+        T.tune(s, tmp_path / "cut", workers=1, progress=stop_after_one)
+    assert rundir.read_manifest(tmp_path / "cut")["status"] == "running"
+    assert len(rundir.read_generations(tmp_path / "cut")) == 2
+    seen = []
+    result = T.tune(s, tmp_path / "cut", workers=1, progress=seen.append)
+    assert [i.replayed for i in seen] == [True, True, False, False]
+    assert result.generations_computed == 2
+    full, cut = _table(tmp_path / "full" / rundir.TUNING), _table(tmp_path / "cut" / rundir.TUNING)
+    assert full.equals(cut)
+    assert (tmp_path / "full" / rundir.TUNING).read_bytes() == \
+        (tmp_path / "cut" / rundir.TUNING).read_bytes()
+
+
+def test_best_yaml_runs_and_reproduces_the_holdout(tmp_path):
+    s = _spec(REAL)
+    T.tune(s, tmp_path / "t", workers=1)
+    best = spec_mod.load_spec(tmp_path / "t" / rundir.BEST_SPEC)
+    assert [g.name for g in best.groups] == [T.scenario_name(k) for k in s.holdout]
+    runner.run(best, tmp_path / "best", workers=1, write_trajectories=False,
+               progress="quiet")
+    cases = pd.read_parquet(tmp_path / "best" / rundir.CASES).set_index("group")
+    comp = pd.read_parquet(tmp_path / "t" / rundir.COMPARISON)
+    win = comp[(comp["gains"] == "winner") & (comp["split"] == "holdout")]
+    for r in win.itertuples():
+        assert cases.at[r.scenario, "outcome"] == r.outcome
+        for col in ("rho_final", "peak_abs_steer_cmd", "path_length"):
+            assert cases.at[r.scenario, col] == getattr(r, col)
+
+
+def test_other_spec_in_the_directory_is_refused(tmp_path):
+    T.tune(_spec(REAL), tmp_path / "t", workers=1)
+    with pytest.raises(rundir.RunDirError, match="different spec"):
+        T.tune(_spec(REAL, seed=4), tmp_path / "t", workers=1)
+
+
+# --- CLI ---------------------------------------------------------------------------
+
+
+def test_cli_tune_exit_codes(tmp_path):
+    good = tmp_path / "tiny.yaml"
+    good.write_text(REAL)
+    out = tmp_path / "out"
+    res = CliRunner().invoke(main, ["tune", str(good), "--out", str(out), "--workers", "1"])
+    assert res.exit_code == 0, res.output
+    assert "generation 2/2" in res.output
+    assert (out / rundir.TUNING).is_file() and (out / rundir.BEST_SPEC).is_file()
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(REAL.replace("t_park", "t_prak"))
+    res = CliRunner().invoke(main, ["tune", str(bad), "--out", str(tmp_path / "o2")])
+    assert res.exit_code == 2
+    assert "did you mean 't_park'" in res.output and len(res.output.strip().splitlines()) == 1
+
+
+def test_cli_tune_help():
+    res = CliRunner().invoke(main, ["tune", "--help"])
+    assert res.exit_code == 0 and "--workers" in res.output and "--out" in res.output
