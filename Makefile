@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 STAMP_TEST := $(VENV)/.installed-test
 
-.PHONY: paper test lint bench grid docs clean
+.PHONY: paper test lint bench grid docs tune clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -44,6 +44,13 @@ docs: $(STAMP)
 grid: $(STAMP)
 	$(VENV)/bin/bikepark run experiments/grid.yaml --out runs/grid
 	$(VENV)/bin/bikepark report runs/grid
+
+# Gains of the paper's law tuned for a real car (experiments/tune_realistic.yaml) and their
+# report into reports/tune_realistic/ (about 145 s of CPU: under 3 minutes on 2 cores).
+tune: $(STAMP)
+	rm -rf runs/tune_realistic
+	$(VENV)/bin/bikepark tune experiments/tune_realistic.yaml --out runs/tune_realistic --workers 2
+	$(VENV)/bin/bikepark report runs/tune_realistic --out reports/tune_realistic
 
 clean:
 	rm -rf $(VENV) runs

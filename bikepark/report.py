@@ -15,6 +15,11 @@ Reads a run directory (data contract: ``cases.parquet``, the part files of
 into one multi-page ``report.pdf`` and one PNG per page, and writes ``metrics.json``
 (the headline numbers, compared in CI by :func:`check_metrics`).
 
+A tune directory (``bikepark tune``) gets its own pages instead (:func:`build_tune_figures`):
+the answer in words (the winner, or that no candidate met the constraints and how close
+the best came), convergence, the Pareto front of the objective against peak steering,
+the winner against the paper's gains on the same scenarios and plant, and the holdout.
+
 Memory: trajectories are read one part file at a time with only the needed
 columns (:func:`iter_parts`); the bands keep, per case, only a thinned time grid
 of at most :data:`BAND_TIMES` samples; maps use ``cases.parquet`` only.
@@ -367,8 +372,8 @@ def headline_table(metrics: dict) -> str:
     stays within the park tolerance) [s] and ``t_park`` [s]. Empty for runs of more than
     :data:`HEADLINE_TABLE_MAX_CASES` cases.
     """
-    cases = metrics["cases"]
-    if len(cases) > HEADLINE_TABLE_MAX_CASES:
+    cases = metrics.get("cases") or {}
+    if not cases or len(cases) > HEADLINE_TABLE_MAX_CASES:
         return ""
 
     def num(v, fmt):
@@ -681,6 +686,94 @@ def build_figures(run: Run):
     return pages, scan
 
 
+def _deg(v):
+    return "–" if v is None or not math.isfinite(v) else f"{math.degrees(v):.1f}°"
+
+
+def tune_answer(manifest: dict) -> str:
+    """The tune's answer in plain words (from its manifest)."""
+    res = manifest["result"]
+    tune = manifest["spec"]["tune"]
+    params = ", ".join(f"{k} = {v:.4g}" for k, v in res["winner"].items())
+    s = res["winner_score"]
+    limits = tune["constraints"]
+    lines = []
+    if res["feasible"]:
+        lines.append(f"FEASIBLE: the best gains found are {params}.")
+        lines.append(f"objective ({tune['objective']['statistic']} {tune['objective']['minimize']}"
+                     f", penalty {tune['objective']['penalty']:g} s when not parked) = "
+                     f"{s['objective']:.4g} s; success rate {s['success_rate']:.0%}.")
+    else:
+        lines.append("INFEASIBLE: no candidate met the constraints "
+                     f"({', '.join(f'{k} {_limit_text(k, v)}' for k, v in limits.items())}).")
+        lines.append(f"closest candidate: {params}")
+        lines.append(f"  violation {s['violation']:.3g} (sum of relative shortfalls); success "
+                     f"rate {s['success_rate']:.0%} ({s['n_parked']} parked, "
+                     f"{s['n_not_parked']} not parked, {s['n_diverged']} diverged, "
+                     f"{s['n_failed']} failed); objective {s['objective']:.4g} s")
+    lines.append(f"peak steering commanded {_deg(s['peak_abs_steer_cmd'])}, applied "
+                 f"{_deg(s['peak_abs_steer'])}; peak |a| {_fmt(s['peak_abs_accel'], 3)} m/s² "
+                 "(over the training scenarios)")
+    lines.append(f"{res['generations_run']} generations, {res['evaluations']} candidates, "
+                 f"{res['n_train']} training and {res['n_holdout']} holdout scenarios "
+                 f"({res['message']})")
+    return "\n".join(textwrap.fill(line, 100, subsequent_indent="  ") for line in lines)
+
+
+def _limit_text(name, value):
+    return (f">= {value:.0%}" if name == "success_rate" else
+            f"<= {math.degrees(value):.3g}°" if "steer" in name else f"<= {value:g}")
+
+
+def tune_comparison_table(manifest: dict):
+    """Winner and reference gains per split: scenarios, parked, diverged, objective."""
+    import pandas as pd
+
+    rows = []
+    for label, splits in manifest["result"]["comparison"].items():
+        for split, st in splits.items():
+            rows.append({"gains": label, "split": split, "scenarios": str(st["n"]),
+                         "parked": str(st["n_parked"]), "diverged": str(st["n_diverged"]),
+                         "failed": str(st["n_failed"]),
+                         "success": f"{st['success_rate']:.0%}",
+                         "objective [s]": _fmt(st["objective"])})
+    return pd.DataFrame(rows)
+
+
+def build_tune_figures(tune_run):
+    """The pages of a tune directory, in PDF order, as ``(name, Figure)`` pairs."""
+    from .plotting import figures as F
+    from .plotting import tune as TP
+
+    m = tune_run.manifest
+    gains = {}
+    for label, g in tune_run.comparison.groupby("gains", sort=False):
+        first = g.iloc[0]
+        gains[label] = ", ".join(f"{c} = {first[c]:.4g}" for c in ("k1", "k2", "k3", "k4")
+                                 if c in g)
+    blocks = [("Answer", tune_answer(m)),
+              ("Winner against the paper's gains (same scenarios, same plant)",
+               tune_comparison_table(m)),
+              ("Gain sets", "\n".join(f"{k:<14}: {v}" for k, v in gains.items())),
+              ("Spec (canonical, from manifest.json)", _spec_text(m, max_lines=40))]
+    pages = [("tune_summary", F.plot_text_page(f"bikepark tune report: {tune_run.name}",
+                                               blocks)),
+             ("tune_convergence", TP.plot_convergence(tune_run.tuning)),
+             ("tune_pareto", TP.plot_pareto(tune_run.tuning)),
+             ("tune_comparison", TP.plot_comparison(tune_run.comparison))]
+    return pages
+
+
+def tune_metrics(tune_run) -> dict:
+    """Headline numbers of a tune (``metrics.json``)."""
+    m = tune_run.manifest
+    return {"schema": METRICS_SCHEMA, "kind": "tune", "run": tune_run.name,
+            "spec_hash": m.get("spec_hash"),
+            "result": {k: m["result"][k] for k in ("feasible", "winner", "winner_score",
+                                                   "comparison", "generations_run",
+                                                   "evaluations")}}
+
+
 @dataclass
 class ReportResult:
     """Files written by :func:`render_report`."""
@@ -724,6 +817,10 @@ def render_report(run_dir, out=None, fmt: str = "both", dpi: int = DPI) -> Repor
         raise ReportError(f"format {fmt!r} is not one of {list(FORMATS)}")
     if not dpi >= 200:
         raise ReportError(f"dpi = {dpi!r} violates dpi >= 200")
+    from .iotools import rundir
+
+    if Path(run_dir).is_dir() and rundir.run_kind(run_dir) == "tune":
+        return _render(rundir.open_tune(run_dir), out, fmt, dpi)
     run = open_run(run_dir)
     notes = []
     missing = omitted_trajectory_columns(run)
@@ -750,3 +847,33 @@ def render_report(run_dir, out=None, fmt: str = "both", dpi: int = DPI) -> Repor
             files.append(path)
     files.append(write_metrics(run, out / "metrics.json", scan.extrema))
     return ReportResult(out, files, [name for name, _ in pages], notes)
+
+
+def _render(tune_run, out, fmt, dpi) -> ReportResult:
+    """:func:`render_report` for a tune directory."""
+    import matplotlib as mpl
+    from matplotlib.backends.backend_pdf import PdfPages
+
+    from .plotting.figures import STYLE
+
+    out = Path(out) if out is not None else tune_run.path / "report"
+    out.mkdir(parents=True, exist_ok=True)
+    files = []
+    with mpl.rc_context(STYLE):
+        pages = build_tune_figures(tune_run)
+        if fmt in ("png", "both"):
+            for name, fig in pages:
+                path = out / f"{name}.png"
+                fig.savefig(path, dpi=dpi, metadata=PNG_METADATA)
+                files.append(path)
+        if fmt in ("pdf", "both"):
+            path = out / "report.pdf"
+            with PdfPages(path, metadata=PDF_METADATA) as pdf:
+                for _, fig in pages:
+                    pdf.savefig(fig)
+            files.append(path)
+    path = out / "metrics.json"
+    path.write_text(json.dumps(tune_metrics(tune_run), indent=2, sort_keys=True,
+                               allow_nan=False) + "\n", encoding="utf-8")
+    files.append(path)
+    return ReportResult(out, files, [name for name, _ in pages], [])

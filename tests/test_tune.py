@@ -246,3 +246,30 @@ def test_cli_tune_exit_codes(tmp_path):
 def test_cli_tune_help():
     res = CliRunner().invoke(main, ["tune", "--help"])
     assert res.exit_code == 0 and "--workers" in res.output and "--out" in res.output
+
+
+def test_report_of_an_infeasible_tune_says_so(tmp_path):
+    from bikepark import report
+
+    s = _spec(REAL, constraints={"peak_abs_steer": {"degrees": 0.01}})
+    T.tune(s, tmp_path / "t", workers=1)
+    res = CliRunner().invoke(main, ["report", str(tmp_path / "t"), "--out",
+                                    str(tmp_path / "r"), "--format", "png"])
+    assert res.exit_code == 0, res.output
+    assert {p.name for p in (tmp_path / "r").glob("*.png")} == {
+        "tune_summary.png", "tune_convergence.png", "tune_pareto.png",
+        "tune_comparison.png"}
+    answer = report.tune_answer(rundir.read_manifest(tmp_path / "t"))
+    assert answer.startswith("INFEASIBLE") and "closest candidate" in answer
+    metrics = report.read_metrics(tmp_path / "r" / "metrics.json")
+    assert metrics["result"]["feasible"] is False
+    assert set(metrics["result"]["comparison"]) == {"winner", "paper_forward",
+                                                    "paper_reverse"}
+
+
+def test_pareto_front_by_hand():
+    from bikepark.plotting.tune import pareto_front
+
+    x = [1.0, 2.0, 3.0, 1.5, 2.5]
+    y = [5.0, 3.0, 1.0, 6.0, 3.0]
+    assert pareto_front(x, y).tolist() == [0, 1, 2]
