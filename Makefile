@@ -51,6 +51,7 @@ tune: $(STAMP)
 	rm -rf runs/tune_realistic
 	$(VENV)/bin/bikepark tune experiments/tune_realistic.yaml --out runs/tune_realistic --workers 2
 	$(VENV)/bin/bikepark report runs/tune_realistic --out reports/tune_realistic
+	cp runs/tune_realistic/best.yaml reports/tune_realistic/best.yaml
 
 clean:
 	rm -rf $(VENV) runs

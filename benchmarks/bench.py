@@ -612,6 +612,45 @@ def bench_dask(repeats: int = 3, workers: int = 2, dt: float = 0.05, chunk_size:
     return [(label, n, wall, low, n / wall, n / wall / base) for label, wall, low in rows]
 
 
+def bench_tune_objective(repeats: int):
+    """Objective evaluation of ``bikepark tune`` on the committed study's plant and
+    training scenarios (in memory, summaries only, one process), against ``bikepark
+    run`` of the same cases (the winner's spec format, with and without trajectories) in
+    the same process. Returns rows ``(label, cases, median wall, min wall)``."""
+    import shutil
+
+    from bikepark.experiment import runner
+    from bikepark.experiment import spec as spec_mod
+    from bikepark.experiment import tune as T
+    from bikepark.iotools import rundir
+
+    spec = T.load_tune_spec(ROOT / "experiments" / "tune_realistic.yaml")
+    params = {"k1": 0.6, "k2": 1.4, "k3": 1.0, "k4": 2.0}
+    task = T.CandidateTask(0, spec, tuple(params.items()), spec.train)
+    n = len(spec.train)
+    work = Path(tempfile.mkdtemp(prefix="bikepark-bench-tune-"))
+    try:
+        (work / "same.yaml").write_text(T.best_spec_text(spec, params, spec.train, "bench"))
+        run_spec = spec_mod.load_spec(work / "same.yaml")
+        T.score(spec, T.evaluate_task(task))  # warm
+        w_t, l_t, _, _ = timed(lambda: T.score(spec, T.evaluate_task(task)), repeats)
+        rows = [("tune objective (in memory, summaries only)", n, w_t, l_t)]
+        for label, traj in (("bikepark run --no-trajectories", False),
+                            ("bikepark run (trajectories)", True)):
+            def one(traj=traj):
+                out = work / "run"
+                shutil.rmtree(out, ignore_errors=True)
+                runner.run(run_spec, out, workers=1, write_trajectories=traj,
+                           progress="quiet")
+                return rundir.read_table(out / rundir.CASES).num_rows
+            one()
+            w, lo, _, _ = timed(one, repeats)
+            rows.append((label, n, w, lo))
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return rows
+
+
 # ---------------------------------------------------------------------------
 # Main
 # ---------------------------------------------------------------------------
@@ -623,7 +662,12 @@ def main(argv=None) -> int:
     ap.add_argument("--scipy-reference", action="store_true",
                     help="reference from scipy on every case (slow: ~2 min on 2 cores)")
     ap.add_argument("--no-e2e", action="store_true", help="skip the bikepark run figures")
+    ap.add_argument("--tune-only", action="store_true",
+                    help="only the tune objective against bikepark run")
     args = ap.parse_args(argv)
+    if args.tune_only:
+        print_tune(3 if args.quick else 7)
+        return 0
     repeats = 3 if args.quick else 7
     n_ivp, n_ctl = (6, 3) if args.quick else (24, 8)
 
@@ -787,8 +831,20 @@ def main(argv=None) -> int:
             line(label, f"{wall:6.2f} s (min {low:.2f})  {rate:7.0f} cases/s  x{ratio:.2f}")
     except ImportError as exc:
         print(f"\ndask executor: not available ({exc})")
+    print_tune(repeats)
     print(f"\nload average at end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     return 0
+
+
+def print_tune(repeats: int) -> None:
+    rows = bench_tune_objective(repeats)
+    print(f"\ntune objective vs bikepark run (experiments/tune_realistic.yaml training "
+          f"scenarios, paper's forward gains, 1 process, median of {repeats}):")
+    base = rows[0][1] / rows[0][2]
+    for label, nc, wall, low in rows:
+        rate = nc / wall
+        line(label, f"{wall:6.3f} s (min {low:.3f})  {rate:7.1f} cases/s  "
+             f"tune / this x{base / rate:.2f}")
 
 
 if __name__ == "__main__":
