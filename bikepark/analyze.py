@@ -314,6 +314,11 @@ def analyze_spec(path, out_dir=None) -> AnalysisOutput:
     """
     from .experiment import spec as spec_mod
 
+    from .errors import ParameterError
+
     spec = spec_mod.load_spec(path)
-    result = analysis.analyze(spec.name, spec_items(spec))
+    try:
+        result = analysis.analyze(spec.name, spec_items(spec))
+    except ParameterError as exc:
+        raise spec_mod.SpecError(f"{spec.source}: {exc}") from None
     return write_analysis(result, out_dir or Path("runs") / spec.name / "analysis")

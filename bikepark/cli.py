@@ -44,6 +44,13 @@ class _BadInput(click.ClickException):
     exit_code = 2
 
 
+class _EnvironmentFailure(click.ClickException):
+    """One line ``Error: ...`` on stderr, exit code 1 (the file system failed: disk full,
+    file too large; docs/robustness.md)."""
+
+    exit_code = 1
+
+
 @main.command("validate")
 @click.argument("spec_file", metavar="SPEC", type=click.Path(dir_okay=True))
 def validate_cmd(spec_file: str) -> None:
@@ -89,7 +96,7 @@ def run_cmd(ctx, spec_file, out_dir, workers, engine, force, no_trajectories, qu
     """Simulate every case of the experiment spec SPEC into a run directory (resumable)."""
     import sys
 
-    from .errors import BikeparkError
+    from .errors import BikeparkError, StorageError
     from .experiment import runner
     from .experiment import spec as spec_mod
 
@@ -112,10 +119,14 @@ def run_cmd(ctx, spec_file, out_dir, workers, engine, force, no_trajectories, qu
     except runner.RunInterrupted as exc:
         click.echo(str(exc), err=True)
         sys.exit(130)
+    except StorageError as exc:
+        raise _EnvironmentFailure(str(exc)) from None
     except BikeparkError as exc:
         raise _BadInput(str(exc)) from None
     if not quiet:
         click.echo(result.summary())
+        for note in result.notes:
+            click.echo(f"note: {note}", err=True)
 
 
 @main.command("analyze")

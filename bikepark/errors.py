@@ -56,6 +56,18 @@ class ExcludedSetError(BikeparkError, ValueError):
     """
 
 
+class StorageError(BikeparkError):
+    """The file system refused a write while results were being stored (disk full, file
+    too large, I/O error): an environment failure, not bad input (``bikepark`` exits
+    with code 1). What was complete before stays on disk (docs/robustness.md).
+
+    Parameters
+    ----------
+    message : str
+        One line: the file, the system's reason and how to go on.
+    """
+
+
 class SimulationError(BikeparkError, RuntimeError):
     """The integrator failed or produced non-finite values."""
 

@@ -321,7 +321,7 @@ def headline_metrics(run: Run, extrema=None) -> dict:
     ext = extrema.set_index("case_id") if len(extrema) else None
     out = {}
     for row in run.cases.itertuples():
-        entry = {"label": case_label(row), "group": row.group, "status": row.status}
+        entry = {"label": case_label(row, escape=False), "group": row.group, "status": row.status}
         for c in ("x0", "y0", "theta0", "v0", "k1", "k2", "k3", "k4", "wheelbase", "dt"):
             entry[c] = _json_float(getattr(row, c))
         for c in HEADLINE_COLUMNS:
@@ -732,6 +732,13 @@ def render_report(run_dir, out=None, fmt: str = "both", dpi: int = DPI) -> Repor
         notes.append(f"trajectory pages left out: the run stores {stored} "
                      f"(options.trajectory_columns) and they also need {', '.join(missing)}")
         run = replace(run, parts=[])
+    if run.missing_parts:
+        shown = ", ".join(str(i) for i in run.missing_parts[:5])
+        more = f" and {len(run.missing_parts) - 5} more" if len(run.missing_parts) > 5 else ""
+        notes.append(f"trajectory parts of {len(run.missing_parts)} chunk(s) are missing "
+                     f"(chunks {shown}{more}): their cases are left out of the trajectory "
+                     "pages and bands; run the same spec into this directory again to "
+                     "recompute them")
     out = Path(out) if out is not None else run.path / "report"
     out.mkdir(parents=True, exist_ok=True)
     files = []

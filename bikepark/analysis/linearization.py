@@ -35,7 +35,7 @@ import numpy as np
 
 from ..controllers import PolarBicycle, controller_type
 from ..controllers import polar_bicycle as law
-from ..errors import ParameterError
+from ..errors import ParameterError, SimulationError
 from ..plant import bicycle as model
 from ..plant.config import Plant
 from ..sim import reference
@@ -645,13 +645,33 @@ class GainSetAnalysis:
 
 
 def analyze_gain_set(group: str, controller: PolarBicycle) -> GainSetAnalysis:
-    """Linearization, eigenvalues, damping and rates of one gain set."""
-    A_lin = np.asarray(linearize_normalized(controller).A)
+    """Linearization, eigenvalues, damping and rates of one gain set.
+
+    Raises
+    ------
+    ParameterError
+        Named ``cases.<group>.gains`` when the Jacobian at the target is not finite
+        (gains such as k1 = 1e308 overflow its products, eq. steering_1): there is no
+        linearization to report; or when the rate fit's simulation fails (k1 = 1e20).
+    """
     A_ana = normalized_jacobian(controller)
+    with np.errstate(over="ignore", invalid="ignore"):
+        A_lin = np.asarray(linearize_normalized(controller).A) \
+            if np.isfinite(A_ana).all() else A_ana
+    if not (np.isfinite(A_ana).all() and np.isfinite(A_lin).all()):
+        raise ParameterError(f"cases.{group}.gains", controller.gains(),
+                             "a finite Jacobian at the target: these gains overflow the "
+                             "float range, so the loop has no linearization to analyze")
     wn, zeta, poles = damp(A_lin)
+    try:
+        fitted = rates(controller)
+    except SimulationError as exc:
+        raise ParameterError(f"cases.{group}.gains", controller.gains(),
+                             "a loop the rate fit can integrate (its simulation failed: "
+                             f"{' '.join(str(exc).split())[:120]})") from None
     return GainSetAnalysis(
         group, controller, A_lin, A_ana, poles.astype(complex),
-        sorted_eigenvalues(A_ana), wn, zeta, rates(controller),
+        sorted_eigenvalues(A_ana), wn, zeta, fitted,
     )
 
 

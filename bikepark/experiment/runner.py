@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
-from ..errors import BikeparkError, ParameterError
+from ..errors import BikeparkError, ParameterError, StorageError
 from ..iotools import rundir
 from ..iotools.rundir import RunDirError
 from ..sim import engines, metrics
@@ -394,13 +394,32 @@ def _utc_now() -> str:
 
 
 def _make_dir(out_dir: Path) -> None:
-    if out_dir.exists() and not out_dir.is_dir():
-        raise RunDirError(f"{out_dir}: exists and is not a directory")
+    """Create the run directory, or refuse it in one line (a file in the way, a name too
+    long, a read-only or virtual file system such as ``/proc``)."""
     try:
+        if out_dir.exists() and not out_dir.is_dir():
+            raise RunDirError(f"{out_dir}: exists and is not a directory")
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise RunDirError(f"{out_dir}: cannot create the run directory "
+        raise RunDirError(f"{_short_path(out_dir)}: cannot create the run directory "
                           f"({exc.strerror or exc})") from None
+
+
+def _short_path(path) -> str:
+    """``path`` for a message, its middle elided beyond 120 characters (a name too long
+    for the file system stays one readable line)."""
+    text = str(path)
+    return text if len(text) <= 120 else f"{text[:60]}...{text[-57:]}"
+
+
+def _storage_error(exc: OSError, out_dir: Path, n_done: int, n_chunks: int) -> StorageError:
+    """A write the file system refused (disk full, file too large, read-only, I/O error)
+    as one line naming the file and saying that the complete chunks are kept."""
+    where = _short_path(exc.filename or out_dir)
+    return StorageError(
+        f"{where}: cannot write ({exc.strerror or exc}); {n_done} of {n_chunks} chunks are "
+        f"complete and kept in {_short_path(out_dir)}: make room (or fix the file system) "
+        "and run the same command again to resume")
 
 
 def run(spec: Spec, out_dir, workers: int = 2, *, force: bool = False,
@@ -452,8 +471,12 @@ def run(spec: Spec, out_dir, workers: int = 2, *, force: bool = False,
     notes = []
     with rundir.RunLock(out_dir):
         spec_hash = spec.hash
-        old = _check_run_dir(out_dir, spec_hash, force)
-        rundir.remove_temporaries(out_dir)
+        try:
+            old = _check_run_dir(out_dir, spec_hash, force)
+            rundir.remove_temporaries(out_dir)
+        except OSError as exc:
+            raise RunDirError(f"{_short_path(exc.filename or out_dir)}: cannot use the run "
+                              f"directory ({exc.strerror or exc})") from None
         own_executor = executor is None
         if own_executor:
             cores = available_cores()
@@ -551,7 +574,11 @@ def _run(spec, out_dir, executor, old, t0, started, spec_hash, workers, write_tr
         "trajectory_columns": list(names) if write_trajectories else None,
         "sessions": list(old.get("sessions", [])) if old else [],
     }
-    rundir.write_json({**base, "status": "running"}, out_dir / rundir.MANIFEST)
+    try:
+        rundir.write_json({**base, "status": "running"}, out_dir / rundir.MANIFEST)
+    except OSError as exc:
+        raise RunDirError(f"{_short_path(out_dir)}: cannot write the manifest "
+                          f"({exc.strerror or exc})") from None
 
     todo = _todo(spec, out_dir, write_trajectories)
     size = spec.options.chunk_size
@@ -563,6 +590,9 @@ def _run(spec, out_dir, executor, old, t0, started, spec_hash, workers, write_tr
     fresh = {}  # chunk index -> summary rows computed in this session (bounded)
     kept_rows = 0
     restore = _sigterm_as_interrupt()
+    # Ctrl-C (SIGTERM, SIGHUP) while chunks run *or* while cases.parquet is written, and a
+    # write the file system refuses (ENOSPC, EFBIG, EROFS, EIO), keep every complete chunk
+    # and end in one line (docs/robustness.md).
     try:
         for report in executor.map_chunks(run_task, tasks):
             computed += 1
@@ -570,20 +600,24 @@ def _run(spec, out_dir, executor, old, t0, started, spec_hash, workers, write_tr
                 fresh[report.index] = report.summary
                 kept_rows += report.n_cases
             prog.update(report)
+        prog.close()
+        rundir.sync_chunks(out_dir, n_chunks)  # every part durable before the run completes
+        counts = _write_cases(out_dir, n_chunks, schema, fresh)
     except KeyboardInterrupt:
         prog.close()
-        rundir.sync_chunks(out_dir, n_chunks)  # what is complete stays on disk
-        n_done = n_chunks - len(_todo(spec, out_dir, write_trajectories))
+        n_done = _kept_chunks(spec, out_dir, write_trajectories)
         raise RunInterrupted(
             f"interrupted: {n_done} of {n_chunks} chunks are complete and kept in "
             f"{out_dir}; run the same command again to resume", n_done, n_chunks
         ) from None
+    except OSError as exc:
+        prog.close()
+        n_done = _kept_chunks(spec, out_dir, write_trajectories)
+        raise _storage_error(exc, out_dir, n_done, n_chunks) from None
     finally:
         restore()
         prog.close()
 
-    rundir.sync_chunks(out_dir, n_chunks)  # every part durable before the run completes
-    counts = _write_cases(out_dir, n_chunks, schema, fresh)
     has_traj = write_trajectories and all(rundir.part_path(out_dir, i).exists()
                                           for i in range(n_chunks))
     wall = time.monotonic() - t0
@@ -613,6 +647,18 @@ def _run(spec, out_dir, executor, old, t0, started, spec_hash, workers, write_tr
                    "wall_time_total_s": round(sum(s["wall_time_s"] for s in
                                                   base["sessions"] + [session]), 3)},
     }
-    rundir.write_json(manifest, out_dir / rundir.MANIFEST)
-    rundir.sync_run_dirs(out_dir)
+    try:
+        rundir.write_json(manifest, out_dir / rundir.MANIFEST)
+        rundir.sync_run_dirs(out_dir)
+    except OSError as exc:  # cases.parquet is written: a rerun only rewrites it
+        raise _storage_error(exc, out_dir, n_chunks, n_chunks) from None
     return result
+
+
+def _kept_chunks(spec: Spec, out_dir: Path, write_trajectories: bool) -> int:
+    """fsync what is complete and count it (after an interrupt or a refused write)."""
+    try:
+        rundir.sync_chunks(out_dir, spec.n_chunks())
+    except OSError:  # pragma: no cover (the file system failing further)
+        pass
+    return spec.n_chunks() - len(_todo(spec, out_dir, write_trajectories))

@@ -81,6 +81,13 @@ def _new_figure(ax, figsize, nrows=1, ncols=1, sharex=False):
     return fig, axes.ravel()
 
 
+def plain_text(text) -> str:
+    """``text`` (a group name, a path: anything not written by bikepark) with every ``$``
+    escaped, so matplotlib draws it as it is instead of parsing it as mathtext (an
+    unbalanced ``$\\frac{$`` would otherwise stop the report)."""
+    return str(text).replace("$", r"\$")
+
+
 def gains_label(row) -> str:
     """``"k = (k1, k2, k3, k4)"`` of a cases row."""
     return f"k = ({row.k1:g}, {row.k2:g}, {row.k3:g}, {row.k4:g})"
@@ -102,12 +109,14 @@ def _paper_name(row) -> str | None:
     return None
 
 
-def case_label(row, with_gains: bool = True) -> str:
+def case_label(row, with_gains: bool = True, escape: bool = True) -> str:
     """Legend label of a case: the paper's name if it is a benchmark case, else the
-    group and initial condition; then the gains."""
+    group and initial condition; then the gains. ``escape``: the group through
+    :func:`plain_text` (for matplotlib; ``False`` for plain-text files)."""
     name = _paper_name(row)
     if name is None:
-        name = (f"{row.group}: ({row.x0:g}, {row.y0:g}) m, θ0 = "
+        group = plain_text(row.group) if escape else row.group
+        name = (f"{group}: ({row.x0:g}, {row.y0:g}) m, θ0 = "
                 f"{math.degrees(row.theta0):.0f}°, v0 = {row.v0:g} m/s")
     return f"{name}; {gains_label(row)}" if with_gains else name
 
@@ -635,7 +644,7 @@ def map_panels(cases):
         keys = [c for c in ("theta0", "v0")
                 if c in sub.columns and len(_distinct_values(sub[c])) > 1] + swept[group]
         if not keys:
-            panels.append((group, sub))
+            panels.append((plain_text(group), sub))
             continue
         frame = sub.copy()
         for k in keys:
@@ -648,7 +657,8 @@ def map_panels(cases):
                     (("θ0", "deg", 180 / math.pi) if k == "theta0" else ("v0", "m/s", 1.0))
                 parts.append(f"{name} {_value_text(None if v == 'none' else v, scale)}"
                              f"{' ' + unit if unit and v != 'none' else ''}")
-            panels.append((f"{group}: " + ", ".join(parts), sub.loc[part.index]))
+            panels.append((f"{plain_text(group)}: " + ", ".join(parts),
+                           sub.loc[part.index]))
     return panels
 
 
@@ -782,14 +792,16 @@ def plot_text_page(title, blocks, figsize=(8.27, 11.69)):
     char = 0.52 * font / 72.0 / figsize[0]  # a mean character, of the page width
     with mpl.rc_context(STYLE):
         fig = Figure(figsize=figsize)
-        fig.suptitle(title, y=0.985)
+        # a text page shows names, paths and messages as they are: no mathtext
+        fig.suptitle(title, y=0.985, parse_math=False)
         top = 0.945
         for heading, content in blocks:
-            fig.text(0.05, top, heading, fontsize=font + 2, fontweight="bold", va="top")
+            fig.text(0.05, top, heading, fontsize=font + 2, fontweight="bold", va="top",
+                     parse_math=False)
             top -= heading_lines * line
             if isinstance(content, str):
                 fig.text(0.05, top, content, family="monospace", fontsize=font, va="top",
-                         linespacing=1.15)
+                         linespacing=1.15, parse_math=False)
                 top -= 1.15 * (content.count("\n") + 1) * line
             else:
                 widths = _column_widths(content)
@@ -805,6 +817,7 @@ def plot_text_page(title, blocks, figsize=(8.27, 11.69)):
                 table.auto_set_font_size(False)
                 table.set_fontsize(tfont)
                 for (r, _), cell in table.get_celld().items():
+                    cell.get_text().set_parse_math(False)
                     cell.set_linewidth(0.4)
                     if r == 0:
                         cell.set_facecolor("#e8e8e8")

@@ -25,6 +25,7 @@ from .figures import (
     _order,
     _value_text,
     map_panels,
+    plain_text,
     swept_settings,
 )
 
@@ -111,7 +112,7 @@ def plot_success_curves(cases, axes=None, quantity: str = "rate"):
                 x = np.array([position[v] for v in table["value"]], dtype=float)
                 color = CASE_COLORS[i % len(CASE_COLORS)]
                 y = table[quantity].to_numpy(dtype=float)
-                line, = ax.plot(x, y, "o-", color=color, label=group, ms=4)
+                line, = ax.plot(x, y, "o-", color=color, label=plain_text(group), ms=4)
                 line.set_gid(f"{quantity}:{group}:{column}")
                 if quantity == "rate":
                     ax.fill_between(x, table["lo"], table["hi"], color=color, alpha=0.15,
@@ -193,7 +194,7 @@ def plot_inputs_commanded_applied(cases, traj, axes=None):
         data = {cid: d.sort_values("t") for cid, d in traj.groupby("case_id", sort=False)}
         for (ax_s, ax_a), row in zip(axs, cases.itertuples(), strict=False):
             d = data.get(row.case_id)
-            title = f"{row.group}: ({row.x0:g}, {row.y0:g}) m, {row.outcome}"
+            title = f"{plain_text(row.group)}: ({row.x0:g}, {row.y0:g}) m, {row.outcome}"
             if d is None:
                 ax_s.set_title(title + " (no trajectory)", fontsize=8)
                 continue

@@ -13,7 +13,7 @@ import matplotlib as mpl
 import numpy as np
 from matplotlib.figure import Figure
 
-from .figures import STYLE
+from .figures import STYLE, plain_text
 
 #: Gain sets beyond this number are drawn without a legend entry each.
 MAX_LEGEND = 12
@@ -62,7 +62,7 @@ def plot_pole_map(eigenvalues, rates, ax=None, title="Closed loop at the target:
         for i, key in enumerate(keys):
             color = colors[i % len(colors)]
             group, k1, k2, k3, k4, wheelbase = key
-            label = f"{group}: k=({k1:g}, {k2:g}, {k3:g}, {k4:g}), L={wheelbase:g}"
+            label = f"{plain_text(group)}: k=({k1:g}, {k2:g}, {k3:g}, {k4:g}), L={wheelbase:g}"
             mask = np.array([k == key for k in eig_keys], dtype=bool)
             sub = eigenvalues[mask] if len(eig_keys) else eigenvalues
             for source, marker, kw in (
