@@ -70,7 +70,7 @@ def validate_cmd(spec_file: str) -> None:
 
 @main.command("run")
 @click.argument("spec_file", metavar="SPEC", type=click.Path(dir_okay=True))
-@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
+@click.option("--out", "out_dir", type=click.Path(), default=None,
               help="Run directory [default: runs/<name>].")
 @click.option("--workers", type=click.IntRange(min=1), default=2, show_default=True,
               help="Worker processes; 1 runs in-process.")
