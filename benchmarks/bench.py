@@ -617,6 +617,61 @@ def bench_dask(repeats: int = 3, workers: int = 2, dt: float = 0.05, chunk_size:
 # ---------------------------------------------------------------------------
 
 
+#: A spec of 1,000,000 cases (100 x 100 x 100 starts) for the memory check of validation
+#: and lazy expansion (docs/robustness.md).
+MILLION_SPEC = """\
+name: million
+wheelbase: 4.5
+target: {x: 0.0, y: 0.0, theta: 0.0}
+horizon: 1.0
+dt: 0.1
+cases:
+  g:
+    gains: {k1: 0.6, k2: 1.4, k3: 1.0, k4: 2.0}
+    initial:
+      x: {linspace: [-5.0, 5.0, 100]}
+      y: {linspace: [-5.0, 5.0, 100]}
+      theta: {linspace: [-3.0, 3.0, 100]}
+      v: 0.0
+"""
+
+#: Child process of :func:`bench_spec_memory`: load and validate a spec, stream ``n``
+#: cases (``iter_cases``) and the first, middle and last chunk; print the case count,
+#: the streaming rate [cases/s] and the peak RSS [KiB].
+_SPEC_MEMORY_CHILD = """\
+import resource, sys, time
+from bikepark.experiment import spec
+s = spec.load_spec(sys.argv[1])
+n = min(int(sys.argv[2]), s.n_cases)
+t0 = time.perf_counter()
+streamed = sum(1 for _ in s.iter_cases(0, n))
+rate = streamed / max(time.perf_counter() - t0, 1e-9)
+for i in (0, s.n_chunks() // 2, s.n_chunks() - 1):
+    s.chunk(i)
+print(s.n_cases, rate, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+"""
+
+
+def bench_spec_memory(workdir: Path, stream: int = 20_000):
+    """Peak RSS of validating and lazily expanding :data:`MILLION_SPEC` in a fresh
+    process, against the same on a 4-case spec (the baseline, same process type).
+
+    Returns ``[(label, n_cases, peak RSS [MiB], rate [cases/s])]``.
+    """
+    small = MILLION_SPEC.replace("100]}", "2]}").replace("theta: {linspace: [-3.0, 3.0, 2]}",
+                                                         "theta: 0.0")
+    rows = []
+    for label, text in (("4-case spec (baseline)", small), ("1,000,000-case spec", MILLION_SPEC)):
+        path = workdir / "spec.yaml"
+        path.write_text(text)
+        out = subprocess.run([sys.executable, "-c", _SPEC_MEMORY_CHILD, str(path), str(stream)],
+                             cwd=ROOT, capture_output=True, text=True, check=True,
+                             env={**os.environ, "PYTHONPATH": str(ROOT)})
+        n_cases, rate, rss_kib = out.stdout.split()
+        rows.append((label, int(n_cases), int(rss_kib) / 1024, float(rate)))
+    return rows
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer repeats and smaller subsets")
@@ -765,6 +820,15 @@ def main(argv=None) -> int:
 
     rss_self = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"\npeak RSS of this process: {rss_self:.0f} MiB")
+
+    print("\nspec validation and lazy expansion (fresh process: load + validate, stream "
+          "the first 20,000 cases, build 3 chunks):")
+    with tempfile.TemporaryDirectory(prefix="bikepark-bench-") as d:
+        rows = bench_spec_memory(Path(d))
+    base_rss = rows[0][2]
+    for label, n_cases, rss, rate in rows:
+        line(f"{label}: {n_cases} cases", f"peak RSS {rss:6.0f} MiB  x{rss / base_rss:.2f} of "
+             f"the baseline;  expansion {rate:7.0f} cases/s")
 
     if not args.no_e2e:
         print("\nend to end: bikepark run (fresh run directory, warm compile cache, "

@@ -312,9 +312,8 @@ def analyze_spec(path, out_dir=None) -> AnalysisOutput:
     bikepark.experiment.spec.SpecError, bikepark.errors.ParameterError
         Bad spec or gains (same errors as ``bikepark run``).
     """
-    from .experiment import spec as spec_mod
-
     from .errors import ParameterError
+    from .experiment import spec as spec_mod
 
     spec = spec_mod.load_spec(path)
     try:

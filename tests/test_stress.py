@@ -458,8 +458,8 @@ def test_a_raised_case_limit_validates_10_to_the_12_cases_lazily(tmp_path):
     ("1e9", "num must be an integer"),
 ])
 def test_a_linspace_of_10_to_the_9_values_is_refused(tmp_path, num, rule):
-    _refused(SPEC.replace("initial: {x: 0.0,", f"initial: {{x: {{linspace: [0.0, 1.0, {num}]}},"), tmp_path,
-             "cases.g.initial.x.linspace[2]", rule)
+    text = SPEC.replace("initial: {x: 0.0,", f"initial: {{x: {{linspace: [0.0, 1.0, {num}]}},")
+    _refused(text, tmp_path, "cases.g.initial.x.linspace[2]", rule)
 
 
 @pytest.mark.parametrize("old,new,samples", [
@@ -520,8 +520,8 @@ def test_an_integer_of_400_digits_is_one_line(tmp_path):
 def test_a_linspace_collapsing_to_duplicates_is_refused_by_validate(tmp_path, grid, rule):
     """Float rounding makes some values of the grid equal: equal case ids, so validate
     (not only run) refuses it."""
-    _refused(SPEC.replace("initial: {x: 0.0,", f"initial: {{x: {{linspace: {grid}}},"), tmp_path,
-             "cases.g.initial.x", rule)
+    text = SPEC.replace("initial: {x: 0.0,", f"initial: {{x: {{linspace: {grid}}},")
+    _refused(text, tmp_path, "cases.g.initial.x", rule)
 
 
 def test_nesting_and_non_scalar_keys_are_one_line(tmp_path):

@@ -13,7 +13,8 @@ Rerunning the same spec into the same directory computes only incomplete chunks,
 assembles ``cases.parquet`` from all summary parts, streaming, so a resumed run and an
 uninterrupted one give equal tables and memory does not grow with the number of cases.
 The run holds the directory's lock (:class:`bikepark.iotools.rundir.RunLock`) from
-before it looks at the directory until it has written the manifest.
+before it looks at the directory until it has written the manifest. What a kill, Ctrl-C
+or a full disk leaves behind, and the exit codes: docs/robustness.md.
 """
 
 from __future__ import annotations

@@ -70,11 +70,12 @@ from ..sim.trajectory import OUTPUT_COLUMNS
 #: Cases per chunk (work unit) when the spec does not say.
 DEFAULT_CHUNK_SIZE = 64
 #: Largest spec file read [bytes]; raise it with the environment variable
-#: ``BIKEPARK_MAX_SPEC_BYTES``.
+#: ``BIKEPARK_MAX_SPEC_BYTES``. Every limit and its default: docs/robustness.md.
 MAX_SPEC_BYTES = 1_048_576
 MAX_SPEC_BYTES_ENV = "BIKEPARK_MAX_SPEC_BYTES"
 #: Resource limits a spec may raise under ``options`` (name -> default): cases in the
-#: spec, samples per case (``horizon / dt + 1``) and values of one ``linspace``.
+#: spec, samples per case (``horizon / dt + 1``) and values of one ``linspace``
+#: (docs/robustness.md: what each bounds and how to raise it).
 LIMITS = {"max_cases": 2_000_000, "max_samples": 200_000, "max_linspace": 1_000_000}
 #: A chunk holds at most this many samples over all its cases (its trajectories are in
 #: memory at once: about 100 bytes per sample).

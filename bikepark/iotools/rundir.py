@@ -436,7 +436,8 @@ class RunLock:
     ``RUN/.lock``, which records the holder's pid).
 
     A second run into a locked directory gets :class:`RunLockedError` at once, naming
-    the holder; the lock goes with the holder's process, however that ends.
+    the holder; the lock goes with the holder's process, however that ends
+    (docs/robustness.md).
     """
 
     def __init__(self, run_dir):
