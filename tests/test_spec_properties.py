@@ -119,3 +119,26 @@ def test_the_base_spec_is_valid():
         assert "plant.steer_limit" in str(exc)
     else:
         raise AssertionError("a negative steering limit was accepted")
+
+
+#: Pieces of YAML text: structure, anchors and aliases, tags (safe and unsafe), merge
+#: keys, scalars at the edges of the float range, control characters.
+YAML_TOKENS = ["name: ", "t", "cases:", "\n", "  ", "- ", "[", "]", "{", "}", ", ", ": ",
+               "&a ", "*a", "*b", "? ", "<<: ", "!!binary ", "!!python/object:os.system ",
+               "!!float ", "!!int ", "!!set ", "!!timestamp ", "'", '"', "#", "---\n", "...",
+               "1e308", "1e309", "-.inf", ".nan", "0x1F", "0o17", "1_000", "~", "null",
+               "linspace: ", "degrees: ", "gains: ", "initial: ", "k1: ", "x: ", "|\n",
+               ">\n", "%YAML 1.2\n", "\t", "\x00", "\x85", "é", "2001-12-14", "9" * 400]
+
+
+@SETTINGS
+@given(pieces=st.lists(st.sampled_from(YAML_TOKENS), max_size=40))
+def test_random_yaml_text_parses_or_raises_the_one_line_spec_error(pieces):
+    """Any text (not only what yaml.safe_dump writes): a Spec, or a SpecError of one
+    line; never another exception type."""
+    text = "".join(pieces)
+    try:
+        loads_spec(text, "random.yaml")
+    except SpecError as exc:
+        message = str(exc)
+        assert message.startswith("random.yaml") and "\n" not in message, message

@@ -180,6 +180,13 @@ def parse_yaml(text: str, source: str = "<string>"):
         raise SpecError(f"{source}: YAML error: {' '.join(str(exc).split())[:200]}") from None
     except RecursionError:
         raise SpecError(f"{source}: the document is nested too deeply to read") from None
+    except (ValueError, IndexError, TypeError, AttributeError, KeyError,
+            OverflowError) as exc:
+        # PyYAML's constructors fail on some malformed tagged scalars with plain Python
+        # errors (``!!float`` or ``!!int`` with an empty value, ``!!timestamp x``).
+        raise SpecError(f"{source}: YAML error: a value cannot be read "
+                        f"({type(exc).__name__}: {' '.join(str(exc).split())[:120]})") \
+            from None
 
 
 # ---------------------------------------------------------------------------
