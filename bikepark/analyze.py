@@ -312,8 +312,12 @@ def analyze_spec(path, out_dir=None) -> AnalysisOutput:
     bikepark.experiment.spec.SpecError, bikepark.errors.ParameterError
         Bad spec or gains (same errors as ``bikepark run``).
     """
+    from .errors import ParameterError
     from .experiment import spec as spec_mod
 
     spec = spec_mod.load_spec(path)
-    result = analysis.analyze(spec.name, spec_items(spec))
+    try:
+        result = analysis.analyze(spec.name, spec_items(spec))
+    except ParameterError as exc:
+        raise spec_mod.SpecError(f"{spec.source}: {exc}") from None
     return write_analysis(result, out_dir or Path("runs") / spec.name / "analysis")
