@@ -37,6 +37,7 @@ import numpy as np
 
 from .errors import BikeparkError
 from .iotools.rundir import Run, iter_parts, open_run
+from .sim import metrics
 from .sim.engines.base import STATUSES
 
 #: Runs with at most this many cases get the paper's figures with every case drawn.
@@ -516,6 +517,25 @@ def _spec_text(manifest, max_lines=34):
     return "\n".join(line[:110] for line in lines)
 
 
+
+def certificate_lines(cases) -> list[str]:
+    """The run page's lines on Theorem 1's certificate for ``cases`` (a DataFrame of
+    cases.parquet; ``docs/numerics.md``, "Theorem 1's certificate"): the level it is
+    certified down to, the worst ratio and the cases over the bound."""
+    ratio = cases["bound_ratio"]
+    if not ratio.notna().any():
+        return ["Theorem 1     : does not apply to these cases (its columns are null)"]
+    tol = metrics.BOUND_TOLERANCE
+    worst = ratio.max()
+    viol = int((ratio > 1 + tol).sum())
+    until = cases["certified_until"].dropna()
+    lines = [f"Theorem 1     : V(t) <= V(0) exp(-2 λ t), certified down to V/V0 = "
+             f"{metrics.CERTIFIED_V_RATIO:.0e} (certified_until: median {until.median():.4g} s)",
+             f"                max over cases of V / bound − 1 = {worst - 1:.2e}; "
+             f"{viol} of {int(ratio.notna().sum())} case(s) exceed the bound by more than "
+             f"{tol:g}"]
+    return lines
+
 def summary_figure(run: Run):
     """The summary page: spec, counts by status, cases or extremes."""
     import pandas as pd
@@ -539,11 +559,7 @@ def summary_figure(run: Run):
         "cases": [int(counts.get(s, 0)) for s in STATUSES],
     })
     bad = cases[cases["status"] != "ok"]
-    viol = cases[cases["bound_ratio"] > 1 + 1e-6]
-    worst = cases["bound_ratio"].max()
-    info.append("Theorem 1     : V(t) <= V(0) exp(-2 λ t); max over cases and t of "
-                "V / bound − 1 = " + ("–" if not np.isfinite(worst) else f"{worst - 1:.2e}"))
-    info.append(f"                {len(viol)} case(s) exceed the bound by more than 1e-6")
+    info.extend(certificate_lines(cases))
     blocks = [("Run", "\n".join(info)), ("Cases by status", status)]
     if len(cases) <= TABLE_MAX_CASES:
         blocks.append(("Cases", case_table(ordered_cases(cases))))

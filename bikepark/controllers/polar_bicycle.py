@@ -53,6 +53,18 @@ PARAMETERS = (
 )
 
 
+def guaranteed_rate(k1, k2, k3, k4):
+    """Theorem 1's rate ``lambda = min(k1, k1 (k2 - 1), k3, k4)`` [1/s]: along the closed
+    loop ``V(t) <= V(0) exp(-2 lambda t)`` (proof of Theorem 1, eq. CLF_singular).
+
+    Parameters
+    ----------
+    k1, k2, k3, k4 : float
+        The gains (Theorem 1) [1/s], [-], [1/s], [1/s].
+    """
+    return min(k1, k1 * (k2 - 1.0), k3, k4)
+
+
 @dataclass(frozen=True)
 class PolarBicycle(ControllerParams):
     """Parameters of the paper's law (Theorem 1: ``k1, k3, k4 > 0``, ``k2 > 1``).
@@ -87,9 +99,8 @@ class PolarBicycle(ControllerParams):
 
     @property
     def lam(self) -> float:
-        """Theorem 1's guaranteed rate ``lambda = min(k1, k1 (k2-1), k3, k4)`` [1/s]:
-        ``V(t) <= V(0) exp(-2 lambda t)`` (proof of Theorem 1)."""
-        return min(self.k1, self.k1 * (self.k2 - 1.0), self.k3, self.k4)
+        """Theorem 1's guaranteed rate (:func:`guaranteed_rate`) [1/s]."""
+        return guaranteed_rate(self.k1, self.k2, self.k3, self.k4)
 
     def gains(self) -> tuple[float, float, float, float]:
         """``(k1, k2, k3, k4)``."""

@@ -320,7 +320,8 @@ class RunResult:
         if self.n_certified:
             tol = metrics.BOUND_TOLERANCE
             text += (f" Theorem 1's bound V(t) <= V(0) exp(-2 lambda t) holds within {tol:g} "
-                     f"on all {self.n_certified} ok case(s) of the paper's loop."
+                     f"on all {self.n_certified} ok case(s) of the paper's loop, certified "
+                     f"down to V/V0 = {metrics.CERTIFIED_V_RATIO:.0e}."
                      if self.n_flagged == 0 else
                      f" WARNING: {self.n_flagged} of {self.n_certified} case(s) of the "
                      f"paper's loop exceed Theorem 1's bound by more than {tol:g}, e.g. "

@@ -37,6 +37,11 @@ LOOP_CARTESIAN = "cartesian"
 DIVERGED_SPEED = 50.0
 DIVERGED_RANGE_FACTOR = 10.0
 DIVERGED_RANGE_OFFSET = 100.0
+#: Cap on the steps (accepted and rejected) of one case, in both engines (the scipy engine
+#: counts ``MAX_STEPS * 12`` right-hand-side evaluations, DOP853's per step): a case that
+#: needs more fails with the cap named, instead of running for hours
+#: (``docs/numerics.md``, "edges of the state space").
+MAX_STEPS = 200_000
 
 #: Commands still in flight at most (``delay / sample_time``), which bounds the memory
 #: of the dead-time queue.

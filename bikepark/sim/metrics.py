@@ -77,8 +77,14 @@ METRICS = (
     Metric("cusps", "-", "direction reversals: sign changes of v with hysteresis "
            "`CUSP_HYSTERESIS` (from above +1 mm/s to below -1 mm/s or back)", kind="int"),
     Metric("V0", "-", "`V(0)` (eq. CLF_singular)", theorem1=True),
-    Metric("bound_ratio", "-", "`max_t V(t) / (V(0) exp(-2 lam t))`; Theorem 1 says at "
-           "most 1; null for a parked start", theorem1=True),
+    Metric("bound_ratio", "-", "`max V(t) / (V(0) exp(-2 lam t))` over the samples `t <= "
+           "certified_until`; Theorem 1 says at most 1; null for a parked start",
+           theorem1=True),
+    Metric("certified_until", "s", "end of the interval over which `bound_ratio` is "
+           "evaluated: the first sample with `V <= CERTIFIED_V_RATIO V(0)` or `exp(-2 lam t) "
+           "< CERTIFIED_V_RATIO` (only if V stays above the bound), else `t_end`; the engines "
+           "resolve V relative to the bound down to that level (`docs/numerics.md`, "
+           "\"Theorem 1's certificate\"); null for a parked start", theorem1=True),
 )
 
 #: Names of :data:`METRICS`, in order: the summary columns of ``cases.parquet``.
@@ -97,13 +103,22 @@ I_ACCEL, I_ACCEL_CMD = INDEX["peak_abs_accel"], INDEX["peak_abs_accel_cmd"]
 I_JERK, I_JERK_CMD = INDEX["peak_abs_jerk"], INDEX["peak_abs_jerk_cmd"]
 I_STEER_SAT, I_ACCEL_SAT = INDEX["steer_saturated"], INDEX["accel_saturated"]
 I_PATH, I_CUSPS = INDEX["path_length"], INDEX["cusps"]
-I_V0, I_BOUND = INDEX["V0"], INDEX["bound_ratio"]
+I_V0, I_BOUND, I_CERTIFIED = INDEX["V0"], INDEX["bound_ratio"], INDEX["certified_until"]
 N_METRICS = len(METRICS)
 
 #: Hysteresis of the cusp count [m/s]: the vanishing tail of a converged run is no cusp.
 CUSP_HYSTERESIS = 1e-3
 #: Tolerance above 1 before a case's ``bound_ratio`` counts as exceeding Theorem 1's bound.
 BOUND_TOLERANCE = 1e-6
+#: Theorem 1's certificate is evaluated down to ``V = CERTIFIED_V_RATIO V(0)`` [-]. Below it
+#: V is at the level of the integration error, where a ratio says nothing; the engines
+#: control the error of the normalized states relative to the bound down to
+#: ``sqrt(CERTIFIED_V_RATIO)`` of it (:data:`CERTIFIED_STATE_RATIO`), so V is resolved on
+#: the whole certified interval (``docs/numerics.md``, "Theorem 1's certificate").
+CERTIFIED_V_RATIO = 1e-12
+#: ``sqrt(CERTIFIED_V_RATIO)``: the floor of the engines' error control of the normalized
+#: states relative to Theorem 1's bound ``exp(-lam t)`` [-].
+CERTIFIED_STATE_RATIO = 1e-6
 
 
 def _peak_abs(u, n):
@@ -228,11 +243,17 @@ def summarize_case(t, n, x, y, theta, v, accel, steer, accel_cmd, steer_cmd, rho
         out[I_V0] = V0
         if V0 > 0:
             ratio_max = -np.inf
+            until = t[n - 1]
             for j in range(n):
                 ratio = V[j] * growth[j] / V0
                 if math.isfinite(ratio) and ratio > ratio_max:
                     ratio_max = ratio
+                if j > 0 and (V[j] <= CERTIFIED_V_RATIO * V0
+                              or growth[j] > 1.0 / CERTIFIED_V_RATIO):
+                    until = t[j]
+                    break
             out[I_BOUND] = ratio_max
+            out[I_CERTIFIED] = until
     return True
 
 

@@ -30,6 +30,7 @@ import numpy as np
 
 from ..controllers import STATE_SLOTS, controller_type
 from ..controllers import polar_bicycle as law
+from ..controllers.polar_bicycle import closed_loop_normalized
 from ..errors import ExcludedSetError, ParameterError, SimulationError
 from ..plant import actuators, bicycle
 from .case import (
@@ -37,16 +38,68 @@ from .case import (
     DIVERGED_RANGE_OFFSET,
     DIVERGED_SPEED,
     LOOP_NORMALIZED,
+    MAX_STEPS,
     Case,
     InitialState,
     initial_state,
 )
+from .metrics import CERTIFIED_STATE_RATIO
 from .trajectory import TRAJECTORY_COLUMNS, Trajectory, parked_columns
 
 #: Default tolerances of scipy's DOP853 on each path (meet a 1e-6 state error on the
 #: benchmark and on winding grids against rtol 1e-12, atol 1e-14; see tests).
 DEFAULT_TOLERANCES = {"normalized": (1e-10, 1e-10), "cartesian": (1e-11, 1e-13)}
 METHODS = tuple(DEFAULT_TOLERANCES)
+#: Cap on the right-hand-side evaluations of one case: :data:`MAX_STEPS` DOP853 steps.
+MAX_EVALUATIONS = 12 * MAX_STEPS
+
+
+class _EvaluationCap(Exception):
+    """Raised inside solve_ivp by :class:`_Budget` (caught around it)."""
+
+
+class _Budget:
+    """Counts the right-hand-side evaluations of one case against :data:`MAX_EVALUATIONS`
+    (solve_ivp has no such cap, and an event cannot stop it: events are root-found)."""
+
+    def __init__(self, limit: int | None = None):
+        self.limit = MAX_EVALUATIONS if limit is None else limit
+        self.count = 0
+        self.t = 0.0
+
+    def wrap(self, rhs):
+        def counted(t, s):
+            self.count += 1
+            self.t = t
+            if self.count > self.limit:
+                raise _EvaluationCap
+            return rhs(t, s)
+        return counted
+
+    def solve(self, rhs, t_span, y0, **options):
+        """``solve_ivp(rhs, t_span, y0, method="DOP853", **options)`` under the cap, with
+        floating-point warnings off: an overflowing *trial* stage gives an infinite error
+        norm, which solve_ivp rejects (the step shrinks by 5), as it should; only
+        non-finite accepted samples fail a case."""
+        from scipy.integrate import solve_ivp
+
+        try:
+            with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+                return solve_ivp(self.wrap(rhs), t_span, y0, method="DOP853", **options)
+        except _EvaluationCap:
+            raise SimulationError(f"integrator failed at t={self.t:.6g}: maximum number of "
+                                  f"right-hand-side evaluations ({self.limit}) exceeded "
+                                  f"({MAX_STEPS} DOP853 steps)") from None
+
+
+def _check_initial_rhs(rhs, s0) -> None:
+    """Fail at once where the right-hand side is not finite at the initial state: scipy's
+    initial step would be NaN there and solve_ivp would loop forever."""
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+        f0 = np.asarray(rhs(0.0, np.asarray(s0, dtype=float)), dtype=float)
+    if not np.all(np.isfinite(f0)):
+        raise SimulationError("integrator failed at t=0: non-finite right-hand side at the "
+                              "initial state")
 
 
 def outputs_from_normalized(case: Case, t, log_rho, bar_delta, bar_z, bar_v, theta_shift=0.0):
@@ -102,24 +155,63 @@ def _check_solution(sol, n_samples: int) -> None:
         raise SimulationError("integrator produced non-finite states")
 
 
+def certificate_weighted_rhs(t, log_rho, u_delta, u_z, u_v, k1, k2, k3, k4, wheelbase, lam,
+                             t_f):
+    """The normalized closed loop in the states weighted by Theorem 1's bound.
+
+    ``u = exp(lam min(t, t_f)) (bar_delta, bar_z, bar_v)``: Theorem 1 bounds ``|u|`` by
+    ``sqrt(2 V(0))``, so an absolute tolerance on ``u`` is one relative to the bound
+    ``exp(-lam t)``, down to ``exp(-lam t_f)`` of it (``docs/numerics.md``, "Theorem 1's
+    certificate"). ``ln rho`` is not weighted.
+
+    Parameters
+    ----------
+    t : float
+        Time [s].
+    log_rho, u_delta, u_z, u_v : float
+        ``ln rho`` [ln m] and the weighted states [1/m], [1/m], [1/s].
+    k1, k2, k3, k4, wheelbase : float
+        The law's gains and wheelbase L [m] (Theorem 1).
+    lam : float
+        Theorem 1's rate (:func:`bikepark.controllers.polar_bicycle.guaranteed_rate`) [1/s].
+    t_f : float
+        End of the weighting's growth [s].
+
+    Returns
+    -------
+    tuple of float
+        The four derivatives.
+    """
+    w = math.exp(lam * min(t, t_f))
+    d0, d1, d2, d3 = closed_loop_normalized(log_rho, u_delta / w, u_z / w, u_v / w, k1, k2,
+                                            k3, k4, wheelbase)
+    g = lam if t < t_f else 0.0
+    return d0, g * u_delta + w * d1, g * u_z + w * d2, g * u_v + w * d3
+
+
+def certificate_weight_end(lam: float) -> float:
+    """``t_f`` [s] of :func:`certificate_weighted_rhs`: ``exp(-lam t_f) =
+    CERTIFIED_STATE_RATIO``."""
+    return math.log(1.0 / CERTIFIED_STATE_RATIO) / lam
+
+
 def _simulate_normalized(case: Case, init: InitialState, rtol: float, atol: float) -> Trajectory:
-    from scipy.integrate import solve_ivp
-
     k1, k2, k3, k4, L = case.controller.as_array()
+    lam = law.guaranteed_rate(k1, k2, k3, k4)
+    t_f = certificate_weight_end(lam)
 
-    def rhs(_t, s):
-        return law.closed_loop_normalized(s[0], s[1], s[2], s[3], k1, k2, k3, k4, L)
+    def rhs(tt, s):
+        return certificate_weighted_rhs(tt, s[0], s[1], s[2], s[3], k1, k2, k3, k4, L, lam,
+                                        t_f)
 
     t = case.times
     s0 = [math.log(init.rho), init.bar_delta, init.bar_z, init.bar_v]
-    with np.errstate(over="raise", invalid="raise"):
-        try:
-            sol = solve_ivp(rhs, (0.0, t[-1]), s0, method="DOP853", t_eval=t,
-                            rtol=rtol, atol=atol)
-        except FloatingPointError as exc:
-            raise SimulationError(f"non-finite right-hand side: {exc}") from None
+    _check_initial_rhs(rhs, s0)
+    sol = _Budget().solve(rhs, (0.0, t[-1]), s0, t_eval=t, rtol=rtol, atol=atol)
     _check_solution(sol, case.n_samples)
-    return outputs_from_normalized(case, t, *sol.y, theta_shift=init.theta_shift)
+    w = np.exp(lam * np.minimum(t, t_f))
+    return outputs_from_normalized(case, t, sol.y[0], sol.y[1] / w, sol.y[2] / w,
+                                   sol.y[3] / w, theta_shift=init.theta_shift)
 
 
 # ---------------------------------------------------------------------------
@@ -176,8 +268,6 @@ def _truncate_diverged(loop: _Loop, cols: dict) -> Trajectory:
 def _simulate_continuous(case: Case, rtol: float, atol: float) -> Trajectory:
     """The Cartesian loop under continuous control (states: plant, controller slots,
     lagging actuators)."""
-    from scipy.integrate import solve_ivp
-
     loop = _Loop(case)
     funcs, p, target = loop.funcs, loop.p, loop.target
     s_lim, s_rate, s_lag = loop.steer
@@ -203,9 +293,10 @@ def _simulate_continuous(case: Case, rtol: float, atol: float) -> Trajectory:
     meas0 = (case.x0, case.y0, case.theta0, case.v0)
     s0 = [*meas0, *funcs.initial_state(meas0, target, p), 0.0, 0.0]
     t = case.times
-    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
-        sol = solve_ivp(rhs, (0.0, t[-1]), s0, method="DOP853", t_eval=t, rtol=rtol,
-                        atol=atol, events=_divergence_event(loop))
+    _check_initial_rhs(rhs, s0)
+    budget = _Budget()
+    sol = budget.solve(rhs, (0.0, t[-1]), s0, t_eval=t, rtol=rtol, atol=atol,
+                       events=_divergence_event(loop))
     stopped = sol.status == 1
     if sol.status == -1:
         raise SimulationError(f"integrator failed at t={sol.t[-1] if len(sol.t) else 0.0}: "
@@ -213,7 +304,7 @@ def _simulate_continuous(case: Case, rtol: float, atol: float) -> Trajectory:
     if not np.all(np.isfinite(sol.y)):
         raise SimulationError("integrator produced non-finite states")
     if stopped:  # the sample after the divergence, as the compiled engine records it
-        sol = _extend_one_sample(sol, rhs, t, rtol, atol)
+        sol = _extend_one_sample(sol, rhs, t, rtol, atol, budget)
     states = sol.y
     ins = [inputs(tj, states[:, j]) for j, tj in enumerate(sol.t)]
     a_cmd, phi_cmd, a, phi = (np.array([q[k] for q in ins], dtype=float) for k in range(4))
@@ -232,18 +323,14 @@ def _divergence_event(loop: _Loop):
     return event
 
 
-def _extend_one_sample(sol, rhs, t, rtol, atol):
+def _extend_one_sample(sol, rhs, t, rtol, atol, budget):
     """After a terminal divergence event, integrate on to the next output sample."""
-    from scipy.integrate import solve_ivp
-
     n = len(sol.t)
     if n >= len(t):
         return sol
     t_event = sol.t_events[0][0]
     y_event = sol.y_events[0][0]
-    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
-        more = solve_ivp(rhs, (t_event, t[n]), y_event, method="DOP853", t_eval=[t[n]],
-                         rtol=rtol, atol=atol)
+    more = budget.solve(rhs, (t_event, t[n]), y_event, t_eval=[t[n]], rtol=rtol, atol=atol)
     if more.status != 0 or not np.all(np.isfinite(more.y)):
         return sol
     sol.t = np.append(sol.t, more.t)
@@ -260,7 +347,7 @@ def _simulate_sampled(case: Case, rtol: float, atol: float,
     input), the controller sampling (measure, update, command). Between two events the
     inputs are the actuators' closed forms and the plant is integrated with DOP853.
     """
-    from scipy.integrate import solve_ivp
+    budget = _Budget()
 
     loop = _Loop(case)
     funcs, p, target = loop.funcs, loop.p, loop.target
@@ -342,9 +429,8 @@ def _simulate_sampled(case: Case, rtol: float, atol: float,
                      pending[0][0] if pending else math.inf, corner["accel"],
                      corner["steer"], horizon)
         inside = [tj for tj in t_out[j_out:] if tj < t_next - tiny * (1 + t_next)]
-        with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
-            sol = solve_ivp(rhs, (t, t_next), state, method="DOP853", rtol=rtol, atol=atol,
-                            t_eval=[*inside, t_next] if inside else [t_next])
+        sol = budget.solve(rhs, (t, t_next), state, rtol=rtol, atol=atol,
+                           t_eval=[*inside, t_next] if inside else [t_next])
         if sol.status != 0 or not np.all(np.isfinite(sol.y)):
             raise SimulationError(f"integrator failed at t={t:g}: {sol.message}")
         stop = False

@@ -30,6 +30,7 @@ import numpy as np
 from ....controllers.polar_bicycle import (
     clf,
     feedback_from_normalized,
+    guaranteed_rate,
     normalized_to_polar,
     polar_to_normalized,
     steering_angle,
@@ -40,12 +41,14 @@ from ....plant.bicycle import KIND_EXCLUDED, KIND_RUN, initial_polar, polar_to_c
 from ... import metrics
 from ...case import (
     LOOP_NORMALIZED,
+    MAX_STEPS,
     Case,
     control_samples,
     excluded_message,
     measurement_noise,
     noise_key,
 )
+from ...reference import certificate_weight_end, certificate_weighted_rhs
 from ...trajectory import OUTPUT_COLUMNS, parked_columns
 from ..base import (
     STATUS_EXCLUDED,
@@ -59,9 +62,11 @@ from . import models
 from .compiler import compiled
 from .integrator import (
     CODE_DIVERGED,
+    CODE_MAX_STEPS,
     CODE_NONFINITE,
     CODE_OK,
     CODE_SKIP,
+    CODE_STIFF,
     FAIL_REASONS,
     build_kernels,
 )
@@ -81,7 +86,7 @@ CONTINUOUS_TOLERANCES = {"Tsit5": (2e-10, 2e-10), "RK45": (1e-10, 1e-10),
 SAMPLED_TOLERANCES = {"Tsit5": (1e-8, 1e-8), "RK45": (5e-9, 5e-9), "DOP853": (1e-10, 1e-10)}
 DEFAULT_METHOD = "Tsit5"
 #: Default cap on the number of steps (accepted and rejected) per case.
-DEFAULT_MAX_STEPS = 200_000
+DEFAULT_MAX_STEPS = MAX_STEPS
 #: Default cap on the first step [s]. scipy's initial-step heuristic picks a step that
 #: the error estimate accepts but whose 4th-order dense output misses the violent
 #: start-up transient of the paper's loop (v reaches 26 m/s by t = 0.4 s on the
@@ -194,8 +199,13 @@ def integrate(model: models.Model, y0, P, t, active=None, data=None, method=DEFA
 def integrate_normalized(y0, params, t, active=None, method: str = DEFAULT_METHOD,
                          rtol: float | None = None, atol: float | None = None,
                          max_steps: int = DEFAULT_MAX_STEPS, parallel: bool = False,
-                         first_step: float | None = DEFAULT_FIRST_STEP):
+                         first_step: float | None = DEFAULT_FIRST_STEP,
+                         stiff_fallback: bool = True):
     """Integrate the paper's loop in ``(ln rho, bar_delta, bar_z, bar_v)`` for many cases.
+
+    A case the kernel stops as stiff (:data:`CODE_STIFF`, far starts and starts a few
+    millimetres from the target) is integrated again with :func:`integrate_stiff`, unless
+    ``stiff_fallback`` is false.
 
     Parameters
     ----------
@@ -207,6 +217,8 @@ def integrate_normalized(y0, params, t, active=None, method: str = DEFAULT_METHO
         Sample times [s].
     active, method, rtol, atol, max_steps, parallel, first_step
         As :func:`integrate` (tolerances default to :data:`DEFAULT_TOLERANCES`).
+    stiff_fallback : bool
+        Hand stiff cases to :func:`integrate_stiff`.
 
     Returns
     -------
@@ -219,7 +231,94 @@ def integrate_normalized(y0, params, t, active=None, method: str = DEFAULT_METHO
     states, code, t_reached, nfev, _ = integrate(
         models.normalized_model(), y0, params, t, active, None, method, rtol, atol,
         max_steps, parallel, first_step)
+    if stiff_fallback:
+        for i in np.flatnonzero(code == CODE_STIFF):
+            states[:, i, :], code[i], t_reached[i], more = integrate_stiff(
+                y0[i], params[i], t, max_steps)
+            nfev[i] += more
     return states, code, t_reached, nfev
+
+
+#: The implicit solver that takes over a case the explicit pairs stop as stiff, and its
+#: tolerances (on ``ln rho`` and the certificate-weighted states): LSODA switches to BDF
+#: where the loop is stiff and back to Adams where it is not.
+STIFF_METHOD, STIFF_RTOL, STIFF_ATOL = "LSODA", 1e-12, 1e-12
+
+_weighted_rhs = None
+
+
+def _weighted_rhs_array_py(t, u, p, lam, t_f, out):
+    a, b, c, d = certificate_weighted_rhs(t, u[0], u[1], u[2], u[3], p[0], p[1], p[2], p[3],
+                                          p[4], lam, t_f)
+    out[0] = a
+    out[1] = b
+    out[2] = c
+    out[3] = d
+
+
+def integrate_stiff(y0, params, t, max_steps: int = DEFAULT_MAX_STEPS):
+    """One case of the paper's loop with scipy's LSODA on the compiled right-hand side.
+
+    The states are the certificate-weighted ones of
+    :func:`bikepark.sim.reference.certificate_weighted_rhs`, as in the scipy engine, so
+    Theorem 1's certificate keeps its resolution. The Jacobian is LSODA's own finite
+    differences.
+
+    Parameters
+    ----------
+    y0 : ndarray, shape (4,)
+        ``ln rho0, bar_delta0, bar_z0, bar_v0``.
+    params : ndarray, shape (5,)
+        ``k1, k2, k3, k4, L``.
+    t : ndarray, shape (m,)
+        Sample times [s].
+    max_steps : int
+        Cap: ``12 max_steps`` right-hand-side evaluations, as the scipy engine.
+
+    Returns
+    -------
+    states : ndarray, shape (4, m)
+        NaN unless ``code`` is :data:`CODE_OK`.
+    code : int
+    t_reached : float
+        [s]
+    nfev : int
+    """
+    from scipy.integrate import solve_ivp
+
+    global _weighted_rhs
+    if _weighted_rhs is None:
+        _weighted_rhs = compiled(_weighted_rhs_array_py, inline=False)
+    p = np.ascontiguousarray(params, dtype=float)
+    lam = float(guaranteed_rate(p[0], p[1], p[2], p[3]))
+    t_f = certificate_weight_end(lam)
+    count = [0, 0.0]
+    cap = 12 * int(max_steps)
+
+    class _Cap(Exception):
+        pass
+
+    def fun(tt, u):
+        count[0] += 1
+        count[1] = tt
+        if count[0] > cap:
+            raise _Cap
+        out = np.empty(4)
+        _weighted_rhs(tt, u, p, lam, t_f, out)
+        return out
+
+    nan = np.full((4, len(t)), np.nan)
+    try:
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            sol = solve_ivp(fun, (t[0], t[-1]), np.asarray(y0, dtype=float),
+                            method=STIFF_METHOD, t_eval=t, rtol=STIFF_RTOL, atol=STIFF_ATOL)
+    except _Cap:
+        return nan, CODE_MAX_STEPS, count[1], count[0]
+    if sol.status != 0 or sol.y.shape[1] != len(t) or not np.all(np.isfinite(sol.y)):
+        return nan, CODE_NONFINITE, float(sol.t[-1]) if len(sol.t) else 0.0, count[0]
+    w = np.exp(lam * np.minimum(t, t_f))
+    states = np.vstack([sol.y[0], sol.y[1:] / w])
+    return states, CODE_OK, float(t[-1]), count[0]
 
 
 #: The output columns of the paper's loop (the commanded inputs are the applied ones).

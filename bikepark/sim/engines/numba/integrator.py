@@ -11,8 +11,10 @@ with the hooks inlined:
     and its work slots ``w[lane]``; return the time of its first event.
 ``MODEL_RHS(t, y, lane, p, w, K, row) -> ok``
     ``K[lane, row] = f(t, y[lane])``; False if a component is not finite.
-``MODEL_WEIGHT(y, y_new, lane, p) -> float``
-    Factor on the error weights of a step from ``y`` to ``y_new``.
+``MODEL_WEIGHT(t, y, y_new, lane, p, ascale) -> float``
+    Factor on the error weights of a step from ``y`` to ``y_new`` ending at ``t``; it
+    may also set ``ascale[lane, k]``, the factor on component ``k``'s absolute tolerance
+    (1 unless the model sets it).
 ``MODEL_EVENT(i, lane, t, y, P, data, p, w) -> (code, t_event)``
     Apply what happens at the event time ``t`` (a sample of the controller, a command
     arriving, an actuator's rate limit ending) and return the next event's time. The
@@ -32,9 +34,24 @@ controller, the initial step and the dense output are scipy's
 (:mod:`scipy.integrate._ivp.rk`). Outputs on the case grid come from the dense
 output, not from stopping at each sample.
 
-Error norm: scipy's weighted RMS norm with weights ``atol + rtol |y_k|``, times the
-model's ``MODEL_WEIGHT``. For the range-normalized loop that factor is
-``1 / max(1, rho)`` [1/m] (``docs/numerics.md``, "error weights").
+Error norm: scipy's weighted RMS norm with weights ``atol ascale_k + rtol |y_k|``, times
+the model's ``MODEL_WEIGHT``. For the range-normalized loop that factor is
+``1 / max(1, rho)`` [1/m] (``docs/numerics.md``, "error weights"), and ``ascale`` of the
+normalized states follows Theorem 1's bound (``docs/numerics.md``, "Theorem 1's
+certificate").
+
+Robustness (``docs/numerics.md``, "edges of the state space"):
+
+* a trial stage whose right-hand side is not finite rejects the step (its size shrinks
+  by 5, as scipy does with an infinite error norm); only a step that falls below the
+  spacing of floats there fails the case, as ``non-finite``. The first step's probe is
+  retried up to :data:`PROBE_RETRIES` times, each 100 times closer;
+* where a model sets ``STIFF_STOP > 0``, Hairer's stiffness test (``h |f(y_new) -
+  f(y_s)| / |y_new - y_s|``, ``y_s`` the last stage, both at ``t + h``) above
+  ``STIFF_STOP`` on :data:`STIFF_STEPS` accepted steps (reset by
+  :data:`NONSTIFF_RESET` steps below it) stops the case with :data:`CODE_STIFF`: its
+  steps are limited by stability, not accuracy, and the driver hands it to an implicit
+  solver.
 
 :data:`N_LANES` cases are integrated side by side in one loop, their stages
 interleaved: each stage of a Runge-Kutta step waits for the previous one, and two
@@ -54,12 +71,19 @@ from .compiler import specialize
 from .tableaus import TABLEAUS
 
 #: Per-case status codes of the kernels.
-CODE_OK, CODE_NONFINITE, CODE_STEP_SMALL, CODE_MAX_STEPS, CODE_SKIP, CODE_DIVERGED = range(6)
+(CODE_OK, CODE_NONFINITE, CODE_STEP_SMALL, CODE_MAX_STEPS, CODE_SKIP, CODE_DIVERGED,
+ CODE_STIFF) = range(7)
 FAIL_REASONS = {
     CODE_NONFINITE: "non-finite state or right-hand side",
     CODE_STEP_SMALL: "required step size is less than spacing between numbers",
     CODE_MAX_STEPS: "maximum number of steps ({max_steps}) exceeded",
+    CODE_STIFF: "stiff: the explicit steps are limited by stability",
 }
+#: Retries of the first step's probe, each 100 times closer, when it is not finite.
+PROBE_RETRIES = 30
+#: Accepted steps above the stiffness bound that stop a case as stiff, and steps below it
+#: that reset the count (Hairer and Wanner, Solving ODEs II, IV.2, as in DOPRI5).
+STIFF_STEPS, NONSTIFF_RESET = 100, 6
 
 #: Cases integrated side by side in one loop of the kernels (see the module docstring).
 N_LANES = 2
@@ -72,7 +96,7 @@ EVENT_MERGE = 1e-12
 
 # Placeholders: build_kernels binds the model's hooks and constants and the method's
 # tableau in a copy of this module's namespace, as compile-time constants.
-N = NP = None
+N = NP = STIFF_STOP = None
 MODEL_START = MODEL_RHS = MODEL_WEIGHT = MODEL_EVENT = MODEL_RECORD = MODEL_DIVERGED = None
 DENSE = ORDER = N_STAGES = N_EXT = N_DENSE = None
 A = B = C = E = E3 = D = None
@@ -108,10 +132,16 @@ def _initial_step_py(lane, rtol, atol, t, t_bound, first_step, y, f, ytmp, K, sc
     else:
         h0 = 0.01 * d0 / d1
     h0 = min(h0, t_bound - t)
-    for k in range(n):
-        ytmp[lane, k] = y[lane, k] + h0 * f[lane, k]
-    evals += 1
-    if not _rhs_cold(t + h0, ytmp, lane, p, w, K, 1):
+    ok = False
+    for _ in range(PROBE_RETRIES + 1):
+        for k in range(n):
+            ytmp[lane, k] = y[lane, k] + h0 * f[lane, k]
+        evals += 1
+        if _rhs_cold(t + h0, ytmp, lane, p, w, K, 1):
+            ok = True
+            break
+        h0 *= 0.01
+    if not ok:
         return CODE_NONFINITE, 0.0, evals
     for k in range(n):
         err[lane, k] = (K[lane, 1, k] - f[lane, k]) / scale[lane, k]
@@ -152,11 +182,12 @@ def _rhs_cold_py(t, y, lane, p, w, K, row):
     return MODEL_RHS(t, y, lane, p, w, K, row)
 
 
-def _error_norm_py(lane, h_abs, rtol, atol, weight, y, y_new, K, scale, err, err3):
+def _error_norm_py(lane, h_abs, rtol, atol, weight, ascale, y, y_new, K, scale, err, err3):
     """scipy's error norm of the step just taken (RMS; DOP853: its 5th/3rd-order blend)."""
     n = N
     for k in range(n):
-        scale[lane, k] = (atol + max(abs(y[lane, k]), abs(y_new[lane, k])) * rtol) * weight
+        scale[lane, k] = ((atol * ascale[lane, k]
+                           + max(abs(y[lane, k]), abs(y_new[lane, k])) * rtol) * weight)
         acc = 0.0
         acc3 = 0.0
         for q in range(N_STAGES + 1):
@@ -275,6 +306,7 @@ def _solve_range_py(lo, hi, y0, P, data, active, t_samples, rtol, atol, max_step
     scale = np.empty((N_LANES, n))
     err = np.empty((N_LANES, n))
     err3 = np.empty((N_LANES, n))
+    ascale = np.ones((N_LANES, n))
     F = np.empty((7, n))
     p = np.empty((N_LANES, NP))
     w = np.zeros((N_LANES, nw))
@@ -292,6 +324,9 @@ def _solve_range_py(lo, hi, y0, P, data, active, t_samples, rtol, atol, max_step
     j = np.zeros(N_LANES, dtype=np.int64)
     steps = np.zeros(N_LANES, dtype=np.int64)
     evals = np.zeros(N_LANES, dtype=np.int64)
+    nonfinite = np.zeros(N_LANES, dtype=np.bool_)  # a trial stage was not finite
+    n_stiff = np.zeros(N_LANES, dtype=np.int64)
+    n_nonstiff = np.zeros(N_LANES, dtype=np.int64)
     nxt = lo
     while True:
         # every idle lane takes the next active case
@@ -326,6 +361,11 @@ def _solve_range_py(lo, hi, y0, P, data, active, t_samples, rtol, atol, max_step
                 j[lane] = 1
                 steps[lane] = 0
                 evals[lane] = ev
+                nonfinite[lane] = False
+                n_stiff[lane] = 0
+                n_nonstiff[lane] = 0
+                for k in range(n):
+                    ascale[lane, k] = 1.0
             if busy[lane]:
                 n_busy += 1
         if n_busy == 0:
@@ -348,8 +388,8 @@ def _solve_range_py(lo, hi, y0, P, data, active, t_samples, rtol, atol, max_step
                 busy[lane] = False
                 continue
             if h_abs[lane] < min_step[lane]:
-                _finish(case[lane], CODE_STEP_SMALL, t[lane], evals[lane], j[lane], status,
-                        t_reached, nfev, n_done)
+                _finish(case[lane], CODE_NONFINITE if nonfinite[lane] else CODE_STEP_SMALL,
+                        t[lane], evals[lane], j[lane], status, t_reached, nfev, n_done)
                 busy[lane] = False
                 continue
             tn = t[lane] + h_abs[lane]
@@ -370,18 +410,18 @@ def _solve_range_py(lo, hi, y0, P, data, active, t_samples, rtol, atol, max_step
                     continue
                 ok = _stages(s, lane, t[lane], h[lane], y, y_new, ytmp, K, p, w)
                 evals[lane] += 1
-                if not ok:
-                    _finish(case[lane], CODE_NONFINITE, t[lane], evals[lane], j[lane], status,
-                            t_reached, nfev, n_done)
-                    busy[lane] = False
+                if not ok:  # a rejected step (see the module docstring)
+                    h_abs[lane] *= 0.2
+                    rejected[lane] = True
+                    nonfinite[lane] = True
                     go[lane] = False
         # error norm, step-size control, acceptance and dense output, lane by lane
         for lane in range(N_LANES):
             if not go[lane]:
                 continue
-            error_norm = _error_norm(lane, h_abs[lane], rtol, atol,
-                                     MODEL_WEIGHT(y, y_new, lane, p), y, y_new, K, scale, err,
-                                     err3)
+            weight = MODEL_WEIGHT(t_new[lane], y, y_new, lane, p, ascale)
+            error_norm = _error_norm(lane, h_abs[lane], rtol, atol, weight, ascale, y, y_new,
+                                     K, scale, err, err3)
             if error_norm >= 1.0:
                 h_abs[lane] *= max(0.2, 0.9 * error_norm ** error_exponent)
                 rejected[lane] = True
@@ -396,6 +436,26 @@ def _solve_range_py(lo, hi, y0, P, data, active, t_samples, rtol, atol, max_step
             # accept
             fresh[lane] = True
             i = case[lane]
+            if STIFF_STOP > 0.0:
+                num = 0.0
+                den = 0.0
+                for k in range(n):
+                    df = K[lane, n_stages, k] - K[lane, n_stages - 1, k]
+                    dy = y_new[lane, k] - ytmp[lane, k]
+                    num += df * df
+                    den += dy * dy
+                if den > 0.0 and h[lane] * h[lane] * num > STIFF_STOP * STIFF_STOP * den:
+                    n_stiff[lane] += 1
+                    n_nonstiff[lane] = 0
+                    if n_stiff[lane] >= STIFF_STEPS:
+                        _finish(i, CODE_STIFF, t[lane], evals[lane], j[lane], status,
+                                t_reached, nfev, n_done)
+                        busy[lane] = False
+                        continue
+                else:
+                    n_nonstiff[lane] += 1
+                    if n_nonstiff[lane] >= NONSTIFF_RESET:
+                        n_stiff[lane] = 0
             t_old = t[lane]
             tl = t_new[lane]
             t[lane] = tl
@@ -508,7 +568,8 @@ def build_kernels(model, method: str, parallel: bool = False) -> dict:
     namespace.update(
         DENSE=dense, ORDER=order, N_STAGES=n_stages, N_EXT=A_.shape[0],
         N_DENSE=D_.shape[0] if dense == 1 else D_.shape[1], A=A_, B=B_, C=C_, E=E_,
-        E3=E3_, D=D_, N=model.n_states, NP=model.n_params, MODEL_START=model.start,
+        E3=E3_, D=D_, N=model.n_states, NP=model.n_params, STIFF_STOP=model.stiff_stop,
+        MODEL_START=model.start,
         MODEL_RHS=model.rhs, MODEL_WEIGHT=model.weight, MODEL_EVENT=model.event,
         MODEL_RECORD=model.record, MODEL_DIVERGED=model.diverged,
     )

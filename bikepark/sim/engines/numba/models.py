@@ -28,10 +28,11 @@ from dataclasses import dataclass
 
 from ....controllers import CONTROLLERS, STATE_SLOTS
 from ....controllers.base import unwrap_to
-from ....controllers.polar_bicycle import closed_loop_normalized
+from ....controllers.polar_bicycle import closed_loop_normalized, guaranteed_rate
 from ....plant.actuators import hold_corner, hold_response, lag_derivative, saturate
 from ....plant.bicycle import wrap_angle
 from ...case import DIVERGED_RANGE_FACTOR, DIVERGED_RANGE_OFFSET, DIVERGED_SPEED
+from ...metrics import CERTIFIED_STATE_RATIO
 from .compiler import compiled
 from .integrator import CODE_NONFINITE, CODE_OK
 
@@ -50,6 +51,9 @@ class Model:
     event: object
     record: object
     diverged: object
+    #: Hairer's stiffness bound on ``h |lambda|`` that stops a case as stiff (0: no test;
+    #: :mod:`.integrator`).
+    stiff_stop: float = 0.0
 
 
 # ---------------------------------------------------------------------------
@@ -58,6 +62,12 @@ class Model:
 
 #: Parameters of the normalized loop per case: ``k1, k2, k3, k4, L``.
 NORMALIZED_PARAMS = 5
+#: Stiffness bound of the normalized loop: ``h |lambda|`` above 3 on many steps in a row
+#: means the explicit pairs' steps are limited by their stability regions (Tsit5's and
+#: Dormand-Prince's reach about 3.3 to 3.5 on the negative real axis). Far starts (the
+#: loop's gains grow like rho^2) and starts a few millimetres from the target (like
+#: 1/rho^2) get there; ``docs/numerics.md``, "edges of the state space".
+NORMALIZED_STIFF_STOP = 3.0
 
 
 def _normalized_start(i, lane, y0, P, data, p, w, y):
@@ -84,9 +94,21 @@ def _normalized_rhs(t, y, lane, p, w, K, row):
     return math.isfinite(a + b + c + d)
 
 
-def _normalized_weight(y, y_new, lane, p):
+def _normalized_weight(t, y, y_new, lane, p, ascale):
     """``1 / max(1, rho)`` over the step: the stored x, y, theta, v carry rho times the
-    errors of the normalized states (``docs/numerics.md``, "error weights")."""
+    errors of the normalized states (``docs/numerics.md``, "error weights").
+
+    The absolute tolerance of ``bar_delta, bar_z, bar_v`` follows Theorem 1's bound
+    ``exp(-lam t)`` on their size, down to :data:`CERTIFIED_STATE_RATIO` of it: the
+    error is controlled relative to the bound, which is what the certificate compares V
+    with (``docs/numerics.md``, "Theorem 1's certificate"). ``ln rho``'s absolute
+    tolerance is already relative on rho.
+    """
+    lam = guaranteed_rate(p[lane, 0], p[lane, 1], p[lane, 2], p[lane, 3])
+    g = max(CERTIFIED_STATE_RATIO, math.exp(-lam * t))
+    ascale[lane, 1] = g
+    ascale[lane, 2] = g
+    ascale[lane, 3] = g
     return 1.0 / max(1.0, math.exp(max(y[lane, 0], y_new[lane, 0])))
 
 
@@ -240,7 +262,7 @@ def _continuous_rhs(t, y, lane, p, w, K, row):
     return math.isfinite(acc)
 
 
-def _unit_weight(y, y_new, lane, p):
+def _unit_weight(t, y, y_new, lane, p, ascale):
     return 1.0
 
 
@@ -376,7 +398,8 @@ def normalized_model() -> Model:
         _MODELS["normalized"] = Model(
             "normalized", 4, NORMALIZED_PARAMS, 4, compiled(_normalized_start),
             compiled(_normalized_rhs), compiled(_normalized_weight), compiled(_no_event),
-            compiled(_normalized_record), compiled(_never_diverged))
+            compiled(_normalized_record), compiled(_never_diverged),
+            stiff_stop=NORMALIZED_STIFF_STOP)
     return _MODELS["normalized"]
 
 
