@@ -1,0 +1,698 @@
+"""Time-optimal point-to-point plans of the kinematic bicycle, with CasADi and IPOPT.
+
+The plan drives the bicycle (eq. bicycle_cartesian) from a start ``(x, y, theta, v)`` to a
+target pose at rest in the least time (optionally plus an energy term) under the limits
+``|phi| <= steer_limit``, ``|dphi/dt| <= steer_rate_limit``, ``|a| <= accel_limit``,
+``|v| <= speed_limit`` and a discrete jerk bound. The steering angle ``phi`` is a state
+and the steering rate ``omega = dphi/dt`` and the acceleration ``a`` are the inputs
+(eq. ocp_dynamics), so the rate limit is a plain input bound. The optimal control problem
+(eq. ocp_cost to eq. ocp_jerk) is transcribed by direct multiple shooting with RK4 on a
+uniform grid over a free final time ``T``, warm-started from a Reeds-Shepp path and from
+a straight-line guess at a coarse grid, and refined on a fine grid from the better of the
+two (``docs/optimal.md`` states the problem, the guesses and the refinement).
+
+IPOPT is a local method: the plan is a locally optimal open-loop reference, not a
+certificate of the global minimum time. A solver failure is the plan's ``status``, never
+an exception. CasADi and rsplan are imported lazily (``pip install 'bikepark[optimal]'``);
+without them :func:`plan_optimal` raises :class:`MissingDependencyError` in one line.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import BikeparkError, ParameterError, check_finite
+
+#: The one line a caller sees when CasADi is not installed.
+MISSING_CASADI = "controller type 'optimal' needs CasADi: pip install 'bikepark[optimal]'"
+#: The one line a caller sees when rsplan (the Reeds-Shepp warm start) is not installed.
+MISSING_RSPLAN = "controller type 'optimal' needs rsplan: pip install 'bikepark[optimal]'"
+
+#: IPOPT's return status -> the plan's ``status``. Anything else is lower-cased.
+STATUS = {
+    "Solve_Succeeded": "solved",
+    "Solved_To_Acceptable_Level": "acceptable",
+    "Infeasible_Problem_Detected": "infeasible",
+    "Maximum_Iterations_Exceeded": "max_iter",
+    "Maximum_CpuTime_Exceeded": "max_time",
+    "Maximum_WallTime_Exceeded": "max_time",
+    "Restoration_Failed": "restoration_failed",
+    "Search_Direction_Becomes_Too_Small": "step_too_small",
+    "Diverging_Iterates": "diverging",
+    "Error_In_Step_Computation": "step_error",
+    "Invalid_Number_Detected": "invalid_number",
+    "Not_Enough_Degrees_Of_Freedom": "too_few_degrees_of_freedom",
+}
+#: Statuses whose plan reaches the target within IPOPT's tolerances.
+SUCCESS = ("solved", "acceptable")
+
+#: Peak speed of the Reeds-Shepp warm start on each gear run [m/s] (eq. ocp_guess_rs).
+GUESS_SPEED = 1.5
+#: Chord speed of the straight-line warm start [m/s], and its shortest duration [s].
+GUESS_CHORD_SPEED = 1.0
+GUESS_MIN_DURATION = 2.0
+#: Lower bound of the final time T [s] (T = 0 only for a start already parked).
+MIN_DURATION = 1e-3
+#: A start closer to the target than this (position [m], heading [rad]) and at rest is
+#: already parked: the plan is the single sample of the start.
+PARKED_TOLERANCE = 1e-12
+
+
+class MissingDependencyError(BikeparkError, ImportError):
+    """An optional package of ``bikepark[optimal]`` (CasADi, rsplan) is not installed."""
+
+
+def _casadi():
+    try:
+        import casadi
+    except ImportError:
+        raise MissingDependencyError(MISSING_CASADI) from None
+    return casadi
+
+
+def _rsplan():
+    try:
+        import rsplan
+    except ImportError:
+        raise MissingDependencyError(MISSING_RSPLAN) from None
+    return rsplan
+
+
+# ---------------------------------------------------------------------------
+# Inputs and outputs
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Limits:
+    """The car and its limits for the planner (field names as in :class:`bikepark.plant.Plant`).
+
+    Parameters
+    ----------
+    wheelbase : float
+        Wheelbase L [m], > 0 (eq. bicycle_cartesian).
+    steer_limit : float
+        ``|phi| <= steer_limit`` [rad], in ``(0, pi/2)``; required (it sets the minimum
+        turning radius ``L / tan(steer_limit)`` [m] of the Reeds-Shepp warm start).
+    accel_limit : float
+        ``|a| <= accel_limit`` [m/s^2], > 0; required (without it the minimum time is 0).
+    steer_rate_limit : float or None
+        ``|dphi/dt| <= steer_rate_limit`` [rad/s], > 0; None: none.
+    accel_rate_limit : float or None
+        Jerk bound ``|a_{k+1} - a_k| <= accel_rate_limit * T / N`` [m/s^3] between
+        consecutive shooting intervals (eq. ocp_jerk), > 0; None: none.
+    speed_limit : float or None
+        ``|v| <= speed_limit`` [m/s], > 0; None: none.
+    """
+
+    wheelbase: float
+    steer_limit: float
+    accel_limit: float
+    steer_rate_limit: float | None = None
+    accel_rate_limit: float | None = None
+    speed_limit: float | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("wheelbase", "steer_limit", "accel_limit"):
+            value = check_finite(name, getattr(self, name))
+            if not value > 0:
+                raise ParameterError(name, value, f"{name} > 0")
+            object.__setattr__(self, name, value)
+        for name in ("steer_rate_limit", "accel_rate_limit", "speed_limit"):
+            value = getattr(self, name)
+            if value is None:
+                continue
+            value = check_finite(name, value)
+            if not value > 0:
+                raise ParameterError(name, value, f"{name} > 0 (or none)")
+            object.__setattr__(self, name, value)
+        if not self.steer_limit < math.pi / 2:
+            raise ParameterError("steer_limit", self.steer_limit,
+                                 "steer_limit < pi/2 (90 degrees): phi lives in (-pi/2, pi/2)")
+
+    @property
+    def turning_radius(self) -> float:
+        """Minimum turning radius ``L / tan(steer_limit)`` [m]."""
+        return self.wheelbase / math.tan(self.steer_limit)
+
+
+@dataclass(frozen=True, eq=False)
+class OptimalPlan:
+    """A plan: states and inputs sampled at the shooting nodes ``t_0 = 0 < ... < t_N = T``.
+
+    All arrays have the same length (``N + 1``). The inputs are piecewise constant:
+    ``a[k]`` and ``phi_rate[k]`` act on ``[t_k, t_{k+1})``; the last entry repeats
+    ``a[N-1]``, ``phi_rate[N-1]`` so that the arrays line up (eq. ocp_shooting).
+
+    Parameters
+    ----------
+    t : numpy.ndarray
+        Sample times [s], from 0 to ``T``.
+    x, y : numpy.ndarray
+        Rear-axle position [m] (eq. bicycle_cartesian).
+    theta : numpy.ndarray
+        Heading [rad], continuous (not wrapped), starting at the start's heading.
+    v : numpy.ndarray
+        Velocity [m/s], negative when reversing.
+    phi : numpy.ndarray
+        Steering angle [rad].
+    a : numpy.ndarray
+        Acceleration [m/s^2] (input).
+    phi_rate : numpy.ndarray
+        Steering rate dphi/dt [rad/s] (input).
+    T : float
+        Duration [s]; 0 for a start already parked.
+    solve_time : float
+        Wall-clock time of :func:`plan_optimal` [s], including building the NLP the first
+        time a grid size is used in the process (it is cached afterwards).
+    status : str
+        ``"solved"``, ``"acceptable"``, ``"infeasible"``, ``"max_iter"``, ... (:data:`STATUS`),
+        of the solve whose solution this is. Only :data:`SUCCESS` statuses reach the target.
+    iterations : int
+        IPOPT iterations summed over every solve of the call.
+    cusps : int
+        Number of direction reversals (sign changes of ``v``).
+    n_intervals : int
+        Number of shooting intervals N of this solution (the fine grid, or the coarse
+        one when the refinement failed).
+    guess : str
+        Warm start the solution descends from: ``"reeds_shepp"``, ``"straight"`` or
+        ``"parked"``.
+    wheelbase : float
+        Wheelbase L [m] the plan was made for (used by :func:`resample`).
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    theta: np.ndarray
+    v: np.ndarray
+    phi: np.ndarray
+    a: np.ndarray
+    phi_rate: np.ndarray
+    T: float
+    solve_time: float
+    status: str
+    iterations: int
+    cusps: int
+    n_intervals: int
+    guess: str
+    wheelbase: float
+
+    #: Names of the sampled arrays, in order.
+    ARRAYS = ("t", "x", "y", "theta", "v", "phi", "a", "phi_rate")
+
+    @property
+    def success(self) -> bool:
+        """The solver reached the target (status in :data:`SUCCESS`)."""
+        return self.status in SUCCESS
+
+
+# ---------------------------------------------------------------------------
+# The NLP (eq. ocp_cost .. ocp_jerk)
+# ---------------------------------------------------------------------------
+
+_NX, _NU = 5, 2  # states (x, y, theta, v, phi), inputs (a, omega)
+
+
+@functools.lru_cache(maxsize=8)
+def _nlp(n: int, substeps: int, jerk: bool, max_iter: int):
+    """The IPOPT solver of the transcribed problem on ``n`` intervals, built once per process.
+
+    Decision vector ``w = (T, X[:, 0], ..., X[:, n], U[:, 0], ..., U[:, n-1])``; parameters
+    ``p = (L [m], energy_weight [s^4/m^2], accel_rate_limit [m/s^3])``. Bounds (limits,
+    start, target) are passed per call, so one solver serves every start and limit.
+    """
+    ca = _casadi()
+    z = ca.SX.sym("z", _NX)
+    u = ca.SX.sym("u", _NU)
+    h = ca.SX.sym("h")
+    p = ca.SX.sym("p", 3)
+    wheelbase, weight, jerk_max = p[0], p[1], p[2]
+    rhs = ca.vertcat(z[3] * ca.cos(z[2]), z[3] * ca.sin(z[2]),
+                     z[3] * ca.tan(z[4]) / wheelbase, u[0], u[1])      # eq. ocp_dynamics
+    f = ca.Function("f", [z, u, p], [rhs])
+    zk = z
+    hh = h / substeps
+    for _ in range(substeps):                                           # eq. ocp_rk4
+        k1 = f(zk, u, p)
+        k2 = f(zk + hh / 2 * k1, u, p)
+        k3 = f(zk + hh / 2 * k2, u, p)
+        k4 = f(zk + hh * k3, u, p)
+        zk = zk + hh / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    step = ca.Function("F", [z, u, h, p], [zk])
+
+    T = ca.SX.sym("T")
+    X = ca.SX.sym("X", _NX, n + 1)
+    U = ca.SX.sym("U", _NU, n)
+    dt = T / n
+    defects = [X[:, k + 1] - step(X[:, k], U[:, k], dt, p) for k in range(n)]  # eq. ocp_shooting
+    g = ca.vertcat(*defects)
+    if jerk:                                                            # eq. ocp_jerk
+        da = U[0, 1:] - U[0, :-1]
+        g = ca.vertcat(g, (da - jerk_max * dt).T, (da + jerk_max * dt).T)
+    cost = T + weight * dt * ca.sumsqr(U[0, :])                         # eq. ocp_cost
+    w = ca.vertcat(T, ca.vec(X), ca.vec(U))
+    opts = {"expand": True, "print_time": False, "error_on_fail": False,
+            "ipopt": {"print_level": 0, "sb": "yes", "max_iter": max_iter}}
+    solver = ca.nlpsol("optimal", "ipopt", {"x": w, "f": cost, "g": g, "p": p}, opts)
+    n_defect = _NX * n
+    lbg = np.zeros(g.shape[0])
+    ubg = np.zeros(g.shape[0])
+    if jerk:
+        ubg[n_defect:n_defect + n - 1] = 0.0
+        lbg[n_defect:n_defect + n - 1] = -np.inf
+        lbg[n_defect + n - 1:] = 0.0
+        ubg[n_defect + n - 1:] = np.inf
+    return solver, lbg, ubg
+
+
+def _pack(T, X, U) -> np.ndarray:
+    """``w`` from T [s], X (n+1 x 5) and U (n x 2) (column-major ``vec`` of CasADi)."""
+    return np.concatenate(([T], np.asarray(X, float).ravel(), np.asarray(U, float).ravel()))
+
+
+def _unpack(w: np.ndarray, n: int):
+    w = np.asarray(w, float).ravel()
+    X = w[1:1 + _NX * (n + 1)].reshape(n + 1, _NX)
+    U = w[1 + _NX * (n + 1):].reshape(n, _NU)
+    return float(w[0]), X, U
+
+
+def _bounds(n, z0, theta_end, limits: Limits, phi_end: str, max_duration: float):
+    """``lbx``, ``ubx`` of ``w``: limits (eq. ocp_limits), start and target (eq. ocp_terminal)."""
+    inf = math.inf
+
+    def lim(value):
+        return inf if value is None else value
+
+    lo_x = np.tile([-inf, -inf, -inf, -lim(limits.speed_limit), -limits.steer_limit], (n + 1, 1))
+    lo_x[0] = z0
+    lo_x[n, :4] = (0.0, 0.0, theta_end, 0.0)
+    hi_x = -lo_x
+    hi_x[0] = z0
+    hi_x[n, :4] = (0.0, 0.0, theta_end, 0.0)
+    if phi_end == "zero":
+        lo_x[n, 4] = hi_x[n, 4] = 0.0
+    lo_u = np.tile([-limits.accel_limit, -lim(limits.steer_rate_limit)], (n, 1))
+    lbx = _pack(MIN_DURATION, lo_x, lo_u)
+    ubx = _pack(max_duration, hi_x, -lo_u)
+    return lbx, ubx
+
+
+def _solve(n, substeps, max_iter, z0, theta_end, limits, phi_end, max_duration,
+           energy_weight, guess):
+    """One IPOPT solve from ``guess = (T, X, U)``: ``(status, iterations, cost, T, X, U)``."""
+    jerk = limits.accel_rate_limit is not None
+    solver, lbg, ubg = _nlp(n, substeps, jerk, max_iter)
+    lbx, ubx = _bounds(n, z0, theta_end, limits, phi_end, max_duration)
+    w0 = np.clip(_pack(*guess), lbx, ubx)
+    p = [limits.wheelbase, energy_weight,
+         0.0 if limits.accel_rate_limit is None else limits.accel_rate_limit]
+    try:
+        out = solver(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        stats = solver.stats()
+        status = STATUS.get(stats["return_status"], str(stats["return_status"]).lower())
+        iterations = int(stats.get("iter_count", 0))
+        w = np.array(out["x"]).ravel()
+        cost = float(out["f"])
+    except RuntimeError as exc:  # an evaluation error inside CasADi: an outcome, not a crash
+        status, iterations, w, cost = f"error: {str(exc).splitlines()[0]}", 0, w0, math.inf
+    if not np.all(np.isfinite(w)):
+        status, w, cost = "invalid_number", w0, math.inf
+    return (status, iterations, cost, *_unpack(w, n))
+
+
+# ---------------------------------------------------------------------------
+# Warm starts
+# ---------------------------------------------------------------------------
+
+
+def _straight_guess(z0, n):
+    """Straight-line warm start (eq. ocp_guess_line), in the target frame."""
+    d = math.hypot(z0[0], z0[1])
+    T = max(d / GUESS_CHORD_SPEED, GUESS_MIN_DURATION)
+    s = np.linspace(0.0, 1.0, n + 1)[:, None]
+    goal = np.zeros(_NX)
+    X = (1 - s) * np.asarray(z0, float) + s * goal
+    ahead = -z0[0] * math.cos(z0[2]) - z0[1] * math.sin(z0[2])  # goal ahead of the heading?
+    X[:, 3] = math.copysign(d / T, ahead if ahead != 0 else 1.0)
+    X[0, 3] = z0[3]
+    X[-1, 3] = 0.0
+    X[:, 4] = 0.0
+    X[0, 4] = z0[4]
+    return T, X, np.zeros((n, _NU))
+
+
+def _kappa(segment, radius):
+    if segment.type == "straight":
+        return 0.0
+    return (1.0 if segment.type == "left" else -1.0) / radius
+
+
+def _advance(pose, segment, length, radius):
+    """Pose after driving ``length`` [m] of a Reeds-Shepp segment (exact arcs)."""
+    x, y, th = pose
+    signed = segment.direction * length
+    k = _kappa(segment, radius)
+    if k == 0.0:
+        return x + signed * math.cos(th), y + signed * math.sin(th), th
+    dth = signed * k
+    return (x + (math.sin(th + dth) - math.sin(th)) / k,
+            y - (math.cos(th + dth) - math.cos(th)) / k, th + dth)
+
+
+def reeds_shepp_segments(start, limits: Limits):
+    """The shortest Reeds-Shepp path from ``start`` to the origin (target frame).
+
+    Parameters
+    ----------
+    start : tuple of float
+        ``(x [m], y [m], theta [rad])`` in the target frame.
+    limits : Limits
+        Sets the turning radius ``L / tan(steer_limit)`` [m].
+
+    Returns
+    -------
+    list
+        rsplan segments with nonzero length (``type``, ``direction``, ``length`` [m]);
+        empty when the start is the target. rsplan is called with
+        ``length_tolerance=0.0``: its default returns a path up to 2 m longer than the
+        shortest (``docs/optimal.md``).
+    """
+    rsplan = _rsplan()
+    path = rsplan.path(tuple(float(c) for c in start), (0.0, 0.0, 0.0), limits.turning_radius,
+                       0.0, 0.05, length_tolerance=0.0)
+    return [s for s in path.segments if abs(s.length) > 1e-12]
+
+
+def _reeds_shepp_guess(z0, n, limits: Limits):
+    """Reeds-Shepp warm start (eq. ocp_guess_rs), in the target frame; None at the target.
+
+    Each gear run of length ``l`` [m] is driven with ``s(tau) = l (tau - sin(2 pi tau) /
+    (2 pi))``, so the guess is at rest at the start, at every cusp and at the target; its
+    duration is ``max(2 l / v_g, sqrt(2 pi l / a_max), 1 s)`` with ``v_g`` =
+    :data:`GUESS_SPEED` (capped by ``speed_limit``), which keeps its speed and
+    acceleration within the limits. The controls are finite differences, clipped.
+    """
+    radius = limits.turning_radius
+    segments = reeds_shepp_segments(z0[:3], limits)
+    if not segments:
+        return None
+    runs = [[segments[0]]]
+    for seg in segments[1:]:
+        if seg.direction == runs[-1][-1].direction:
+            runs[-1].append(seg)
+        else:
+            runs.append([seg])
+    v_guess = min(GUESS_SPEED, math.inf if limits.speed_limit is None else limits.speed_limit)
+    run_len = [sum(abs(s.length) for s in run) for run in runs]
+    run_T = [max(2 * ln / v_guess, math.sqrt(2 * math.pi * ln / limits.accel_limit), 1.0)
+             for ln in run_len]
+    edges = np.concatenate(([0.0], np.cumsum(run_T)))
+    T = float(edges[-1])
+    run_start = [tuple(float(c) for c in z0[:3])]
+    for run in runs:
+        pose = run_start[-1]
+        for seg in run:
+            pose = _advance(pose, seg, abs(seg.length), radius)
+        run_start.append(pose)
+
+    X = np.zeros((n + 1, _NX))
+    for k, tk in enumerate(np.linspace(0.0, T, n + 1)):
+        i = min(int(np.searchsorted(edges, tk, side="right")) - 1, len(runs) - 1)
+        tau = min(max((tk - edges[i]) / run_T[i], 0.0), 1.0)
+        s = run_len[i] * (tau - math.sin(2 * math.pi * tau) / (2 * math.pi))
+        speed = run_len[i] * (1 - math.cos(2 * math.pi * tau)) / run_T[i]
+        pose, kappa = run_start[i], 0.0
+        for j, seg in enumerate(runs[i]):
+            length = abs(seg.length)
+            last = j == len(runs[i]) - 1
+            if s <= length or last:
+                pose, kappa = _advance(pose, seg, min(s, length), radius), _kappa(seg, radius)
+                break
+            pose = _advance(pose, seg, length, radius)
+            s -= length
+        X[k] = (*pose, runs[i][0].direction * speed, math.atan(limits.wheelbase * kappa))
+    X[0, 3:] = z0[3:]
+    dt = T / n
+    U = np.zeros((n, _NU))
+    U[:, 0] = np.clip(np.diff(X[:, 3]) / dt, -limits.accel_limit, limits.accel_limit)
+    rate = math.inf if limits.steer_rate_limit is None else limits.steer_rate_limit
+    U[:, 1] = np.clip(np.diff(X[:, 4]) / dt, -rate, rate)
+    return T, X, U
+
+
+def _resample_solution(solution, n):
+    """Interpolate ``(T, X, U)`` onto ``n`` intervals in normalized time ``t / T``."""
+    T, X, U = solution
+    tc, tf = np.linspace(0.0, 1.0, len(X)), np.linspace(0.0, 1.0, n + 1)
+    Xf = np.stack([np.interp(tf, tc, X[:, i]) for i in range(_NX)], axis=1)
+    Uf = np.stack([np.interp(tf[:-1], tc[:-1], U[:, i]) for i in range(_NU)], axis=1)
+    return T, Xf, Uf
+
+
+# ---------------------------------------------------------------------------
+# The planner
+# ---------------------------------------------------------------------------
+
+
+def count_cusps(v) -> int:
+    """Number of direction reversals of a sampled velocity ``v`` [m/s].
+
+    Samples with ``|v| <= 1e-6 max|v|`` (at rest) separate runs but do not count.
+    """
+    v = np.asarray(v, float)
+    if v.size == 0:
+        return 0
+    tol = 1e-6 * float(np.max(np.abs(v)))
+    signs = np.sign(v[np.abs(v) > tol])
+    return int(np.count_nonzero(np.diff(signs)))
+
+
+def _wrap(angle: float) -> float:
+    """``angle`` [rad] into ``[-pi, pi)``."""
+    return (angle + math.pi) % (2 * math.pi) - math.pi
+
+
+def plan_optimal(start, target=(0.0, 0.0, 0.0), *, limits: Limits, phi_start: float = 0.0,
+                 phi_end: str = "free", energy_weight: float = 0.0, n_coarse: int = 40,
+                 n_fine: int | None = 100, substeps: int = 2, max_iter: int = 3000,
+                 max_duration: float = 200.0) -> OptimalPlan:
+    """A time-optimal (optionally energy-weighted) plan from ``start`` to ``target`` at rest.
+
+    Solves eq. ocp_cost subject to eq. ocp_dynamics, ocp_limits, ocp_terminal and
+    ocp_jerk, transcribed by eq. ocp_shooting and ocp_rk4: first on ``n_coarse``
+    intervals from the Reeds-Shepp and the straight-line warm starts, then on ``n_fine``
+    intervals from the coarse solution of least cost (``docs/optimal.md``). The problem is
+    solved in the target's frame with the start heading wrapped to ``[-pi, pi)``; the
+    target heading's branch is the one the Reeds-Shepp path ends on.
+
+    Parameters
+    ----------
+    start : sequence of float
+        ``(x [m], y [m], theta [rad], v [m/s])``.
+    target : sequence of float
+        Target pose ``(x [m], y [m], theta [rad])``; the plan ends there at ``v = 0``.
+    limits : Limits
+        Wheelbase [m] and limits of the car.
+    phi_start : float
+        Steering angle at the start [rad], ``|phi_start| <= steer_limit``. Default 0.
+    phi_end : {"free", "zero"}
+        Steering angle at the target [rad]: free, or straight wheels. Default ``"free"``.
+    energy_weight : float
+        ``w >= 0`` [s^4/m^2] of the cost ``T + w * integral(a^2 dt)`` [s] (eq. ocp_cost).
+        Default 0: minimum time.
+    n_coarse : int
+        Shooting intervals of the warm-started solves, >= 2. Default 40.
+    n_fine : int or None
+        Shooting intervals of the refinement, >= 2; None: no refinement. Default 100.
+    substeps : int
+        RK4 steps per shooting interval, >= 1 (eq. ocp_rk4). Default 2.
+    max_iter : int
+        IPOPT iteration limit per solve, >= 1. Default 3000.
+    max_duration : float
+        Upper bound of the final time T [s], > 0. Default 200.
+
+    Returns
+    -------
+    OptimalPlan
+        The plan at the nodes of its grid, in the world frame. A solver failure is its
+        ``status``; when the refinement fails the coarse solution is returned.
+
+    Raises
+    ------
+    MissingDependencyError
+        CasADi or rsplan is not installed.
+    ParameterError
+        A bad argument (one line naming it and its rule).
+    """
+    t_begin = time.perf_counter()
+    _casadi()
+    if not isinstance(limits, Limits):
+        raise ParameterError("limits", limits, "must be a bikepark.planning.optimal.Limits")
+    start = _vector("start", start, 4)
+    target = _vector("target", target, 3)
+    phi_start = check_finite("phi_start", phi_start)
+    if not abs(phi_start) <= limits.steer_limit:
+        raise ParameterError("phi_start", phi_start, "|phi_start| <= steer_limit")
+    if limits.speed_limit is not None and not abs(start[3]) <= limits.speed_limit:
+        raise ParameterError("start", start, "|v| <= speed_limit at the start")
+    if phi_end not in ("free", "zero"):
+        raise ParameterError("phi_end", phi_end, "phi_end is 'free' or 'zero'")
+    energy_weight = check_finite("energy_weight", energy_weight)
+    if not energy_weight >= 0:
+        raise ParameterError("energy_weight", energy_weight, "energy_weight >= 0")
+    max_duration = check_finite("max_duration", max_duration)
+    if not max_duration > MIN_DURATION:
+        raise ParameterError("max_duration", max_duration, f"max_duration > {MIN_DURATION} s")
+    n_coarse = _count("n_coarse", n_coarse, 2)
+    n_fine = None if n_fine is None else _count("n_fine", n_fine, 2)
+    substeps = _count("substeps", substeps, 1)
+    max_iter = _count("max_iter", max_iter, 1)
+
+    # the target frame: target at the origin, heading 0 (eq. ocp_terminal)
+    c, s = math.cos(target[2]), math.sin(target[2])
+    dx, dy = start[0] - target[0], start[1] - target[1]
+    z0 = np.array([c * dx + s * dy, -s * dx + c * dy, _wrap(start[2] - target[2]),
+                   start[3], phi_start])
+    theta_shift = start[2] - z0[2]  # world heading = local heading + theta_shift
+
+    def world(sol, status, iterations, guess, n):
+        T, X, U = sol
+        Uext = np.vstack([U, U[-1:]]) if len(U) else np.zeros((1, _NU))
+        xw = target[0] + c * X[:, 0] - s * X[:, 1]
+        yw = target[1] + s * X[:, 0] + c * X[:, 1]
+        return OptimalPlan(
+            t=np.linspace(0.0, T, len(X)), x=xw, y=yw, theta=X[:, 2] + theta_shift,
+            v=X[:, 3].copy(), phi=X[:, 4].copy(), a=Uext[:, 0].copy(),
+            phi_rate=Uext[:, 1].copy(), T=float(T),
+            solve_time=time.perf_counter() - t_begin, status=status,
+            iterations=int(iterations), cusps=count_cusps(X[:, 3]), n_intervals=n,
+            guess=guess, wheelbase=limits.wheelbase)
+
+    parked = (max(abs(z0[0]), abs(z0[1]), abs(z0[2])) <= PARKED_TOLERANCE and z0[3] == 0.0
+              and (phi_end == "free" or z0[4] == 0.0))
+    if parked:
+        return world((0.0, z0[None, :], np.zeros((0, _NU))), "solved", 0, "parked", 0)
+
+    guesses = []
+    rs = _reeds_shepp_guess(z0, n_coarse, limits)
+    if rs is not None:
+        guesses.append(("reeds_shepp", rs))
+    guesses.append(("straight", _straight_guess(z0, n_coarse)))
+
+    iterations = 0
+    candidates = []
+    for name, guess in guesses:
+        # the branch of the target heading: where the guess ends (eq. ocp_terminal)
+        theta_end = 2 * math.pi * round(guess[1][-1, 2] / (2 * math.pi))
+        status, its, cost, *sol = _solve(n_coarse, substeps, max_iter, z0, theta_end, limits,
+                                         phi_end, max_duration, energy_weight, guess)
+        iterations += its
+        candidates.append((status not in SUCCESS, cost, name, status, theta_end, sol))
+    # solved first, then least cost; ties keep the order of the guesses (stable sort)
+    candidates.sort(key=lambda cand: (cand[0], cand[1]))
+    _, _, name, status, theta_end, sol = candidates[0]
+    best = (sol, status, name, n_coarse)
+    if status in SUCCESS and n_fine is not None and n_fine != n_coarse:
+        f_status, its, _, *f_sol = _solve(n_fine, substeps, max_iter, z0, theta_end, limits,
+                                          phi_end, max_duration, energy_weight,
+                                          _resample_solution(sol, n_fine))
+        iterations += its
+        if f_status in SUCCESS:
+            best = (f_sol, f_status, name, n_fine)
+    sol, status, name, n = best
+    return world(sol, status, iterations, name, n)
+
+
+def _vector(name: str, value, size: int) -> np.ndarray:
+    try:
+        items = list(value)
+    except TypeError:
+        raise ParameterError(name, value, f"must be a sequence of {size} numbers") from None
+    if len(items) != size:
+        raise ParameterError(name, value, f"must be a sequence of {size} numbers")
+    return np.array([check_finite(f"{name}[{i}]", v) for i, v in enumerate(items)])
+
+
+def _count(name: str, value, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ParameterError(name, value, f"{name} is an integer >= {minimum}")
+    if value < minimum:
+        raise ParameterError(name, value, f"{name} >= {minimum}")
+    return int(value)
+
+
+# ---------------------------------------------------------------------------
+# Resampling for a tracker
+# ---------------------------------------------------------------------------
+
+
+def _rhs(z, u, wheelbase):
+    return np.stack([z[3] * np.cos(z[2]), z[3] * np.sin(z[2]),
+                     z[3] * np.tan(z[4]) / wheelbase, u[0], u[1]])
+
+
+def resample(plan: OptimalPlan, dt: float, steps: int = 8) -> OptimalPlan:
+    """The plan sampled every ``dt`` [s], for a tracker.
+
+    Samples ``t_j = j dt`` for ``j = 0 .. ceil(T / dt)``. A sample inside shooting
+    interval k is integrated from node k with the interval's constant inputs by ``steps``
+    RK4 steps (eq. ocp_rk4), so it lies on the plan's own trajectory, not on a chord
+    between nodes. Samples at or after ``T`` hold the target at rest (``v = a =
+    phi_rate = 0``). The inputs of a sample are those of its interval.
+
+    Parameters
+    ----------
+    plan : OptimalPlan
+        A plan from :func:`plan_optimal`.
+    dt : float
+        Sample step [s], > 0.
+    steps : int
+        RK4 steps from the node to the sample, >= 1. Default 8.
+
+    Returns
+    -------
+    OptimalPlan
+        The same plan (status, T, solve_time, ...) with arrays at the new samples.
+    """
+    dt = check_finite("dt", dt)
+    if not dt > 0:
+        raise ParameterError("dt", dt, "dt > 0")
+    steps = _count("steps", steps, 1)
+    n = plan.n_intervals
+    count = int(math.ceil(plan.T / dt - 1e-9)) + 1 if plan.T > 0 else 1
+    t = np.arange(count) * dt
+    nodes = np.stack([plan.x, plan.y, plan.theta, plan.v, plan.phi])
+    if n == 0:
+        z = np.repeat(nodes[:, :1], count, axis=1)
+        u = np.zeros((2, count))
+    else:
+        h_node = plan.T / n
+        k = np.clip(np.floor(t / h_node).astype(int), 0, n - 1)
+        tau = np.clip(t - plan.t[k], 0.0, None)
+        after = t >= plan.T
+        k = np.where(after, n, k)
+        tau = np.where(after, 0.0, tau)
+        z = nodes[:, k].copy()
+        ku = np.minimum(k, n - 1)
+        u = np.stack([plan.a[ku], plan.phi_rate[ku]])
+        u[:, after] = 0.0
+        h = tau / steps
+        for _ in range(steps):
+            k1 = _rhs(z, u, plan.wheelbase)
+            k2 = _rhs(z + h / 2 * k1, u, plan.wheelbase)
+            k3 = _rhs(z + h / 2 * k2, u, plan.wheelbase)
+            k4 = _rhs(z + h * k3, u, plan.wheelbase)
+            z = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return OptimalPlan(t=t, x=z[0], y=z[1], theta=z[2], v=z[3], phi=z[4], a=u[0],
+                       phi_rate=u[1], T=plan.T, solve_time=plan.solve_time,
+                       status=plan.status, iterations=plan.iterations, cusps=plan.cusps,
+                       n_intervals=plan.n_intervals, guess=plan.guess,
+                       wheelbase=plan.wheelbase)
