@@ -533,7 +533,6 @@ def plan_optimal(start, target=(0.0, 0.0, 0.0), *, limits: Limits, phi_start: fl
         A bad argument (one line naming it and its rule).
     """
     t_begin = time.perf_counter()
-    _casadi()
     if not isinstance(limits, Limits):
         raise ParameterError("limits", limits, "must be a bikepark.planning.optimal.Limits")
     start = _vector("start", start, 4)
@@ -555,6 +554,7 @@ def plan_optimal(start, target=(0.0, 0.0, 0.0), *, limits: Limits, phi_start: fl
     n_fine = None if n_fine is None else _count("n_fine", n_fine, 2)
     substeps = _count("substeps", substeps, 1)
     max_iter = _count("max_iter", max_iter, 1)
+    _casadi()
 
     # the target frame: target at the origin, heading 0 (eq. ocp_terminal)
     c, s = math.cos(target[2]), math.sin(target[2])
