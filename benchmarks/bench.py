@@ -552,6 +552,30 @@ cases:
 """
 
 
+def bench_optimal(repeats: int = 3):
+    """Median wall time of one ``optimal`` plan per start (needs ``bikepark[optimal]``).
+
+    Three parking starts under L = 4.5 m, 35 deg, 25 deg/s, 2 m/s^2, 3 m/s; each plan is
+    the planner's full call (two N = 40 solves and the N = 100 refinement). One warm-up
+    plan first: building the NLP and its first call are paid once per process. Returns
+    ``[(start, median wall [s], T [s], status)]``.
+    """
+    from bikepark.planning import optimal
+
+    limits = optimal.Limits(wheelbase=4.5, steer_limit=math.radians(35.0), accel_limit=2.0,
+                            steer_rate_limit=math.radians(25.0), speed_limit=3.0)
+    starts = (("fwd_offset (-6, 1.5, 0)", (-6.0, 1.5, 0.0, 0.0)),
+              ("parallel (0, 1, 0)", (0.0, 1.0, 0.0, 0.0)),
+              ("side (5, 3, pi/2)", (5.0, 3.0, math.pi / 2, 0.0)))
+    optimal.plan_optimal(starts[0][1], limits=limits)
+    rows = []
+    for label, start in starts:
+        wall, _, _, plan = timed(lambda s=start: optimal.plan_optimal(s, limits=limits),
+                                 repeats)
+        rows.append((label, wall, plan.T, plan.status))
+    return rows
+
+
 def bench_dask(repeats: int = 3, workers: int = 2, dt: float = 0.05, chunk_size: int = 64):
     """Throughput of ``bikepark run`` on the Dask executor against the local process pool.
 
@@ -779,6 +803,14 @@ def main(argv=None) -> int:
                 line(label, f"{wall:6.2f} s (min {low:.2f})  {nc / wall:7.0f} cases/s  "
                      f"x{nc / wall / ivp_rate:.0f}  peak RSS tree {tree / 2**20:.0f} MiB, "
                      f"largest process {largest / 2**20:.0f} MiB")
+    try:  # needs the optional extra bikepark[optimal]
+        rows = bench_optimal(2 if args.quick else 3)
+        print("\noptimal planner (CasADi + IPOPT), one plan per start, median wall:")
+        for label, wall, T, status in rows:
+            line(label, f"{wall:6.3f} s  = {wall * ivp_rate:.0f} x one solve_ivp case  "
+                        f"(T = {T:.3f} s, {status})")
+    except ImportError as exc:
+        print(f"\noptimal planner: not available ({exc})")
     try:  # needs the optional extra bikepark[dask]
         rows = bench_dask(2 if args.quick else 3)
         print(f"\ndask executor vs local pool ({rows[0][1]} cases, T = 20 s, dt = 0.05 s, "
