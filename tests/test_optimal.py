@@ -260,6 +260,21 @@ def test_straight_start_is_bang_bang(d, a_max):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("u, a_max", [(1.0, 2.0), (-2.0, 1.0)])
+def test_moving_start_on_the_target_brakes_and_returns(u, a_max):
+    """At the target with speed u: brake to rest (|u| / a_max, a distance u^2 / (2 a_max)),
+    then bang-bang back: T = |u| / a_max (1 + sqrt 2). The switch back to braking falls
+    between nodes, so the discrete optimum is a little longer: within 5e-4 relative, and
+    never shorter (RK4 is exact for constant acceleration along a line)."""
+    pytest.importorskip("casadi")
+    lim = op.Limits(wheelbase=2.5, steer_limit=math.radians(40.0), accel_limit=a_max)
+    plan = op.plan_optimal((0.0, 0.0, 0.0, u), limits=lim)
+    exact = abs(u) / a_max * (1 + math.sqrt(2))
+    assert plan.status == "solved" and plan.cusps == 1
+    assert exact * (1 - 1e-9) <= plan.T <= exact * (1 + 5e-4)
+
+
+@pytest.mark.slow
 def test_deterministic_bits_also_after_another_solve():
     pytest.importorskip("casadi")
     first = op.plan_optimal(STARTS["parallel"], limits=LIMITS)
@@ -326,8 +341,9 @@ def test_parked_start_is_a_single_sample():
 
 def test_reeds_shepp_warm_start_ends_at_the_target():
     pytest.importorskip("rsplan")
-    for start in STARTS.values():
-        z0 = np.array([*start, 0.0])
+    moving = [(-5.0, 1.0, 0.2, 2.0, 0.3), (0.0, 0.0, 0.0, -1.0, -0.2)]
+    for z0 in [np.array([*start, 0.0]) for start in STARTS.values()] + moving:
+        z0 = np.asarray(z0)
         T, X, U = op._reeds_shepp_guess(z0, 40, LIMITS)
         assert np.allclose(X[0], z0, atol=1e-12)
         assert np.max(np.abs(X[-1, :2])) <= 1e-9 and X[-1, 3] == pytest.approx(0.0, abs=1e-12)

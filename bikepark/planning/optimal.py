@@ -355,16 +355,14 @@ def _kappa(segment, radius):
     return (1.0 if segment.type == "left" else -1.0) / radius
 
 
-def _advance(pose, segment, length, radius):
-    """Pose after driving ``length`` [m] of a Reeds-Shepp segment (exact arcs)."""
+def _arc(pose, signed_length, kappa):
+    """Pose after ``signed_length`` [m] (negative: reversing) at curvature ``kappa`` [1/m]."""
     x, y, th = pose
-    signed = segment.direction * length
-    k = _kappa(segment, radius)
-    if k == 0.0:
-        return x + signed * math.cos(th), y + signed * math.sin(th), th
-    dth = signed * k
-    return (x + (math.sin(th + dth) - math.sin(th)) / k,
-            y - (math.cos(th + dth) - math.cos(th)) / k, th + dth)
+    if kappa == 0.0:
+        return x + signed_length * math.cos(th), y + signed_length * math.sin(th), th
+    dth = signed_length * kappa
+    return (x + (math.sin(th + dth) - math.sin(th)) / kappa,
+            y - (math.cos(th + dth) - math.cos(th)) / kappa, th + dth)
 
 
 def reeds_shepp_segments(start, limits: Limits):
@@ -394,37 +392,51 @@ def reeds_shepp_segments(start, limits: Limits):
 def _reeds_shepp_guess(z0, n, limits: Limits):
     """Reeds-Shepp warm start (eq. ocp_guess_rs), in the target frame; None at the target.
 
+    A moving start first brakes at ``accel_limit`` with its steering held (for
+    ``|v0| / accel_limit`` [s]); the shortest Reeds-Shepp path runs from where it stops.
     Each gear run of length ``l`` [m] is driven with ``s(tau) = l (tau - sin(2 pi tau) /
-    (2 pi))``, so the guess is at rest at the start, at every cusp and at the target; its
-    duration is ``max(2 l / v_g, sqrt(2 pi l / a_max), 1 s)`` with ``v_g`` =
-    :data:`GUESS_SPEED` (capped by ``speed_limit``), which keeps its speed and
-    acceleration within the limits. The controls are finite differences, clipped.
+    (2 pi))``, so the guess is at rest at every cusp and at the target; its duration is
+    ``max(2 l / v_g, sqrt(2 pi l / a_max), 1 s)`` with ``v_g`` = :data:`GUESS_SPEED`
+    (capped by ``speed_limit``), which keeps its speed and acceleration within the limits.
+    The controls are finite differences, clipped.
     """
     radius = limits.turning_radius
-    segments = reeds_shepp_segments(z0[:3], limits)
-    if not segments:
+    accel = limits.accel_limit
+    v0, phi0 = float(z0[3]), float(z0[4])
+    brake_T = abs(v0) / accel
+    kappa0 = math.tan(phi0) / limits.wheelbase
+    start = tuple(float(c) for c in z0[:3])
+    stop = _arc(start, v0 * abs(v0) / (2 * accel), kappa0)
+    segments = reeds_shepp_segments(stop, limits)
+    if not segments and brake_T == 0.0:
         return None
-    runs = [[segments[0]]]
-    for seg in segments[1:]:
-        if seg.direction == runs[-1][-1].direction:
+    runs = []
+    for seg in segments:
+        if runs and seg.direction == runs[-1][-1].direction:
             runs[-1].append(seg)
         else:
             runs.append([seg])
     v_guess = min(GUESS_SPEED, math.inf if limits.speed_limit is None else limits.speed_limit)
     run_len = [sum(abs(s.length) for s in run) for run in runs]
-    run_T = [max(2 * ln / v_guess, math.sqrt(2 * math.pi * ln / limits.accel_limit), 1.0)
+    run_T = [max(2 * ln / v_guess, math.sqrt(2 * math.pi * ln / accel), 1.0)
              for ln in run_len]
-    edges = np.concatenate(([0.0], np.cumsum(run_T)))
+    edges = brake_T + np.concatenate(([0.0], np.cumsum(run_T)))
     T = float(edges[-1])
-    run_start = [tuple(float(c) for c in z0[:3])]
+    run_start = [stop]
     for run in runs:
         pose = run_start[-1]
         for seg in run:
-            pose = _advance(pose, seg, abs(seg.length), radius)
+            pose = _arc(pose, seg.direction * abs(seg.length), _kappa(seg, radius))
         run_start.append(pose)
 
     X = np.zeros((n + 1, _NX))
     for k, tk in enumerate(np.linspace(0.0, T, n + 1)):
+        if tk < brake_T or not runs:
+            tb = min(tk, brake_T)
+            sign = math.copysign(1.0, v0)
+            X[k] = (*_arc(start, v0 * tb - sign * accel * tb * tb / 2, kappa0),
+                    v0 - sign * accel * tb, phi0)
+            continue
         i = min(int(np.searchsorted(edges, tk, side="right")) - 1, len(runs) - 1)
         tau = min(max((tk - edges[i]) / run_T[i], 0.0), 1.0)
         s = run_len[i] * (tau - math.sin(2 * math.pi * tau) / (2 * math.pi))
@@ -432,17 +444,17 @@ def _reeds_shepp_guess(z0, n, limits: Limits):
         pose, kappa = run_start[i], 0.0
         for j, seg in enumerate(runs[i]):
             length = abs(seg.length)
-            last = j == len(runs[i]) - 1
-            if s <= length or last:
-                pose, kappa = _advance(pose, seg, min(s, length), radius), _kappa(seg, radius)
+            kappa = _kappa(seg, radius)
+            if s <= length or j == len(runs[i]) - 1:
+                pose = _arc(pose, seg.direction * min(s, length), kappa)
                 break
-            pose = _advance(pose, seg, length, radius)
+            pose = _arc(pose, seg.direction * length, kappa)
             s -= length
         X[k] = (*pose, runs[i][0].direction * speed, math.atan(limits.wheelbase * kappa))
     X[0, 3:] = z0[3:]
     dt = T / n
     U = np.zeros((n, _NU))
-    U[:, 0] = np.clip(np.diff(X[:, 3]) / dt, -limits.accel_limit, limits.accel_limit)
+    U[:, 0] = np.clip(np.diff(X[:, 3]) / dt, -accel, accel)
     rate = math.inf if limits.steer_rate_limit is None else limits.steer_rate_limit
     U[:, 1] = np.clip(np.diff(X[:, 4]) / dt, -rate, rate)
     return T, X, U
