@@ -503,7 +503,7 @@ def plan_optimal(start, target=(0.0, 0.0, 0.0), *, limits: Limits, phi_start: fl
     intervals from the Reeds-Shepp and the straight-line warm starts, then on ``n_fine``
     intervals from the coarse solution of least cost (``docs/optimal.md``). The problem is
     solved in the target's frame with the start heading wrapped to ``[-pi, pi)``; the
-    target heading's branch is the one the Reeds-Shepp path ends on.
+    target heading's branch is the one each warm start ends on.
 
     Parameters
     ----------
