@@ -286,6 +286,27 @@ def test_deterministic_bits_also_after_another_solve():
                                                           again.status)
 
 
+def _digest(plan) -> str:
+    import hashlib
+
+    return hashlib.sha256(b"".join(np.ascontiguousarray(getattr(plan, k)).tobytes()
+                                   for k in op.OptimalPlan.ARRAYS)).hexdigest()
+
+
+@pytest.mark.slow
+def test_deterministic_bits_in_a_fresh_process(plans):
+    """A worker process (fresh solver cache) returns the same bits as this one."""
+    code = (
+        "import hashlib, math\nimport numpy as np\nfrom bikepark.planning import optimal as op\n"
+        f"lim = op.Limits(**{LIMITS.__dict__!r})\n"
+        f"p = op.plan_optimal({STARTS['side']!r}, limits=lim)\n"
+        "print(hashlib.sha256(b''.join(np.ascontiguousarray(getattr(p, k)).tobytes()"
+        " for k in op.OptimalPlan.ARRAYS)).hexdigest())\n")
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
+                         text=True).stdout.strip()
+    assert out == _digest(plans["side"])
+
+
 @pytest.mark.slow
 def test_the_target_frame_is_only_a_frame():
     """A start and target moved and rotated together give the same plan (T to 1e-6 s)."""
