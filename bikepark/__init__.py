@@ -12,6 +12,7 @@ __version__ = "0.2.0"
 LAYERS = (
     ("errors",),                        # exceptions and value checks
     ("plant",),                         # the bicycle, its configuration, its actuators
+    ("planning",),                      # path and trajectory planners (baselines)
     ("controllers",),                   # the controller interface and its implementations
     ("sim",),                           # cases, trajectories, metrics, engines
     ("analysis",),                      # python-control analyses
