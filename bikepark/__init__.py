@@ -12,6 +12,7 @@ __version__ = "0.2.0"
 LAYERS = (
     ("errors",),                        # exceptions and value checks
     ("plant",),                         # the bicycle, its configuration, its actuators
+    ("planning",),                      # open-loop plans (Reeds-Shepp), for trackers
     ("controllers",),                   # the controller interface and its implementations
     ("sim",),                           # cases, trajectories, metrics, engines
     ("analysis",),                      # python-control analyses

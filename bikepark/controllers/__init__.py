@@ -7,15 +7,25 @@ Imports numpy and the plant only.
 
 from __future__ import annotations
 
-from . import polar_bicycle
+from . import aicardi, polar_bicycle, reeds_shepp
+from .aicardi import Aicardi
 from .base import STATE_SLOTS, ControllerParams, ControllerType, Parameter
 from .polar_bicycle import PolarBicycle
+from .reeds_shepp import ReedsShepp
 
 #: Every controller type, by the name a spec gives it.
 CONTROLLERS: dict[str, ControllerType] = {
     "polar_bicycle": ControllerType(
         "polar_bicycle", PolarBicycle, polar_bicycle,
         "the paper's law (Theorem 1): polar and range-normalized coordinates, backstepping"),
+    "aicardi": ControllerType(
+        "aicardi", Aicardi, aicardi,
+        "Aicardi et al. 1995: the unicycle's polar law, steering atan(L omega / v), speed "
+        "loop"),
+    "reeds_shepp": ControllerType(
+        "reeds_shepp", ReedsShepp, reeds_shepp,
+        "shortest Reeds-Shepp path (rsplan; pip install 'rsplan==1.0.10'), speed profile, "
+        "rear-wheel feedback tracking"),
 }
 
 #: The controller of a spec group that gives ``gains`` and no ``controller``.
@@ -27,5 +37,5 @@ def controller_type(params: ControllerParams) -> ControllerType:
     return CONTROLLERS[params.TYPE]
 
 
-__all__ = ["CONTROLLERS", "DEFAULT_CONTROLLER", "STATE_SLOTS", "ControllerParams",
-           "ControllerType", "Parameter", "PolarBicycle", "controller_type"]
+__all__ = ["CONTROLLERS", "Aicardi", "DEFAULT_CONTROLLER", "STATE_SLOTS", "ControllerParams",
+           "ControllerType", "Parameter", "PolarBicycle", "ReedsShepp", "controller_type"]

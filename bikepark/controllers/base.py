@@ -14,12 +14,18 @@ A controller type is a module of scalar functions in python-control's
 ``lyapunov(rho, delta, gamma, v, p) -> V``
     The controller's CLF at a polar state (NaN for a controller without one): the
     ``V`` column of a trajectory.
+``case_parameters(params, start, target, plant) -> (p, seconds)`` (optional)
+    A controller that needs per-case data (a planner: ``reeds_shepp``) builds its own
+    ``p`` here, in Python, once per case before the simulation, and returns it with the
+    wall time it took (the ``plan_time`` metric). Without it ``p`` is
+    :meth:`ControllerParams.as_array`.
 
 with ``meas = (x, y, theta, v)`` the measured pose and speed [m, m, rad, m/s],
 ``target = (x*, y*, theta*)`` [m, m, rad], ``xc`` a tuple of :data:`STATE_SLOTS`
 floats (the controller's ``N_STATES`` first, zeros after) and ``p`` a 1-D float
 array: the parameters in the order of the dataclass (:meth:`ControllerParams.as_array`),
-then any per-case data the controller needs. The functions are scalar, allocation-free
+or what the controller's ``case_parameters`` builds (below; an engine may pad ``p``
+with zeros at the end). The functions are scalar, allocation-free
 Python that numba compiles from the same bytecode
 (:mod:`bikepark.sim.engines.numba`), so a controller is written once.
 
@@ -155,6 +161,28 @@ class ControllerType:
     @property
     def parameters(self) -> tuple[Parameter, ...]:
         return self.params.PARAMETERS
+
+    def case_parameters(self, params: ControllerParams, start, target,
+                        plant) -> tuple[np.ndarray, float]:
+        """``(p, seconds)`` of one case: the functions' ``case_parameters`` hook (a
+        planner's per-case data and the wall time it took), else
+        ``(params.as_array(), 0.0)``.
+
+        Parameters
+        ----------
+        params : ControllerParams
+        start : tuple of float
+            ``(x0, y0, theta0, v0)`` [m, m, rad, m/s].
+        target : tuple of float
+            ``(x*, y*, theta*)`` [m, m, rad].
+        plant : bikepark.plant.Plant
+            The car (its limits, for a planner).
+        """
+        hook = getattr(self.functions, "case_parameters", None)
+        if hook is None:
+            return params.as_array(), 0.0
+        p, seconds = hook(params, tuple(start), tuple(target), plant)
+        return np.ascontiguousarray(p, dtype=float), float(seconds)
 
     def make(self, **values) -> ControllerParams:
         """Parameters from keyword values, defaults filled in; unknown names are errors."""

@@ -351,6 +351,16 @@ def paper_cases(horizon: float = 20.0, dt: float = 0.01) -> dict[str, Case]:
     return cases
 
 
+def controller_parameters(case: Case) -> tuple[np.ndarray, float]:
+    """``(p, seconds)``: the controller's ``p`` for this case and the wall time its
+    planning took (0 for a controller that does not plan;
+    :meth:`bikepark.controllers.ControllerType.case_parameters`)."""
+    from ..controllers import controller_type
+
+    return controller_type(case.controller).case_parameters(
+        case.controller, (case.x0, case.y0, case.theta0, case.v0), case.target, case.plant)
+
+
 def noise_key(case: Case) -> int:
     """A case's default noise stream: 63 bits of the SHA-256 of its canonical form
     (the runner passes the case id instead, so equal cases of two groups differ)."""

@@ -27,13 +27,17 @@ from ..plant.bicycle import wrap_angle
 @dataclass(frozen=True)
 class Metric:
     """One summary column: ``kind`` is ``"float"``, ``"int"`` or ``"outcome"``;
-    ``theorem1`` marks columns that exist only where Theorem 1 applies (null elsewhere)."""
+    ``theorem1`` marks columns that exist only where Theorem 1 applies (null elsewhere);
+    ``measured`` marks wall-clock columns, which the engine measures rather than
+    :func:`summarize_case` computes: they depend on the machine and its load, and are
+    the only columns that differ between two runs of one spec."""
 
     name: str
     unit: str
     doc: str
     kind: str = "float"
     theorem1: bool = False
+    measured: bool = False
 
 
 #: Outcome codes of :func:`summarize_case` and their names in ``cases.parquet``.
@@ -76,6 +80,11 @@ METRICS = (
     Metric("path_length", "m", "trapezoidal integral of `abs(v)` up to `t_end`"),
     Metric("cusps", "-", "direction reversals: sign changes of v with hysteresis "
            "`CUSP_HYSTERESIS` (from above +1 mm/s to below -1 mm/s or back)", kind="int"),
+    Metric("plan_time", "s", "wall time the controller spent planning the case in Python "
+           "before the simulation (0 for a controller that does not plan)", measured=True),
+    Metric("compute_time", "s", "wall time of the case: its planning plus an equal share of "
+           "the simulation of the cases it ran with (the engine's group of one controller "
+           "and loop in its chunk, compile-cache loading included)", measured=True),
     Metric("V0", "-", "`V(0)` (eq. CLF_singular)", theorem1=True),
     Metric("bound_ratio", "-", "`max_t V(t) / (V(0) exp(-2 lam t))`; Theorem 1 says at "
            "most 1; null for a parked start", theorem1=True),

@@ -39,6 +39,7 @@ from .case import (
     LOOP_NORMALIZED,
     Case,
     InitialState,
+    controller_parameters,
     initial_state,
 )
 from .trajectory import TRAJECTORY_COLUMNS, Trajectory, parked_columns
@@ -135,7 +136,7 @@ class _Loop:
         self.plant = case.plant
         self.target = case.target
         self.funcs = controller_type(case.controller).functions
-        self.p = case.controller.as_array()
+        self.p, self.plan_time = controller_parameters(case)
         limits = case.plant.actuator_array()
         self.steer = limits[:3]  # limit, rate, lag
         self.accel = limits[3:]
@@ -169,8 +170,9 @@ def _truncate_diverged(loop: _Loop, cols: dict) -> Trajectory:
     """Cut the columns after the first sample past a divergence bound."""
     for j in range(len(cols["t"])):
         if loop.diverged(cols["x"][j], cols["y"][j], cols["v"][j]):
-            return Trajectory({k: v[:j + 1] for k, v in cols.items()}, diverged=True)
-    return Trajectory(cols)
+            return Trajectory({k: v[:j + 1] for k, v in cols.items()}, diverged=True,
+                              plan_time=loop.plan_time)
+    return Trajectory(cols, plan_time=loop.plan_time)
 
 
 def _simulate_continuous(case: Case, rtol: float, atol: float) -> Trajectory:

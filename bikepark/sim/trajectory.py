@@ -39,6 +39,8 @@ class Trajectory:
     columns: dict[str, np.ndarray]
     #: The case stopped past a divergence bound (its columns end there).
     diverged: bool = False
+    #: Wall time the controller spent planning the case [s] (0: no planning).
+    plan_time: float = 0.0
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.columns[name]

@@ -49,6 +49,10 @@ class ChunkResult:
         Valid samples per case (``n_samples`` unless it diverged; 0 unless ok).
     diverged : ndarray of bool, shape (n_cases,)
         The case stopped past a divergence bound.
+    plan_time : ndarray, shape (n_cases,) or None
+        Wall time of the controller's planning per case [s] (None: not measured).
+    compute_time : ndarray, shape (n_cases,) or None
+        Wall time per case: its planning and its share of the simulation [s].
     """
 
     t: np.ndarray
@@ -57,6 +61,8 @@ class ChunkResult:
     message: list[str]
     n_valid: np.ndarray
     diverged: np.ndarray
+    plan_time: np.ndarray | None = None
+    compute_time: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.status)
@@ -101,4 +107,8 @@ def summarize_with(kernel, result: ChunkResult, cases: Sequence[Case]):
     kernel(np.ascontiguousarray(result.t), np.ascontiguousarray(result.n_valid), *cols, lam,
            target_theta, tol, limits, np.ascontiguousarray(result.diverged), rows, out,
            finite)
+    for name, values in (("plan_time", result.plan_time),
+                         ("compute_time", result.compute_time)):
+        if values is not None:  # measured, not computed from the trajectory
+            out[metrics.INDEX[name]] = np.where(finite, values, np.nan)
     return dict(zip(metrics.SUMMARY_COLUMNS, out, strict=True)), finite

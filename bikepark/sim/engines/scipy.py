@@ -4,7 +4,10 @@ DOP853) case by case, and the summaries in plain Python (the same
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
+
+import numpy as np
 
 from ...errors import BikeparkError, ExcludedSetError
 from .. import metrics
@@ -36,7 +39,10 @@ def simulate_chunk_scipy(cases: Sequence[Case], rtol: float | None = None,
     """
     t = check_chunk(cases)
     out = ChunkResult.empty(t, len(cases))
+    out.plan_time = np.zeros(len(cases))
+    out.compute_time = np.zeros(len(cases))
     for i, case in enumerate(cases):
+        started = time.perf_counter()
         noise = None
         if case.sensing.noisy:
             noise = measurement_noise(case, noise_key(case) if keys is None else keys[i])
@@ -53,6 +59,8 @@ def simulate_chunk_scipy(cases: Sequence[Case], rtol: float | None = None,
             row[i, :n] = traj[name]
         out.n_valid[i] = n
         out.diverged[i] = traj.diverged
+        out.plan_time[i] = traj.plan_time
+        out.compute_time[i] = time.perf_counter() - started
         out.status[i], out.message[i] = STATUS_OK, ""
     return out
 

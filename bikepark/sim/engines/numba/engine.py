@@ -23,6 +23,7 @@ that are not ``ok`` are NaN.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Sequence
 
 import numpy as np
@@ -42,6 +43,7 @@ from ...case import (
     LOOP_NORMALIZED,
     Case,
     control_samples,
+    controller_parameters,
     excluded_message,
     measurement_noise,
     noise_key,
@@ -131,8 +133,10 @@ def integrate(model: models.Model, y0, P, t, active=None, data=None, method=DEFA
         From :mod:`.models`.
     y0 : ndarray, shape (n, model.n_states)
         Initial states (the model's ``start`` may complete them).
-    P : ndarray, shape (n, model.n_params)
-        Parameters per case (the model's layout).
+    P : ndarray, shape (n, k), k >= model.n_params
+        Parameters per case (the model's layout); a controller with per-case data (a
+        planner's plan, :meth:`bikepark.controllers.ControllerType.case_parameters`)
+        makes the rows longer, padded with zeros to the longest.
     t : ndarray, shape (m,)
         Sample times ``0 = t_0 < ... < t_{m-1} = T`` [s].
     active : ndarray of bool, shape (n,), optional
@@ -329,8 +333,9 @@ def prepare(cases: Sequence[Case]):
     return y0, params, target, theta_shift, kind
 
 
-def _cartesian_params(case: Case, shift: float) -> np.ndarray:
-    """One row of the Cartesian loops' parameters, in the layout of ``models.P_*``."""
+def _cartesian_params(case: Case, shift: float) -> tuple[np.ndarray, float]:
+    """One row of the Cartesian loops' parameters, in the layout of ``models.P_*``, and
+    the controller's planning time [s] (:meth:`ControllerType.case_parameters`)."""
     sensing, plant = case.sensing, case.plant
     ts = sensing.sample_time or 0.0
     row = np.zeros(models.P_CONTROLLER)
@@ -346,7 +351,8 @@ def _cartesian_params(case: Case, shift: float) -> np.ndarray:
     row[models.P_QUEUE] = models.queue_slots(plant.delay, ts) if ts else 0
     row[models.P_N_SAMPLES] = control_samples(case)
     row[models.P_NOISY] = 1.0 if sensing.noisy else 0.0
-    return np.concatenate([row, case.controller.as_array()])
+    p, seconds = controller_parameters(case)
+    return np.concatenate([row, p]), seconds
 
 
 def _run_cartesian(cases, keys, t, method, rtol, atol, max_steps, first_step):
@@ -355,13 +361,22 @@ def _run_cartesian(cases, keys, t, method, rtol, atol, max_steps, first_step):
     model = models.cartesian_model(cases[0].controller.TYPE, sampled)
     n = len(cases)
     y0 = np.zeros((n, model.n_states))
-    P = np.zeros((n, model.n_params))
     kind = np.zeros(n, dtype=np.int64)
+    rows = []
+    plan_time = np.zeros(n)
     for i, c in enumerate(cases):
         k, _, _, _, shift = bicycle.initial_polar(c.x0, c.y0, c.theta0, c.v0, c.target)
         kind[i] = k
         y0[i, :4] = (c.x0, c.y0, c.theta0, c.v0)
-        P[i] = _cartesian_params(c, float(shift))
+        if k == bicycle.KIND_RUN:
+            row, plan_time[i] = _cartesian_params(c, float(shift))
+        else:  # parked or excluded: not simulated, nothing to plan
+            row = np.zeros(model.n_params)
+        rows.append(row)
+    # rows as wide as the widest (per-case data: a plan), padded with zeros
+    P = np.zeros((n, max(model.n_params, *(len(r) for r in rows))))
+    for i, row in enumerate(rows):
+        P[i, :len(row)] = row
     data = None
     work = models.N_WORK_FIXED  # the output's delta unwrapping uses a work slot
     if sampled:
@@ -377,7 +392,7 @@ def _run_cartesian(cases, keys, t, method, rtol, atol, max_steps, first_step):
     out, code, t_reached, _, n_done = integrate(model, y0, P, t, active, data, method, rtol,
                                                 atol, max_steps, False, first_step,
                                                 work)
-    return out, code, t_reached, n_done, kind
+    return out, code, t_reached, n_done, kind, plan_time
 
 
 def simulate_chunk_numba(cases: Sequence[Case], rtol: float | None = None,
@@ -425,8 +440,12 @@ def simulate_chunk_numba(cases: Sequence[Case], rtol: float | None = None,
             key = ("cartesian", c.controller.TYPE, c.sensing.sampled)
         groups.setdefault(key, []).append(i)
     result = None
+    plan_time = np.zeros(n)
+    compute_time = np.zeros(n)
     for key, idx in groups.items():
         sub = [cases[i] for i in idx]
+        started = time.perf_counter()
+        planned = np.zeros(len(idx))
         if key[0] == LOOP_NORMALIZED:
             rt, at = resolve(method, rtol, atol, LOOP_NORMALIZED)
             y0, params, target, shift, kind = prepare(sub)
@@ -436,8 +455,12 @@ def simulate_chunk_numba(cases: Sequence[Case], rtol: float | None = None,
             n_done = np.where(code == CODE_OK, len(t), 0)
         else:
             rt, at = resolve(method, rtol, atol, "cartesian", sampled=key[2])
-            cols, code, t_reached, n_done, kind = _run_cartesian(
+            cols, code, t_reached, n_done, kind, planned = _run_cartesian(
                 sub, [keys[i] for i in idx], t, method, rt, at, max_steps, DEFAULT_FIRST_STEP)
+        # each case: its own planning, and an equal share of the group's integration
+        shared = (time.perf_counter() - started - planned.sum()) / len(idx)
+        plan_time[idx] = planned
+        compute_time[idx] = planned + shared
         if result is None and len(idx) == n:  # one loop for the whole chunk: no copies
             result = ChunkResult(t, _columns(cols), ["failed"] * n, ["not simulated"] * n,
                                  np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.bool_))
@@ -448,6 +471,8 @@ def simulate_chunk_numba(cases: Sequence[Case], rtol: float | None = None,
             for name, values in _columns(cols).items():
                 result.columns[name][rows] = values
         _fill(result, idx, sub, code, t_reached, n_done, kind, method, rt, at, max_steps)
+    result.plan_time = plan_time
+    result.compute_time = compute_time
     return result
 
 

@@ -276,7 +276,7 @@ def _solve_range_py(lo, hi, y0, P, data, active, t_samples, rtol, atol, max_step
     err = np.empty((N_LANES, n))
     err3 = np.empty((N_LANES, n))
     F = np.empty((7, n))
-    p = np.empty((N_LANES, NP))
+    p = np.empty((N_LANES, max(NP, P.shape[1])))  # NP or more: per-case data (a plan)
     w = np.zeros((N_LANES, nw))
     case = np.zeros(N_LANES, dtype=np.int64)
     busy = np.zeros(N_LANES, dtype=np.bool_)

@@ -398,6 +398,7 @@ def cartesian_model(controller: str, sampled: bool) -> Model:
     if name in _MODELS:
         return _MODELS[name]
     bindings = _controller_bindings(controller)
+    # at least: a controller with per-case data (a plan) makes the rows longer
     n_params = P_CONTROLLER + len(CONTROLLERS[controller].parameters)
 
     def bound(func, inline=False):

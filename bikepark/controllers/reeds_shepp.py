@@ -1,0 +1,115 @@
+"""The controller ``reeds_shepp``: the shortest Reeds-Shepp path
+(:mod:`bikepark.planning.reeds_shepp`, the ``rsplan`` package) tracked with rear-wheel
+feedback (:mod:`.tracking`). ``docs/controllers.md``, "reeds_shepp".
+
+The path is planned once per case, in Python, before the simulation
+(:func:`case_parameters`): turning radius ``R = radius_factor L / tan(steer_limit)``
+with the plant's steering limit, or ``default_steer`` where the plant has none
+(eq. rs_radius); a trapezoidal speed profile with ``v_max`` and
+``min(accel, plant accel_limit)``; a stop at each cusp and, where the plant's steering
+is rate-limited, a wait at rest until the steering reaches the next run's curvature.
+The planner knows the car's limits (it is given the plant's); the tracker sees only the
+measurements, like every controller.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import ClassVar
+
+from .base import ControllerParams, Parameter
+from .tracking import (  # noqa: F401 (the controller interface)
+    N_STATES,
+    STATE_NAMES,
+    TRACKER_PARAMETERS,
+    derivative,
+    initial_state,
+    lyapunov,
+    output,
+    tracker_array,
+    update,
+)
+
+PARAMETERS = (
+    *TRACKER_PARAMETERS,
+    Parameter("wheelbase", "m", "the controller's wheelbase L (the plant may differ)",
+              greater_than=0.0),
+    Parameter("v_max", "m/s", "cruise speed of the profile (eq. rs_profile)", default=1.5,
+              greater_than=0.0),
+    Parameter("accel", "m/s^2", "acceleration and braking of the profile, at most the "
+              "plant's accel_limit (eq. rs_profile)", default=1.0, greater_than=0.0),
+    Parameter("default_steer", "rad", "steering limit the planner assumes where the plant "
+              "has none (eq. rs_radius)", default=math.radians(35.0), greater_than=0.0,
+              less_than=math.pi / 2, angle=True),
+    Parameter("radius_factor", "-", "turning radius over the minimum one (eq. rs_radius)",
+              default=1.2, at_least=1.0),
+    Parameter("plan_dt", "s", "sample step of the plan handed to the tracker", default=0.02,
+              greater_than=0.0),
+)
+
+
+@dataclass(frozen=True)
+class ReedsShepp(ControllerParams):
+    """Parameters of ``reeds_shepp`` (``docs/controllers.md``, "reeds_shepp").
+
+    Parameters
+    ----------
+    k_e : float
+        Lateral-error gain (eq. track_curvature) [1/m^2].
+    k_theta : float
+        Heading-error gain (eq. track_curvature) [1/m].
+    k_v : float
+        Speed-error gain (eq. track_speed) [1/s].
+    k_s : float
+        Arc-length-error gain (eq. track_speed) [1/s^2].
+    wheelbase : float
+        The controller's wheelbase L [m].
+    v_max : float
+        Cruise speed (eq. rs_profile) [m/s].
+    accel : float
+        Profile acceleration, capped by the plant's limit (eq. rs_profile) [m/s^2].
+    default_steer : float
+        Steering limit assumed without a plant limit (eq. rs_radius) [rad].
+    radius_factor : float
+        Turning radius over the minimum, >= 1 (eq. rs_radius) [-].
+    plan_dt : float
+        Sample step of the plan given to the tracker [s].
+    """
+
+    TYPE: ClassVar[str] = "reeds_shepp"
+    PARAMETERS: ClassVar[tuple[Parameter, ...]] = PARAMETERS
+
+    k_e: float
+    k_theta: float
+    k_v: float
+    k_s: float
+    wheelbase: float
+    v_max: float
+    accel: float
+    default_steer: float
+    radius_factor: float
+    plan_dt: float
+
+    def turning_radius(self, plant) -> float:
+        """``R = radius_factor L / tan(steer_limit or default_steer)`` (eq. rs_radius) [m]."""
+        limit = plant.steer_limit if plant.steer_limit is not None else self.default_steer
+        return self.radius_factor * self.wheelbase / math.tan(limit)
+
+
+def make_plan(params: ReedsShepp, start, target, plant):
+    """The case's plan (:func:`bikepark.planning.reeds_shepp.plan`) from the start pose
+    ``(x, y, theta)`` to ``target`` under the plant's limits."""
+    from ..planning.reeds_shepp import plan
+
+    accel = params.accel if plant.accel_limit is None else min(params.accel,
+                                                               plant.accel_limit)
+    return plan(start[:3], target, params.turning_radius(plant), params.v_max, accel,
+                params.plan_dt, params.wheelbase, plant.steer_rate_limit)
+
+
+def case_parameters(params: ReedsShepp, start, target, plant):
+    """``(p, planning time [s])``: the tracker's gains and the sampled plan."""
+    path = make_plan(params, start, target, plant)
+    gains = (params.k_e, params.k_theta, params.k_v, params.k_s, params.wheelbase)
+    return tracker_array(gains, path, params.plan_dt), path.solve_time
