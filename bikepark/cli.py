@@ -61,6 +61,15 @@ def validate_cmd(spec_file: str) -> None:
                f"hash {s.hash[:12]}")
 
 
+@main.command("controllers")
+def controllers_cmd() -> None:
+    """List the controller types a spec's 'controller: {type: ...}' accepts, with their
+    parameters, units, defaults and rules."""
+    from .controllers import describe
+
+    click.echo(describe())
+
+
 @main.command("run")
 @click.argument("spec_file", metavar="SPEC", type=click.Path(dir_okay=True))
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,

@@ -10,6 +10,11 @@ Reads a run directory (data contract: ``cases.parquet``, the part files of
   ``run_rho`` (rho(t)): per case for small runs, quantile bands over cases otherwise;
 * ``run_maps_<metric>``: maps over (x0, y0) of the summary metrics (grid runs);
 * ``summary``: the spec, counts by status, a table of the cases (or the extremes);
+* for a run with several controller types (:mod:`bikepark.plotting.comparison`):
+  ``compare_table`` (one row per controller and plant setting), ``compare_trajectories``
+  (overlaid paths from the starts every controller ran) and ``compare_pareto`` (t_park
+  against peak steering); the outcome maps of the groups side by side are
+  ``realism_outcome_map``;
 * ``analysis_<table>`` and ``pole_map`` pages from ``RUN/analysis/`` if present;
 
 into one multi-page ``report.pdf`` and one PNG per page, and writes ``metrics.json``
@@ -627,16 +632,19 @@ def build_figures(run: Run):
     scan : Scan
         The streaming pass (its extrema feed ``metrics.json``).
     """
+    from .plotting import comparison as C
     from .plotting import figures as F
     from .plotting import outcomes as O
 
     cases = run.cases
+    compare = C.is_comparison(cases)
+    starts = C.chosen_starts(cases) if compare else []
     small = len(cases) <= PAPER_MAX_CASES
     certified = bool(cases["lam"].notna().any())
     realistic = bool((cases["loop"] == "cartesian").any())
     representative = representative_cases(cases) if realistic else []
     keep = cases["case_id"].tolist() if small else extreme_cases(cases)
-    keep = list(dict.fromkeys(keep + representative))
+    keep = list(dict.fromkeys(keep + representative + C.overlay_ids(cases, starts)))
     scan = scan_trajectories(run, keep_ids=keep)
     pages = [("summary", summary_figure(run))]
     if realistic:
@@ -644,6 +652,16 @@ def build_figures(run: Run):
             f"Outcomes by group: {run.name}", [("Outcomes", O.outcome_overview(cases))],
             figsize=(11.69, 8.27))))
     have_traj = len(scan.case_ids) > 0
+    if compare:
+        pages.append(("compare_table", F.plot_text_page(
+            f"Controllers compared: {run.name}",
+            [("One row per controller and plant (peaks, path, cusps, compute: medians over "
+              "the simulated cases; compute is wall time, machine-dependent)",
+              C.comparison_table(cases))], figsize=(16.5, 8.27))))
+        if have_traj and starts:
+            pages.append(("compare_trajectories",
+                          C.plot_overlaid_trajectories(cases, scan.kept, starts)))
+        pages.append(("compare_pareto", C.plot_pareto(cases)))
     if have_traj and small:
         sel = ordered_cases(cases)
         traj = scan.kept

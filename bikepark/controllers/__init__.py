@@ -32,10 +32,34 @@ CONTROLLERS: dict[str, ControllerType] = {
 DEFAULT_CONTROLLER = "polar_bicycle"
 
 
+def describe() -> str:
+    """Every controller type, its parameters, units, defaults and rules, as text (what
+    ``bikepark controllers`` prints)."""
+    import math
+
+    lines = []
+    for name, ctype in CONTROLLERS.items():
+        lines.append(f"{name}: {ctype.summary}")
+        if name == DEFAULT_CONTROLLER:
+            lines.append("  (also a group's 'gains: {k1, k2, k3, k4}' without 'controller')")
+        for p in ctype.parameters:
+            if p.name == "wheelbase":
+                default = "the spec's wheelbase"
+            elif p.required:
+                default = "required"
+            elif p.angle:
+                default = f"{p.default:g} ({math.degrees(p.default):g} degrees)"
+            else:
+                default = f"{p.default:g}"
+            lines.append(f"  {p.name:<14} [{p.unit}]  default {default}; {p.rule()}: {p.doc}")
+    return "\n".join(lines)
+
+
 def controller_type(params: ControllerParams) -> ControllerType:
     """The registered type of a parameter object."""
     return CONTROLLERS[params.TYPE]
 
 
 __all__ = ["CONTROLLERS", "Aicardi", "DEFAULT_CONTROLLER", "STATE_SLOTS", "ControllerParams",
-           "ControllerType", "Parameter", "PolarBicycle", "ReedsShepp", "controller_type"]
+           "ControllerType", "Parameter", "PolarBicycle", "ReedsShepp", "controller_type",
+           "describe"]

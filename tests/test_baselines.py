@@ -1,0 +1,285 @@
+"""The baseline controllers (aicardi, reeds_shepp) in the harness: hand-derived first
+commands, the growing curvature demand of the lifted unicycle law, parking from easy
+starts, the Reeds-Shepp plan against rsplan, tracking accuracy, spec errors, the
+controllers command, the comparison table, and 1 vs 2 workers."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from bikepark.controllers import CONTROLLERS, aicardi, tracking
+from bikepark.controllers.reeds_shepp import case_parameters, make_plan
+from bikepark.planning.reeds_shepp import plan as rs_plan
+from bikepark.plant import Plant
+from bikepark.sim import engines, metrics
+from bikepark.sim.case import Case, ParkTolerance
+
+L = 2.7
+#: The practical parking tolerance of experiments/compare.yaml: 5 cm, 2 degrees, 5 cm/s.
+TOL = ParkTolerance(0.05, math.radians(2.0), 0.05)
+#: Easy starts on the ideal plant: straight ahead, a small lateral offset, reverse
+#: (the goal 5 m behind the car).
+EASY = {"straight": (-5.0, 0.0, 0.0, 0.0), "lateral": (-5.0, 0.5, 0.0, 0.0),
+        "reverse": (5.0, 0.0, 0.0, 0.0)}
+
+
+def _controller(name, **kw):
+    return CONTROLLERS[name].make(wheelbase=L, **kw)
+
+
+# -- aicardi ---------------------------------------------------------------------------
+
+
+def test_aicardi_first_command_by_hand():
+    """Start (-4, 1, 0) at rest, goal at the origin, defaults gamma_a = 0.5, k = 2, h = 3,
+    k_v = 2, v_min = 0.05. By hand: e = sqrt(17), the direction to the goal
+    theta = atan2(-1, 4) = alpha (heading 0), cos(alpha) = 4/sqrt(17),
+    sin(alpha) = -1/sqrt(17). eq. aicardi_u: u = 0.5 * 4 = 2 m/s, so a = k_v u = 4 m/s^2.
+    eq. aicardi_omega: omega = 2 alpha + 0.5 (cos sin / alpha)(alpha + 3 alpha)
+    = 2 alpha + 2 cos sin = 2 alpha - 8/17. At v = 0 the curvature divides by v_min
+    (the sign of u): phi = atan(2.7 omega / 0.05)."""
+    p = _controller("aicardi")
+    alpha = math.atan2(-1.0, 4.0)
+    omega = 2.0 * alpha - 8.0 / 17.0
+    expected = (4.0, math.atan(L * omega / 0.05))
+    meas = (-4.0, 1.0, 0.0, 0.0)
+    xc = aicardi.initial_state(meas, (0.0, 0.0, 0.0), p.as_array())
+    assert xc[0] == 1.0  # forward: the goal is ahead
+    a, phi = aicardi.output(0.0, xc, meas, (0.0, 0.0, 0.0), p.as_array())
+    assert a == pytest.approx(expected[0], rel=1e-12)
+    assert phi == pytest.approx(expected[1], rel=1e-12)
+    # the compiled loop records the same first command
+    case = Case(*meas, p, horizon=0.2, dt=0.1)
+    res = engines.simulate_chunk([case], "numba")
+    assert res.columns["accel_cmd"][0, 0] == pytest.approx(expected[0], rel=1e-9)
+    assert res.columns["steer_cmd"][0, 0] == pytest.approx(expected[1], rel=1e-9)
+
+
+def test_aicardi_curvature_demand_grows_like_one_over_rho():
+    """At fixed angles (alpha = 0.4, theta = 0.2) and v = u, the commanded curvature is
+    omega / (gamma_a cos(alpha) e) (eqs. aicardi_u, aicardi_omega, aicardi_phi): e times
+    it is constant, so the steering tends to 90 degrees as rho -> 0."""
+    p = _controller("aicardi").as_array()
+    alpha, theta = 0.4, 0.2
+    u1, omega = aicardi.unicycle_commands(1.0, alpha, theta, p)
+    kappa_e = omega / (p[0] * math.cos(alpha))
+    steer = []
+    for e in (2.0, 0.5, 0.1, 0.02, 0.004):
+        direction = theta  # the goal is at theta* + theta = theta from the car
+        meas = (-e * math.cos(direction), -e * math.sin(direction), direction - alpha,
+                u1 * e)
+        _, phi = aicardi.output(0.0, (1.0, 0, 0, 0), meas, (0.0, 0.0, 0.0), p)
+        assert math.tan(phi) / L * e == pytest.approx(kappa_e, rel=1e-9)
+        steer.append(abs(phi))
+    assert np.all(np.diff(steer) > 0) and steer[-1] > math.radians(85)
+
+
+@pytest.mark.parametrize("name", ["aicardi", "reeds_shepp"])
+def test_parks_from_easy_starts_on_the_ideal_plant(name):
+    cases = [Case(*start, _controller(name), horizon=30.0, dt=0.02, park_tolerance=TOL)
+             for start in EASY.values()]
+    res = engines.simulate_chunk(cases, "numba")
+    summary, finite = engines.summarize_chunk(res, cases, "numba")
+    assert finite.all(), res.message
+    outcomes = [metrics.OUTCOMES[int(o)] for o in summary["outcome"]]
+    assert outcomes == ["parked"] * len(EASY), dict(zip(EASY, outcomes, strict=True))
+    # reverse really reverses: the speed goes negative, and the car never turns round
+    v = res.columns["v"][2]
+    assert v.min() < -0.5 and np.abs(res.columns["theta"][2]).max() < math.radians(5)
+
+
+# -- reeds_shepp -----------------------------------------------------------------------
+
+
+STARTS = [(0.0, 1.0, 0.0), (-6.0, 1.5, 0.0), (5.0, 3.0, math.pi / 2), (-2.0, 0.3, math.pi),
+          (2.0, 2.0, -math.pi / 2)]
+
+
+@pytest.mark.parametrize("start", STARTS)
+def test_planned_length_is_rsplans_and_the_plan_reaches_the_goal(start):
+    import rsplan
+
+    R = 3.9
+    path = rsplan.path(start, (0.0, 0.0, 0.0), R, 0.0, 0.05, length_tolerance=0.0)
+    p = rs_plan(start, (0.0, 0.0, 0.0), R, 1.5, 1.0, 0.01, L, math.radians(25))
+    assert p.length == path.total_length
+    # the samples lie on the path: integral |v| dt is its length (trapezoid, to 1e-3)
+    assert np.trapezoid(np.abs(p.v), p.t) == pytest.approx(path.total_length, rel=1e-3)
+    assert math.hypot(p.x[-1], p.y[-1]) < 1e-9
+    assert abs(math.remainder(p.theta[-1], 2 * math.pi)) < 1e-9
+    # a stop at every cusp: rsplan's count, and v = 0 there
+    assert len(p.cusps) == path.number_of_cusp_points
+    for tc in p.cusps:
+        assert abs(p.v[np.searchsorted(p.t, tc)]) < 0.05
+    # within the limits of the profile
+    assert np.abs(p.v).max() <= 1.5 + 1e-12 and np.abs(p.a).max() <= 1.0 + 1e-12
+
+
+def _distance_to_polyline(px, py, x, y):
+    """Distance of each (x, y) to the polyline (px, py) [m]."""
+    ax, ay = px[:-1], py[:-1]
+    dx, dy = np.diff(px), np.diff(py)
+    d2 = np.maximum(dx * dx + dy * dy, 1e-300)
+    out = np.empty(len(x))
+    for i, (xi, yi) in enumerate(zip(x, y, strict=True)):
+        u = np.clip(((xi - ax) * dx + (yi - ay) * dy) / d2, 0.0, 1.0)
+        out[i] = np.sqrt(np.min((ax + u * dx - xi) ** 2 + (ay + u * dy - yi) ** 2))
+    return out
+
+
+#: How far the tracked path may stray from the plan on the ideal plant [m].
+TRACKING_BOUND = 0.05
+
+
+@pytest.mark.parametrize("start", STARTS)
+def test_tracked_path_stays_near_the_plan(start):
+    params = _controller("reeds_shepp")
+    case = Case(*start, 0.0, params, horizon=30.0, dt=0.02, park_tolerance=TOL)
+    path = make_plan(params, start, case.target, case.plant)
+    res = engines.simulate_chunk([case], "numba")
+    summary, finite = engines.summarize_chunk(res, [case], "numba")
+    assert finite[0], res.message
+    dist = _distance_to_polyline(path.x, path.y, res.columns["x"][0], res.columns["y"][0])
+    assert dist.max() < TRACKING_BOUND
+    assert metrics.OUTCOMES[int(summary["outcome"][0])] == "parked"
+    assert summary["cusps"][0] == len(path.cusps)
+    assert summary["plan_time"][0] > 0.0
+
+
+def test_turning_radius_follows_the_plant():
+    params = _controller("reeds_shepp", radius_factor=1.0)
+    assert params.turning_radius(Plant(L, steer_limit=math.radians(30))) == \
+        pytest.approx(L / math.tan(math.radians(30)))
+    assert params.turning_radius(Plant(L)) == pytest.approx(L / math.tan(math.radians(35)))
+
+
+def test_tracker_data_layout_round_trips():
+    params = _controller("reeds_shepp")
+    p, seconds = case_parameters(params, (0.0, 1.0, 0.0, 0.0), (0.0, 0.0, 0.0), Plant(L))
+    n = int(p[tracking.I_N])
+    rows = p[tracking.I_DATA:].reshape(n, tracking.N_COLUMNS)
+    assert seconds > 0 and p.shape == (tracking.I_DATA + n * tracking.N_COLUMNS,)
+    assert list(p[:tracking.N_TRACKER]) == [params.k_e, params.k_theta, params.k_v,
+                                            params.k_s, L]
+    assert set(np.unique(rows[:, tracking.C_GEAR])) == {-1.0, 1.0}
+    assert np.all(np.diff(rows[:, tracking.C_RUN]) >= 0)
+
+
+# -- spec, CLI -------------------------------------------------------------------------
+
+
+SPEC = """
+name: baselines
+wheelbase: 2.7
+target: {{x: 0.0, y: 0.0, theta: 0.0}}
+horizon: 30.0
+dt: 0.02
+park_tolerance: {{rho: 0.05, theta: {{degrees: 2}}, v: 0.05}}
+options: {{chunk_size: 2}}
+cases:
+  paper:
+    gains: {{k1: 0.6, k2: 1.4, k3: 1.0, k4: 2.0}}
+    initial: &start {{x: -5.0, y: [0.0, 0.5], theta: 0.0, v: 0.0}}
+  aicardi: {{controller: {{type: aicardi{extra}}}, initial: *start}}
+  rs: {{controller: {{type: reeds_shepp, v_max: [1.0, 1.5]}}, initial: *start}}
+"""
+
+
+def test_spec_controllers_and_sweeps():
+    from bikepark.experiment.spec import loads_spec
+
+    spec = loads_spec(SPEC.format(extra=", k: [1.0, 2.0]"))
+    assert [g.controller for g in spec.groups] == ["polar_bicycle", "aicardi", "reeds_shepp"]
+    assert [len(g) for g in spec.groups] == [2, 4, 4]
+    assert spec.groups[2].values("controller")["v_max"] == (1.0, 1.5)
+
+
+@pytest.mark.parametrize("extra, words", [
+    (", kk: 1.0", ["cases.aicardi.controller.kk", "did you mean", "'k'"]),
+    (", k: -1.0", ["cases.aicardi.controller.k", "k > 0"]),
+    (", h: [1.0, oops]", ["cases.aicardi.controller.h"]),
+])
+def test_bad_controller_parameters_are_one_line_errors(extra, words):
+    from bikepark.experiment.spec import SpecError, loads_spec
+
+    with pytest.raises(SpecError) as err:
+        loads_spec(SPEC.format(extra=extra), "compare.yaml")
+    message = str(err.value)
+    assert "\n" not in message and message.startswith("compare.yaml")
+    for w in words:
+        assert w in message, message
+
+
+def test_unknown_controller_type_has_a_did_you_mean():
+    from bikepark.experiment.spec import SpecError, loads_spec
+
+    text = SPEC.format(extra="").replace("type: reeds_shepp", "type: reeds_sheep")
+    with pytest.raises(SpecError, match=r"cases\.rs\.controller\.type.*did you mean "
+                                        r"'reeds_shepp'"):
+        loads_spec(text)
+
+
+def test_controllers_command_lists_types_parameters_units_defaults():
+    from click.testing import CliRunner
+
+    from bikepark.cli import main
+
+    result = CliRunner().invoke(main, ["controllers"])
+    assert result.exit_code == 0
+    for ctype in CONTROLLERS.values():
+        assert f"{ctype.name}:" in result.output
+        for p in ctype.parameters:
+            assert p.name in result.output and f"[{p.unit}]" in result.output
+    assert "default 0.5" in result.output  # aicardi's gamma_a
+
+
+# -- runs: determinism and the comparison table -----------------------------------------
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    from bikepark.experiment import runner
+    from bikepark.experiment.spec import loads_spec
+
+    spec = loads_spec(SPEC.format(extra=""))
+    out = {}
+    for workers in (1, 2):
+        path = tmp_path_factory.mktemp(f"w{workers}") / "run"
+        runner.run(spec, path, workers=workers, progress="none")
+        out[workers] = path
+    return out
+
+
+@pytest.mark.slow
+def test_one_and_two_workers_give_identical_tables(runs):
+    from bikepark.iotools.rundir import open_run
+
+    a, b = (open_run(runs[w]).cases for w in (1, 2))
+    measured = [m.name for m in metrics.METRICS if m.measured]
+    assert measured == ["plan_time", "compute_time"]
+    a_, b_ = a.drop(columns=measured), b.drop(columns=measured)
+    assert a_.equals(b_)
+    # the measured columns exist and are positive where a plan was made
+    rs = a["controller"] == "reeds_shepp"
+    assert (a.loc[rs, "plan_time"] > 0).all() and (a.loc[~rs, "plan_time"] == 0).all()
+
+
+@pytest.mark.slow
+def test_comparison_table_counts_the_runs_outcomes(runs):
+    from bikepark.iotools.rundir import open_run
+    from bikepark.plotting import comparison
+
+    cases = open_run(runs[1]).cases
+    table = comparison.comparison_table(cases)
+    assert list(table["controller"]) == ["polar_bicycle", "aicardi", "reeds_shepp"]
+    assert set(table["plant"]) == {"ideal"}
+    for _, row in table.iterrows():
+        sub = cases[cases["controller"] == row["controller"]]
+        parked = int((sub["outcome"] == "parked").sum())
+        assert row["parked"].startswith(f"{parked} ")
+        assert row["cases"] == str(len(sub))
+    starts = comparison.chosen_starts(cases)
+    assert len(starts) == 2  # both starts ran with every controller
