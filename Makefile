@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 STAMP_TEST := $(VENV)/.installed-test
 
-.PHONY: paper test lint bench grid docs clean
+.PHONY: paper test lint bench grid compare docs clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -44,6 +44,14 @@ docs: $(STAMP)
 grid: $(STAMP)
 	$(VENV)/bin/bikepark run experiments/grid.yaml --out runs/grid
 	$(VENV)/bin/bikepark report runs/grid
+
+# The paper's law against the baselines (aicardi, reeds_shepp), ideal and realistic plant,
+# and its report into reports/compare/ (the compute-time column is wall time: it differs
+# from machine to machine; every other number is reproducible).
+compare: $(STAMP)
+	rm -rf runs/compare
+	$(VENV)/bin/bikepark run experiments/compare.yaml --out runs/compare
+	$(VENV)/bin/bikepark report runs/compare --out reports/compare
 
 clean:
 	rm -rf $(VENV) runs

@@ -61,8 +61,9 @@ def test_aicardi_first_command_by_hand():
 def test_aicardi_curvature_demand_grows_like_one_over_rho():
     """At fixed angles (alpha = 0.4, theta = 0.2) and v = u, the commanded curvature is
     omega / (gamma_a cos(alpha) e) (eqs. aicardi_u, aicardi_omega, aicardi_phi): e times
-    it is constant, so the steering tends to 90 degrees as rho -> 0."""
-    p = _controller("aicardi").as_array()
+    it is constant, so the steering tends to 90 degrees as rho -> 0 (with the speed
+    floor v_min far below the speeds used)."""
+    p = _controller("aicardi", v_min=1e-9).as_array()
     alpha, theta = 0.4, 0.2
     u1, omega = aicardi.unicycle_commands(1.0, alpha, theta, p)
     kappa_e = omega / (p[0] * math.cos(alpha))

@@ -165,7 +165,8 @@ def plot_overlaid_trajectories(cases, traj, starts, axes=None):
                          fontsize=8)
             ax.set_xlabel("x [m]")
             ax.set_ylabel("y [m]")
-            ax.legend(fontsize=6.5, loc="best")
+            if ax.get_legend_handles_labels()[0]:
+                ax.legend(fontsize=6.5, loc="best")
         for ax in axs[len(starts):]:
             ax.set_visible(False)
         fig.suptitle("Overlaid trajectories (solid: ideal plant, dashed: realistic)",
