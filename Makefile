@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 STAMP_TEST := $(VENV)/.installed-test
 
-.PHONY: paper test lint bench grid docs tune clean
+.PHONY: paper test lint bench grid compare tune docs clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -54,6 +54,14 @@ tune: $(STAMP)
 	$(VENV)/bin/bikepark tune experiments/tune_realistic.yaml --out runs/tune_realistic --workers 2
 	$(VENV)/bin/bikepark report runs/tune_realistic --out reports/tune_realistic
 	cp runs/tune_realistic/best.yaml reports/tune_realistic/best.yaml
+
+# The paper's law against the baselines (aicardi, reeds_shepp), ideal and realistic plant,
+# and its report into reports/compare/ (the compute-time column is wall time: it differs
+# from machine to machine; every other number is reproducible).
+compare: $(STAMP)
+	rm -rf runs/compare
+	$(VENV)/bin/bikepark run experiments/compare.yaml --out runs/compare
+	$(VENV)/bin/bikepark report runs/compare --out reports/compare
 
 clean:
 	rm -rf $(VENV) runs

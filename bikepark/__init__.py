@@ -12,7 +12,7 @@ __version__ = "0.2.0"
 LAYERS = (
     ("errors",),                        # exceptions and value checks
     ("plant",),                         # the bicycle, its configuration, its actuators
-    ("planning",),                      # path and trajectory planners (baselines)
+    ("planning",),                      # open-loop plans (Reeds-Shepp, time-optimal) for trackers
     ("controllers",),                   # the controller interface and its implementations
     ("sim",),                           # cases, trajectories, metrics, engines
     ("analysis",),                      # python-control analyses

@@ -1,4 +1,15 @@
-"""Open-loop planners for the baseline controllers: a plan is sampled states and inputs of
-the kinematic bicycle (eq. bicycle_cartesian) from a start to a parked target, which a
-tracker follows. ``optimal``: time-optimal plans with CasADi and IPOPT (``docs/optimal.md``).
+"""Planners: open-loop, time-parameterized plans from a start to a goal pose.
+
+A planner returns sampled states and inputs of the kinematic bicycle (eq.
+bicycle_cartesian) from a start to a parked target. :class:`~.base.Plan` holds sampled
+arrays ``t, x, y, theta, v, a, kappa`` with signed speed, its cusps, its length and the
+time it took; the ``reeds_shepp`` controller (:mod:`bikepark.controllers.reeds_shepp`)
+tracks any such plan. :mod:`.reeds_shepp` plans the shortest Reeds-Shepp path (``rsplan``)
+under a speed profile; :mod:`.optimal` solves a time-optimal problem with CasADi and IPOPT
+(``docs/optimal.md``). Numerical core: imports numpy and the plant only (``rsplan`` and
+``casadi`` lazily).
 """
+
+from .base import Plan
+
+__all__ = ["Plan"]
