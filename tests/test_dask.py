@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import pandas as pd
+import pyarrow.parquet as pq
 import pytest
 from click.testing import CliRunner
 
@@ -71,6 +72,13 @@ def assert_same_files(a, b):
     fb = sorted(p.relative_to(b) for p in b.rglob("*") if p.is_file() and p.suffix != ".json")
     assert fa == fb
     for rel in fa:
+        if rel.name == store.TIMINGS or rel.parts[0] == store.CHUNKS:
+            # wall-clock columns differ from run to run; all the others must not
+            ta = pq.read_table(a / rel).drop_columns(list(store.MEASURED_COLUMNS))
+            tb = pq.read_table(b / rel).drop_columns(list(store.MEASURED_COLUMNS))
+            assert ta.schema.equals(tb.schema), rel
+            pd.testing.assert_frame_equal(ta.to_pandas(), tb.to_pandas(), obj=str(rel))
+            continue
         assert filecmp.cmp(a / rel, b / rel, shallow=False), rel
 
 

@@ -76,11 +76,15 @@ def test_temporaries_are_invisible_to_readers_and_removed(run_dir, tmp_path):
 def test_cases_columns_are_derived_from_the_configurations(run_dir):
     t = pq.read_table(run_dir / rundir.CASES)
     s = spec.loads_spec(SPEC)
-    assert t.schema.equals(rundir.cases_schema([g.case_at(0) for g in s.groups]))
+    cases, timings = rundir.split_measured(rundir.cases_schema([g.case_at(0) for g in s.groups]))
+    assert t.schema.equals(cases)
+    assert not set(rundir.MEASURED_COLUMNS) & set(t.schema.names)
+    assert pq.read_table(run_dir / rundir.TIMINGS).schema.equals(timings)
     case = s.case_at(0).case
     params = list(rundir.case_columns(case))
     assert t.column_names == ["case_id", "group", *params, "status", "message",
-                              *metrics.SUMMARY_COLUMNS]
+                              *(c for c in metrics.SUMMARY_COLUMNS
+                                if c not in rundir.MEASURED_COLUMNS)]
     # by hand: the start, the controller's parameters, every plant and sensing field
     for name in ("x0", "y0", "theta0", "v0", "controller", "k1", "k2", "k3", "k4",
                  "wheelbase", "plant_wheelbase", "plant_steer_limit", "plant_delay",

@@ -550,17 +550,21 @@ def _todo(spec: Spec, out_dir: Path, write_trajectories: bool) -> list[int]:
 
 
 def _write_cases(out_dir: Path, n_chunks: int, schema, fresh: dict) -> dict:
-    """Write ``cases.parquet`` from the summary parts, streaming; return the counts."""
+    """Write ``cases.parquet`` and ``timings.parquet`` (the measured columns,
+    :func:`bikepark.iotools.rundir.split_measured`) from the summary parts, streaming;
+    return the counts."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
     counts = {"status": {s: 0 for s in engines.STATUSES},
               "outcome": {o: 0 for o in metrics.OUTCOMES},
               "certified": 0, "flagged": 0, "flagged_ids": []}
+    case_schema, timing_schema = rundir.split_measured(schema)
+    timings = []
 
     def write(tmp):
         pending, rows = [], 0
-        with pq.ParquetWriter(tmp, schema, compression=rundir.COMPRESSION,
+        with pq.ParquetWriter(tmp, case_schema, compression=rundir.COMPRESSION,
                               write_page_checksum=True) as w:
             for i in range(n_chunks):
                 table = fresh.get(i)
@@ -568,16 +572,19 @@ def _write_cases(out_dir: Path, n_chunks: int, schema, fresh: dict) -> dict:
                     table = rundir.read_table(rundir.summary_path(out_dir, i))
                 table = table.cast(schema)
                 _count(table, counts)
-                pending.append(table)
+                timings.append(table.select(timing_schema.names))
+                pending.append(table.select(case_schema.names))
                 rows += table.num_rows
                 if rows >= CASES_ROW_GROUP:
                     w.write_table(pa.concat_tables(pending), row_group_size=rows)
                     pending, rows = [], 0
             if pending or n_chunks == 0:
-                table = pa.concat_tables(pending) if pending else schema.empty_table()
+                table = pa.concat_tables(pending) if pending else case_schema.empty_table()
                 w.write_table(table, row_group_size=max(rows, 1))
 
     rundir.atomic_write(out_dir / rundir.CASES, write)
+    rundir.write_table(pa.concat_tables(timings) if timings else timing_schema.empty_table(),
+                       out_dir / rundir.TIMINGS)
     return counts
 
 
@@ -680,7 +687,7 @@ def _run(spec, out_dir, executor, old, t0, started, spec_hash, workers, write_tr
                    "certified": counts["certified"], "bound_flagged": counts["flagged"]},
         "bound_tolerance": metrics.BOUND_TOLERANCE,
         "trajectories": has_traj,
-        "files": {"cases": rundir.CASES,
+        "files": {"cases": rundir.CASES, "timings": rundir.TIMINGS,
                   "trajectories": rundir.TRAJECTORIES if has_traj else None},
         "sessions": base["sessions"] + [session],
         "timing": {"wall_time_s": round(wall, 3),

@@ -4,6 +4,7 @@ Layout of a run directory ``RUN/`` (documented column by column in ``docs/data.m
 
     RUN/manifest.json                      canonical spec, hash, versions, counts, timing
     RUN/cases.parquet                      one row per case, in spec order
+    RUN/timings.parquet                    the measured (wall-clock) columns per case
     RUN/trajectories.parquet/part-NNNNNN.parquet   one part per chunk (long format)
     RUN/.chunks/summary-NNNNNN.parquet     per-chunk rows of cases.parquet (resume state)
     RUN/.lock                              held by the run in progress (fcntl.flock)
@@ -37,7 +38,11 @@ A *tune directory* (``bikepark tune``, format :data:`TUNE_FORMAT`) holds instead
 
 Columns of ``cases.parquet``: ``case_id``, ``group``, the case's parameters (derived
 from its configurations by :func:`case_columns`), ``lam``, ``loop``, ``status``,
-``message`` and the summary metrics (:data:`bikepark.sim.metrics.METRICS`).
+``message`` and the summary metrics (:data:`bikepark.sim.metrics.METRICS`) except the
+measured ones (:data:`MEASURED_COLUMNS`, wall-clock times), which go to
+``timings.parquet`` with ``case_id``: ``cases.parquet`` is then the same, byte for byte,
+for every run of a spec, whatever the machine, its load or the number of workers.
+:func:`open_run` joins the two.
 """
 
 from __future__ import annotations
@@ -64,6 +69,7 @@ from ..sim.trajectory import IDEAL_COLUMNS, TRAJECTORY_COLUMNS
 FORMAT = "bikepark-run/2"
 MANIFEST = "manifest.json"
 CASES = "cases.parquet"
+TIMINGS = "timings.parquet"
 TRAJECTORIES = "trajectories.parquet"
 CHUNKS = ".chunks"
 LOCK = ".lock"
@@ -146,6 +152,20 @@ SUMMARY_FIELDS = tuple(
              (pa.int64() if m.kind == "int" else pa.float64()))
     for m in METRICS
 )
+
+
+#: The measured summary columns: in the per-chunk summaries and ``timings.parquet``, not in
+#: ``cases.parquet``.
+MEASURED_COLUMNS = tuple(m.name for m in METRICS if m.measured)
+
+
+def split_measured(schema: pa.Schema) -> tuple[pa.Schema, pa.Schema]:
+    """The schemas of ``cases.parquet`` and ``timings.parquet`` from the per-chunk
+    summary schema (:func:`cases_schema`)."""
+    cases = pa.schema([f for f in schema if f.name not in MEASURED_COLUMNS])
+    timings = pa.schema([schema.field("case_id")]
+                        + [schema.field(n) for n in MEASURED_COLUMNS])
+    return cases, timings
 
 
 def cases_schema(examples: Sequence[Case]) -> pa.Schema:
@@ -430,7 +450,7 @@ def remove_temporaries(run_dir) -> int:
 def clear_run(run_dir) -> None:
     """Remove bikepark's own files from ``run_dir`` (for ``--force``); keep anything else."""
     run_dir = Path(run_dir)
-    for name in (MANIFEST, CASES, TUNING, COMPARISON, BEST_SPEC):
+    for name in (MANIFEST, CASES, TIMINGS, TUNING, COMPARISON, BEST_SPEC):
         target = run_dir / name
         if target.is_dir():
             shutil.rmtree(target)
@@ -444,7 +464,7 @@ def clear_run(run_dir) -> None:
 
 def is_foreign(run_dir) -> bool:
     """The directory holds files that are not bikepark's."""
-    own = {MANIFEST, CASES, TRAJECTORIES, CHUNKS, LOCK, TUNING, COMPARISON, BEST_SPEC,
+    own = {MANIFEST, CASES, TIMINGS, TRAJECTORIES, CHUNKS, LOCK, TUNING, COMPARISON, BEST_SPEC,
            GENERATIONS}
     return any(p.name not in own for p in Path(run_dir).iterdir())
 
@@ -688,7 +708,7 @@ def chunk_done(run_dir, index: int, trajectories: bool, case_ids: Sequence[str])
 #: the run's controllers).
 REQUIRED_CASE_COLUMNS = ("case_id", "group", "x0", "y0", "theta0", "v0", "controller",
                          "target_x", "target_y", "target_theta", "horizon", "dt", "lam",
-                         "loop", "status", "message", *(m.name for m in METRICS))
+                         "loop", "status", "message", *(m.name for m in METRICS if not m.measured))
 
 
 @dataclass
@@ -742,6 +762,18 @@ def open_run(run_dir) -> Run:
     if table.num_rows == 0:
         raise RunDirError(f"{str(cases_path)!r} has no cases")
     cases = table.to_pandas()
+    timings_path = path / TIMINGS
+    timings = None
+    if timings_path.is_file():
+        timings = read_table(timings_path).to_pandas()
+    for name in MEASURED_COLUMNS:
+        if name in cases.columns:
+            continue
+        if timings is not None and name in timings.columns and len(timings) == len(cases) \
+                and (timings["case_id"].to_numpy() == cases["case_id"].to_numpy()).all():
+            cases[name] = timings[name].to_numpy()
+        else:
+            cases[name] = np.nan
     tdir = path / TRAJECTORIES
     parts = sorted(tdir.glob("part-*.parquet")) if tdir.is_dir() else []
     columns = ()
@@ -939,6 +971,9 @@ def summary_columns_markdown() -> str:
     lines = ["| column | type | unit | meaning |", "|---|---|---|---|"]
     for m in METRICS:
         note = " Null where Theorem 1 does not apply." if m.theorem1 else ""
+        if m.measured:
+            note += (" Measured, not computed: stored in `timings.parquet` (with `case_id`), "
+                     "not in `cases.parquet`.")
         lines.append(f"| `{m.name}` | {types[m.kind]} | {m.unit} | {m.doc}.{note} |")
     return "\n".join(lines)
 
