@@ -50,6 +50,10 @@ BAND_MAX_SETS = 4
 #: Quantile levels of the bands, and their column names.
 QUANTILES = {"q0": 0.0, "q05": 0.05, "q25": 0.25, "q50": 0.5, "q75": 0.75, "q95": 0.95,
              "q100": 1.0}
+#: Panels of one map page; a realism run with more panels gets the outcome shares per
+#: swept setting (:func:`bikepark.plotting.outcomes.plot_outcome_shares`) instead of its
+#: metric maps (each a page of the first panels only).
+MAP_MAX_PANELS = 16
 #: Output resolution of PNGs [dpi].
 DPI = 200
 FORMATS = ("pdf", "png", "both")
@@ -604,14 +608,29 @@ def ordered_cases(cases):
 
 
 def representative_cases(cases, at_most: int = 6) -> list[str]:
-    """Ids of a few ``ok`` cases of the Cartesian loop that show each outcome: per group,
-    the first case of each outcome (diverged, not parked, parked), at most ``at_most``."""
+    """Ids of a few ``ok`` cases of the Cartesian loop that show each outcome, at most
+    ``at_most``: the outcomes (diverged, not parked, parked) take turns, each giving the
+    first case of its next group (groups in run order), so every outcome present is
+    shown and the first groups come first."""
     ok = cases[(cases["status"] == "ok") & (cases["loop"] == "cartesian")]
+    queues = [[sub["case_id"].iloc[0] for _, sub in
+               ok[ok["outcome"] == outcome].groupby("group", sort=False)]
+              for outcome in ("diverged", "not_parked", "parked")]
     chosen = []
-    for outcome in ("diverged", "not_parked", "parked"):
-        for _, sub in ok[ok["outcome"] == outcome].groupby("group", sort=False):
-            chosen.append(sub["case_id"].iloc[0])
-    return list(dict.fromkeys(chosen))[:at_most]
+    while len(chosen) < at_most and any(queues):
+        for queue in queues:
+            if queue and len(chosen) < at_most:
+                chosen.append(queue.pop(0))
+    return chosen
+
+
+def short_name(column: str) -> str:
+    """A setting's column without its section prefix (``plant_delay`` -> ``delay``), for
+    page names."""
+    for prefix in ("plant_", "sensing_"):
+        if column.startswith(prefix):
+            return column[len(prefix):]
+    return column
 
 
 def build_figures(run: Run):
@@ -653,7 +672,7 @@ def build_figures(run: Run):
         if certified:
             pages.append(("run_clf", F.plot_clf(sel, traj)))
         pages.append(("run_rho", F.plot_rho(sel, traj)))
-    elif have_traj:
+    elif have_traj and not realistic:
         ext = cases.set_index("case_id").loc[extreme_cases(cases)].reset_index()
         pages.append(("run_extremes", F.plot_trajectories(
             ext, scan.kept, outline_instants=2,
@@ -663,18 +682,31 @@ def build_figures(run: Run):
             pages.append(("run_clf", F.plot_clf_band(band)))
         pages.append(("run_rho", F.plot_rho_band(band)))
     if realistic:
-        if any(O.swept_settings(cases).values()):
+        swept = O.swept_settings(cases)
+        if any(swept.values()):
             pages.append(("realism_success", O.plot_success_curves(cases)))
             pages.append(("realism_saturation", O.plot_success_curves(
                 cases, quantity="steer_saturated")))
-        if any(sub[["x0", "y0"]].drop_duplicates().shape[0] >= 4
-               for _, sub in F.map_panels(cases)):
+            if cases["plant_accel_limit"].notna().any():
+                pages.append(("realism_saturation_accel", O.plot_success_curves(
+                    cases, quantity="accel_saturated")))
+        map_panels = [sub for _, sub in F.map_panels(cases)
+                      if sub[["x0", "y0"]].drop_duplicates().shape[0] >= 4]
+        if 0 < len(map_panels) <= MAP_MAX_PANELS:
             pages.append(("realism_outcome_map", O.plot_outcome_map(cases)))
+        elif map_panels:  # many panels: the share parked per position, page by setting
+            grid = O.grid_groups(cases)
+            if any(not swept[g] for g in grid):
+                pages.append(("realism_outcome_map", O.plot_outcome_shares(cases)))
+            for column in dict.fromkeys(c for g in grid for c in swept[g]):
+                pages.append((f"realism_outcome_map_{short_name(column)}",
+                              O.plot_outcome_shares(cases, column)))
         if representative and have_traj and {"steer_cmd", "accel_cmd"} <= set(scan.kept):
             rep = cases.set_index("case_id").loc[representative].reset_index()
             pages.append(("realism_inputs", O.plot_inputs_commanded_applied(rep, scan.kept)))
     panels = F.map_panels(cases)
-    if any(len(sub) >= 4 for _, sub in panels):
+    if any(len(sub) >= 4 for _, sub in panels) and not (
+            realistic and len(panels) > MAP_MAX_PANELS):
         for metric in F.MAP_METRICS:
             pages.append((f"run_maps_{metric}", F.plot_map(cases, metric)))
     pages.extend(_analysis_pages(run))

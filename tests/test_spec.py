@@ -315,6 +315,10 @@ def test_options_are_validated_however_they_are_made(changes, path):
     ("sensing", "{noise: {x: -0.1}}", "sensing.noise.x", "noise std >= 0"),
     ("sensing", "{noise: {x: 0.1}}", "sensing.noise", "needs sampled control"),
     ("sensing", "{seed: 1.5}", "sensing.seed", "integer"),
+    ("sensing", "{sample_time: 0.02, noise: {position: 0.1, y: 0.1}}", "sensing.noise.y",
+     "either position or x and y"),
+    ("sensing", "{sample_time: 0.02, noise: {position: -0.1}}", "sensing.noise.position",
+     "noise std >= 0"),
     ("park_tolerance", "{rho: 0.1, theta: 0.1}", "park_tolerance.v", "missing"),
     ("park_tolerance", "{rho: [0.1, 0.2], theta: 0.1, v: 0.1}", "park_tolerance.rho",
      "one value"),
@@ -332,3 +336,12 @@ def test_realism_sweeps_enter_the_product():
     assert limits == {math.radians(30), math.radians(35), None}
     assert {c.case.sensing.seed for c in expand(s)} == {1, 2}
     assert len({c.case_id for c in expand(s)}) == s.n_cases
+
+
+def test_position_noise_sweeps_x_and_y_together():
+    s = loads_spec(BASE + "sensing: {sample_time: 0.02, noise: {position: [0.0, 0.05], "
+                   "theta: 0.01}}\n")
+    noise = [c.case.sensing.noise for c in expand(s)]
+    assert s.n_cases == len(noise) == 2 * 2  # 2 starts x 2 levels
+    assert {n[:2] for n in noise} == {(0.0, 0.0), (0.05, 0.05)}  # x = y in every case
+    assert {n[2] for n in noise} == {0.01} and {n[3] for n in noise} == {0.0}

@@ -17,8 +17,8 @@ A group gives its controller either as ``gains`` (the paper's law) or as
 ``controller: {type: <name>, <parameter>: ...}`` (:data:`bikepark.controllers.CONTROLLERS`).
 Optional sections, at the top level or per group (a group's section replaces the top
 level's): ``plant`` (the true car: :data:`bikepark.plant.PLANT_FIELDS`), ``sensing``
-(``sample_time``, ``noise: {x, y, theta, v}``, ``seed``) and ``park_tolerance``
-(``rho, theta, v``). Their semantics are in ``docs/realism.md``.
+(``sample_time``, ``noise: {x, y, theta, v}`` or ``{position, theta, v}``, ``seed``) and
+``park_tolerance`` (``rho, theta, v``). Their semantics are in ``docs/realism.md``.
 
 Every numeric field of ``initial``, ``gains``/``controller``, ``plant`` and ``sensing``
 is a *sweep*: a number, a non-empty list of distinct numbers, or
@@ -90,6 +90,9 @@ GAIN_KEYS = ("k1", "k2", "k3", "k4")
 INITIAL_KEYS = ("x", "y", "theta", "v")
 TARGET_KEYS = ("x", "y", "theta")
 SENSING_KEYS = ("sample_time", "noise", "seed")
+#: Keys of ``sensing.noise``: the channels, and ``position`` (one sweep for the standard
+#: deviations of ``x`` and ``y`` together, which then take the same value in every case).
+NOISE_KEYS = (*NOISE_CHANNELS, "position")
 PARK_KEYS = ("rho", "theta", "v")
 OPTION_KEYS = ("engine", "rtol", "atol", "chunk_size", "trajectory_columns", *LIMITS)
 #: Trajectory columns a spec may choose to store (``t`` is always stored).
@@ -301,6 +304,10 @@ class Group:
                                      for p in ctype.parameters})
         plant = {f: chosen[f"plant.{f}"] for f in PLANT_FIELDS if f"plant.{f}" in chosen}
         plant.setdefault("wheelbase", controller.wheelbase)
+        if "sensing.noise.position" in chosen:
+            chosen = dict(chosen)
+            chosen["sensing.noise.x"] = chosen["sensing.noise.y"] = \
+                chosen["sensing.noise.position"]
         noise = tuple(chosen.get(f"sensing.noise.{c}", 0.0) for c in NOISE_CHANNELS)
         sensing = Sensing(chosen.get("sensing.sample_time"), noise,
                           chosen.get("sensing.seed", 0))
@@ -743,8 +750,12 @@ def _sensing_axes(ctx, value, path, max_linspace) -> list[Axis]:
             nullable=True, max_linspace=max_linspace)))
     if "noise" in value:
         npath = _join(path, "noise")
-        _check_keys(ctx, value["noise"], npath, NOISE_CHANNELS)
-        for ch in NOISE_CHANNELS:
+        _check_keys(ctx, value["noise"], npath, NOISE_KEYS)
+        both = [ch for ch in ("x", "y") if ch in value["noise"]]
+        if "position" in value["noise"] and both:
+            raise ctx.error(_join(npath, both[0]), "position sets the std of x and y; give "
+                            "either position or x and y", value["noise"][both[0]])
+        for ch in NOISE_KEYS:
             if ch in value["noise"]:
                 axes.append(Axis(f"sensing.noise.{ch}", _checked_sweep(
                     ctx, value["noise"][ch], _join(npath, ch),

@@ -594,10 +594,20 @@ def _distinct_values(series) -> list:
 
 
 def swept_settings(cases) -> dict[str, list[str]]:
-    """``group -> settings it sweeps`` (columns with more than one value in the group)."""
+    """``group -> settings it sweeps`` (columns with more than one value in the group).
+
+    A column equal row by row to one listed before it (``sensing_noise_y`` beside
+    ``sensing_noise_x`` when a spec sweeps ``noise.position``) is one setting, not two,
+    and is left out.
+    """
     out = {}
     for group, sub in cases.groupby("group", sort=False):
-        out[group] = [c for c in setting_columns(cases) if len(_distinct_values(sub[c])) > 1]
+        kept = []
+        for c in setting_columns(cases):
+            if len(_distinct_values(sub[c])) > 1 and not any(
+                    sub[c].equals(sub[k]) for k in kept):
+                kept.append(c)
+        out[group] = kept
     return out
 
 

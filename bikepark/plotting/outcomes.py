@@ -74,6 +74,144 @@ def success_table(cases, column: str):
     return table
 
 
+def setting_label(column: str, frames) -> tuple[str, str, float]:
+    """``(label, unit, scale)`` of a swept setting; the std of ``x`` reads as the position
+    noise where every frame sweeps ``y`` with it (``noise.position`` in the spec)."""
+    label, unit, scale = _label(column)
+    if column == "sensing_noise_x" and frames and all(
+            "sensing_noise_y" in f and f["sensing_noise_x"].equals(f["sensing_noise_y"])
+            for f in frames):
+        label = "position noise, x and y (std)"
+    return label, unit, scale
+
+
+def grid_groups(cases, min_positions: int = 4) -> list[str]:
+    """Groups whose starts cover at least ``min_positions`` positions (x0, y0)."""
+    return [str(g) for g, sub in cases.groupby("group", sort=False)
+            if sub[["x0", "y0"]].drop_duplicates().shape[0] >= min_positions]
+
+
+def outcome_shares(cases):
+    """Per start position (x0, y0): the starts there (excluded ones aside) and how many
+    parked, did not park, diverged or failed, over every other start coordinate and
+    seed.
+
+    Returns
+    -------
+    DataFrame
+        Columns ``x0, y0, n, parked, not_parked, diverged, failed, share`` (``share`` =
+        parked / n, NaN where every start is excluded).
+    """
+    import pandas as pd
+
+    frame = cases.assign(
+        _n=(cases["status"] != "excluded").astype(int),
+        _parked=((cases["status"] == "ok") & (cases["outcome"] == "parked")).astype(int),
+        _not_parked=((cases["status"] == "ok") & (cases["outcome"] == "not_parked"))
+        .astype(int),
+        _diverged=((cases["status"] == "ok") & (cases["outcome"] == "diverged")).astype(int),
+        _failed=(cases["status"] == "failed").astype(int))
+    agg = frame.groupby(["x0", "y0"], sort=True)[
+        ["_n", "_parked", "_not_parked", "_diverged", "_failed"]].sum().reset_index()
+    agg.columns = ["x0", "y0", "n", "parked", "not_parked", "diverged", "failed"]
+    agg["share"] = pd.Series(np.where(agg["n"] > 0, agg["parked"] / agg["n"].where(
+        agg["n"] > 0, 1), np.nan), index=agg.index)
+    return agg
+
+
+def plot_outcome_shares(cases, column: str | None = None, groups=None, axes=None):
+    """Share of the starts at each position (x0, y0) that park, over the other start
+    coordinates (headings, speeds) and seeds: one row of panels per group, one panel per
+    value of the swept setting ``column`` (``None``: one panel per group). Colour: the
+    share parked; text: parked / starts; a red ring where some start diverged.
+
+    Parameters
+    ----------
+    cases : DataFrame
+        ``cases.parquet`` rows.
+    column : str, optional
+        The swept setting; ``None`` for groups that sweep nothing but the start.
+    groups : list of str, optional
+        The groups drawn (default: :func:`grid_groups` that sweep ``column``, or, for
+        ``None``, that sweep nothing).
+    axes : array of Axes, optional
+
+    Returns
+    -------
+    Figure
+    """
+    swept = swept_settings(cases)
+    if groups is None:
+        groups = [g for g in grid_groups(cases)
+                  if (column in swept[g] if column is not None else not swept[g])]
+    frames = {g: cases[cases["group"] == g] for g in groups}
+    if column is None:
+        cells = [[(g, None, frames[g]) for g in groups]]
+    else:
+        values = _order(list(dict.fromkeys(
+            v for g in groups for v in _distinct_values(frames[g][column]))))
+        cells = []
+        for g in groups:
+            sub = frames[g]
+            keys = sub[column].where(sub[column].notna(), None)
+            cells.append([(g, v, sub[keys.isna() if v is None else keys == v])
+                          for v in values])
+    nrows = max(len(cells), 1)
+    ncols = max((len(r) for r in cells), default=1)
+    if column is not None:
+        label, unit, scale = setting_label(column, list(frames.values()))
+    cmap = mpl.colormaps["RdYlGn"]
+    norm = mpl.colors.Normalize(0.0, 1.0)
+    with mpl.rc_context(STYLE):
+        fig, axs = _new_figure(axes, (2.3 * ncols + 1.4, 2.35 * nrows + 0.9), nrows=nrows,
+                               ncols=ncols)
+        axs = np.asarray(axs).reshape(nrows, ncols)
+        for r, row in enumerate(cells):
+            for c in range(ncols):
+                ax = axs[r, c]
+                if c >= len(row):
+                    ax.set_visible(False)
+                    continue
+                group, value, sub = row[c]
+                if len(sub) == 0:
+                    ax.set_visible(False)
+                    continue
+                agg = outcome_shares(sub)
+                have = agg["n"] > 0
+                pts = ax.scatter(agg["x0"][have], agg["y0"][have], c=agg["share"][have],
+                                 cmap=cmap, norm=norm, s=95, marker="s", linewidths=0)
+                pts.set_gid(f"share:{group}:{value}")
+                div = agg[have & (agg["diverged"] > 0)]
+                ring = ax.scatter(div["x0"], div["y0"], s=150, marker="o",
+                                  facecolors="none", edgecolors="#d62728", linewidths=0.8)
+                ring.set_gid(f"diverged:{group}:{value}")
+                ax.scatter(agg["x0"][~have], agg["y0"][~have], s=20, marker="o",
+                           color=OUTCOME_COLORS["excluded"])
+                for a in agg[have].itertuples():
+                    ax.text(a.x0, a.y0, f"{a.parked}/{a.n}", ha="center", va="center",
+                            fontsize=4.5, color="black")
+                tx, ty = sub.iloc[0][["target_x", "target_y"]]
+                ax.plot([tx], [ty], "*", color="black", ms=5)
+                ax.set_aspect("equal", adjustable="datalim")
+                ax.margins(0.12)
+                head = str(group) if column is None else (
+                    f"{group}\n{label} = {_value_text(value, scale)}"
+                    f"{' ' + unit if unit and value is not None else ''}")
+                ax.set_title(head, fontsize=6.5)
+                ax.tick_params(labelsize=6)
+                if r == nrows - 1:
+                    ax.set_xlabel("x0 [m]", fontsize=7)
+                if c == 0:
+                    ax.set_ylabel("y0 [m]", fontsize=7)
+        fig.colorbar(mpl.cm.ScalarMappable(norm=norm, cmap=cmap), ax=axs.ravel().tolist(),
+                     shrink=0.6, label="share of the starts there that park")
+        what = "per group" if column is None else f"against {label}"
+        fig.suptitle(f"Where the law parks from, {what}: parked / starts per "
+                     "position (over headings, speeds, seeds); red ring: some diverged; "
+                     "★: target", fontsize=9)
+    return fig
+
+
 def _sweeps(cases):
     """``[(column, [(group, DataFrame), ...]), ...]``: for each swept setting the groups
     that sweep it (cases of other groups are not mixed in)."""
@@ -102,7 +240,7 @@ def plot_success_curves(cases, axes=None, quantity: str = "rate"):
         fig, axs = _new_figure(axes, (4.2 * ncols + 0.6, 3.4 * nrows + 0.8), nrows=nrows,
                                ncols=ncols)
         for ax, (column, groups) in zip(axs, sweeps, strict=False):
-            label, unit, scale = _label(column)
+            label, unit, scale = setting_label(column, [sub for _, sub in groups])
             values = _order(list(dict.fromkeys(
                 v for _, sub in groups for v in success_table(sub, column)["value"])))
             position = {v: k for k, v in enumerate(values)}
@@ -247,5 +385,6 @@ def outcome_overview(cases):
     return pd.DataFrame(rows)
 
 
-__all__ = ["OUTCOME_COLORS", "Figure", "outcome_overview", "plot_inputs_commanded_applied",
-           "plot_outcome_map", "plot_success_curves", "success_table", "wilson_interval"]
+__all__ = ["OUTCOME_COLORS", "Figure", "grid_groups", "outcome_overview", "outcome_shares",
+           "plot_inputs_commanded_applied", "plot_outcome_map", "plot_outcome_shares",
+           "plot_success_curves", "setting_label", "success_table", "wilson_interval"]
