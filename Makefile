@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 STAMP_TEST := $(VENV)/.installed-test
 
-.PHONY: paper test lint bench grid docs clean
+.PHONY: paper realism test lint bench grid docs clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -26,6 +26,15 @@ paper: $(STAMP)
 	$(VENV)/bin/bikepark run experiments/paper.yaml --out runs/paper
 	$(VENV)/bin/bikepark analyze experiments/paper.yaml --out runs/paper/analysis
 	$(VENV)/bin/bikepark report runs/paper --out reports/paper
+
+# Does the law park a real car? experiments/realism.yaml (the benchmark and a start grid
+# at L = 2.7 m under limits, sampling, dead time, noise and a wrong wheelbase, one factor
+# at a time) from scratch: run, then the report (PDF, PNGs, metrics.json) into
+# reports/realism/.
+realism: $(STAMP)
+	rm -rf runs/realism
+	$(VENV)/bin/bikepark run experiments/realism.yaml --out runs/realism
+	$(VENV)/bin/bikepark report runs/realism --out reports/realism
 
 test: $(STAMP_TEST)
 	$(PY) -m pytest

@@ -101,3 +101,90 @@ def test_report_of_a_realism_run_has_the_outcome_pages(tmp_path):
     assert {"outcomes.png", "realism_success.png", "realism_saturation.png",
             "realism_outcome_map.png", "realism_inputs.png"} <= names
     assert "run_clf.png" not in names  # no case on Theorem 1's loop
+
+
+def _grid_cases():
+    """Two groups on a 2 x 2 grid of positions, two headings each; group "a" sweeps the
+    dead time (0 and 0.1 s), "b" sweeps nothing. Outcomes chosen by hand."""
+    rows = []
+    plan = {  # (group, delay, x0, y0) -> outcomes of the two headings
+        ("a", 0.0, 0.0, 1.0): ("parked", "parked"), ("a", 0.0, 1.0, 1.0): ("parked", "diverged"),
+        ("a", 0.0, 0.0, 2.0): ("not_parked", "parked"),
+        ("a", 0.0, 1.0, 2.0): ("diverged", "diverged"),
+        ("a", 0.1, 0.0, 1.0): ("diverged", "diverged"), ("a", 0.1, 1.0, 1.0): ("parked", "failed"),
+        ("a", 0.1, 0.0, 2.0): ("parked", "parked"), ("a", 0.1, 1.0, 2.0): ("excluded", "parked"),
+        ("b", 0.0, 0.0, 1.0): ("parked", "parked"), ("b", 0.0, 1.0, 1.0): ("parked", "parked"),
+        ("b", 0.0, 0.0, 2.0): ("parked", "parked"), ("b", 0.0, 1.0, 2.0): ("parked", "parked"),
+    }
+    for (group, delay, x, y), outs in plan.items():
+        for heading, out in zip((0.0, 1.5), outs, strict=True):
+            status = out if out in ("failed", "excluded") else "ok"
+            rows.append({"case_id": f"c{len(rows)}", "group": group, "x0": x, "y0": y,
+                         "theta0": heading, "v0": 0.0, "plant_delay": delay,
+                         "sensing_noise_x": 0.0, "sensing_noise_y": 0.0, "target_x": 0.0,
+                         "target_y": 0.0, "status": status,
+                         "outcome": out if status == "ok" else None, "lam": np.nan,
+                         "loop": "cartesian"})
+    return pd.DataFrame(rows)
+
+
+def test_outcome_shares_count_the_starts_at_each_position_by_hand():
+    cases = _grid_cases()
+    a = cases[(cases.group == "a") & (cases.plant_delay == 0.1)]
+    agg = outcomes.outcome_shares(a).set_index(["x0", "y0"])
+    assert agg.loc[(0.0, 1.0)][["n", "parked", "diverged"]].tolist() == [2, 0, 2]
+    assert agg.loc[(1.0, 1.0)][["n", "parked", "failed"]].tolist() == [2, 1, 1]
+    assert agg.loc[(1.0, 2.0)][["n", "parked"]].tolist() == [1, 1]  # the excluded start aside
+    assert agg.loc[(1.0, 1.0), "share"] == 0.5 and agg.loc[(0.0, 2.0), "share"] == 1.0
+
+
+def test_outcome_share_maps_one_panel_per_group_and_value():
+    cases = _grid_cases()
+    fig = outcomes.plot_outcome_shares(cases, "plant_delay")
+    shares = {c.get_gid(): c for ax in fig.axes for c in ax.collections
+              if str(c.get_gid()).startswith("share:")}
+    assert set(shares) == {"share:a:0.0", "share:a:0.1"}  # "b" does not sweep the delay
+    pts = shares["share:a:0.0"]
+    got = dict(zip(map(tuple, pts.get_offsets()), pts.get_array(), strict=True))
+    assert got == {(0.0, 1.0): 1.0, (0.0, 2.0): 0.5, (1.0, 1.0): 0.5, (1.0, 2.0): 0.0}
+    rings = next(c for ax in fig.axes for c in ax.collections
+                 if c.get_gid() == "diverged:a:0.0")
+    assert sorted(map(tuple, rings.get_offsets())) == [(1.0, 1.0), (1.0, 2.0)]
+    base = outcomes.plot_outcome_shares(cases)  # groups that sweep nothing but the start
+    assert {c.get_gid() for ax in base.axes for c in ax.collections
+            if str(c.get_gid()).startswith("share:")} == {"share:b:None"}
+
+
+def test_position_noise_is_one_setting_and_noisy_groups_get_intervals():
+    rows = []
+    for i, (level, out) in enumerate([(0.0, "parked"), (0.0, "parked"), (0.05, "parked"),
+                                      (0.05, "diverged")]):
+        for group in ("noisy", "clean"):
+            noise = level if group == "noisy" else 0.0
+            rows.append({"case_id": f"{group}{i}", "group": group, "x0": 0.0, "y0": 1.0,
+                         "theta0": 0.0, "v0": 0.0, "sensing_noise_x": noise,
+                         "sensing_noise_y": noise, "sensing_seed": i,
+                         "plant_delay": 0.1 * (i // 2) if group == "clean" else 0.0,
+                         "target_x": 0.0, "target_y": 0.0, "lam": np.nan,
+                         "loop": "cartesian", "status": "ok", "outcome": out,
+                         "t_park": 1.0, "peak_abs_steer": 0.1, "steer_saturated": 0.0,
+                         "accel_saturated": 0.0})
+    cases = pd.DataFrame(rows)
+    assert figures.swept_settings(cases) == {"noisy": ["sensing_noise_x"],
+                                             "clean": ["plant_delay"]}
+    fig = outcomes.plot_success_curves(cases)
+    gids = {c.get_gid() for ax in fig.axes for c in ax.collections}
+    assert "interval:noisy:sensing_noise_x" in gids  # noise on: an interval
+    assert "interval:clean:plant_delay" not in gids  # two noise-free cases per value: none
+    assert fig.axes[0].get_xlabel() == "position noise, x and y (std) [m]"
+
+
+def test_representative_cases_show_every_outcome_present():
+    from bikepark.report import representative_cases
+
+    cases = _grid_cases()
+    ids = representative_cases(cases, at_most=3)
+    chosen = cases.set_index("case_id").loc[ids]
+    assert sorted(chosen["outcome"]) == ["diverged", "not_parked", "parked"]
+    assert representative_cases(cases, at_most=10) == ids + [
+        cases[(cases.group == "b")].case_id.iloc[0]]  # then the next group's parked case

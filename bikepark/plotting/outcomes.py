@@ -223,10 +223,24 @@ def _sweeps(cases):
     return list(by_column.items())
 
 
+#: A group's success curve gets its interval band when it has noise, or at least this
+#: many cases per value (a sample of starts): a handful of noise-free starts is no
+#: sample, and its rate needs no interval.
+INTERVAL_MIN_CASES = 20
+NOISE_COLUMNS = ("sensing_noise_x", "sensing_noise_y", "sensing_noise_theta",
+                 "sensing_noise_v")
+
+
+def _draws_interval(sub, table) -> bool:
+    noisy = any(c in sub and (sub[c].fillna(0.0) > 0).any() for c in NOISE_COLUMNS)
+    return noisy or bool(len(table) and table["n"].min() >= INTERVAL_MIN_CASES)
+
+
 def plot_success_curves(cases, axes=None, quantity: str = "rate"):
-    """Success rate (``quantity="rate"``, with 95 % Wilson intervals) or time saturated
-    (``"steer_saturated"``, ``"accel_saturated"``) against each swept setting, one panel
-    per setting, one line per group that sweeps it.
+    """Success rate (``quantity="rate"``) or time saturated (``"steer_saturated"``,
+    ``"accel_saturated"``) against each swept setting, one panel per setting, one line
+    per group that sweeps it. A rate gets its 95 % Wilson interval as a band when the
+    group has measurement noise or at least :data:`INTERVAL_MIN_CASES` cases per value.
 
     Returns
     -------
@@ -251,9 +265,10 @@ def plot_success_curves(cases, axes=None, quantity: str = "rate"):
                 y = table[quantity].to_numpy(dtype=float)
                 line, = ax.plot(x, y, "o-", color=color, label=group, ms=4)
                 line.set_gid(f"{quantity}:{group}:{column}")
-                if quantity == "rate":
-                    ax.fill_between(x, table["lo"], table["hi"], color=color, alpha=0.15,
-                                    lw=0)
+                if quantity == "rate" and _draws_interval(sub, table):
+                    band = ax.fill_between(x, table["lo"], table["hi"], color=color,
+                                           alpha=0.15, lw=0)
+                    band.set_gid(f"interval:{group}:{column}")
             ax.set_xticks(np.arange(len(values)), [_value_text(v, scale) for v in values],
                           fontsize=7.5, rotation=30)
             ax.set_xlabel(f"{label} [{unit}]" if unit else label)
@@ -265,7 +280,8 @@ def plot_success_curves(cases, axes=None, quantity: str = "rate"):
             ax.legend(fontsize=7, loc="best")
         for ax in list(axs)[len(sweeps):]:
             ax.set_visible(False)
-        what = {"rate": "Parking success (95 % Wilson intervals over the cases at each value)",
+        what = {"rate": "Parking success (bands: 95 % Wilson intervals, for noisy groups "
+                        f"and groups of >= {INTERVAL_MIN_CASES} cases per value)",
                 "steer_saturated": "Time with the steering command beyond its limit",
                 "accel_saturated": "Time with the acceleration command beyond its limit"}
         fig.suptitle(what.get(quantity, quantity) + " against each swept setting",
@@ -316,6 +332,10 @@ def plot_outcome_map(cases, axes=None, max_panels=16):
     return fig
 
 
+#: The inputs' axes end at this many times the limit when the command goes further.
+CMD_AXIS_LIMITS = 4.0
+
+
 def plot_inputs_commanded_applied(cases, traj, axes=None):
     """Commanded against applied steering angle and acceleration over time, for a few
     representative cases (one row per case).
@@ -349,6 +369,14 @@ def plot_inputs_commanded_applied(cases, traj, axes=None):
                 if limit is not None and np.isfinite(limit):
                     for sign in (1, -1):
                         ax.axhline(sign * limit * scale, color="#d62728", lw=0.8, ls="--")
+                    peak = float(np.nanmax(np.abs(d[cmd].to_numpy(dtype=float)),
+                                           initial=0.0))
+                    if peak > CMD_AXIS_LIMITS * limit:  # keep the applied input readable
+                        ax.set_ylim(-CMD_AXIS_LIMITS * limit * scale,
+                                    CMD_AXIS_LIMITS * limit * scale)
+                        ax.text(0.01, 0.02, f"commanded peak {peak * scale:.3g} {unit}: "
+                                "beyond the axis", transform=ax.transAxes, fontsize=6.5,
+                                color="#7f7f7f")
                 ax.set_ylabel(f"{'φ' if cmd == 'steer_cmd' else 'a'} [{unit}]")
                 ax.set_title(title, fontsize=8)
             ax_a.legend(fontsize=7, loc="best")
