@@ -15,7 +15,13 @@ Times are medians over repeats (wall clock; CPU time of this process in
 brackets where it is meaningful): the machine is shared, so wall-clock minima
 and CPU times are printed as well.
 
-Usage: ``python benchmarks/bench.py [--quick] [--scipy-reference] [--no-e2e]``.
+The realistic workload (:func:`realistic_workload`: a car with steering, steering-rate
+and acceleration limits, sampled at 0.02 s, T = 30 s, summaries only) is timed on the
+numba engine against the scipy engine on a subset, and ``bikepark run
+experiments/realism.yaml`` end to end.
+
+Usage: ``python benchmarks/bench.py [--quick] [--scipy-reference] [--no-e2e]
+[--realistic]`` (``--realistic``: only the realistic workload and realism.yaml).
 """
 
 from __future__ import annotations
@@ -45,6 +51,7 @@ from bikepark.sim.case import Case, initial_state
 from bikepark.sim.engines.numba import engine as en
 from bikepark.sim.engines.numba.compiler import compiled
 from bikepark.sim.engines.numba.integrator import CODE_OK
+from bikepark.sim.metrics import OUTCOMES
 
 ROOT = Path(__file__).resolve().parent.parent
 FORWARD = PolarBicycle(0.6, 1.4, 1.0, 2.0, 4.5)
@@ -124,6 +131,93 @@ def reference(cases, scipy_all: bool, n_check: int):
             for j, c in enumerate(STATE):
                 ref[c][i] = sc[k][j]
     return ref, diff, len(idx)
+
+
+# ---------------------------------------------------------------------------
+# The realistic workload: a car with limits under sampled control
+# ---------------------------------------------------------------------------
+
+#: The realistic workload's car: |phi| <= 35 deg, |dphi/dt| <= 25 deg/s, |a| <= 2 m/s^2,
+#: the law's own wheelbase (2.7 m).
+REAL_WHEELBASE = 2.7
+REAL_SAMPLE_TIME = 0.02
+REAL_HORIZON = 30.0
+REAL_DT = 0.05
+
+
+def realistic_workload() -> list[Case]:
+    """The benchmark's 1,000 starts on a car with steering, steering-rate and acceleration
+    limits, sampled at Ts = 0.02 s, T = 30 s (output step 0.05 s: what the summaries
+    read)."""
+    from bikepark.plant import Plant
+    from bikepark.sim.case import Sensing
+
+    deg = math.pi / 180
+    plant = Plant(REAL_WHEELBASE, steer_limit=35 * deg, steer_rate_limit=25 * deg,
+                  accel_limit=2.0)
+    ctl = PolarBicycle(0.6, 1.4, 1.0, 2.0, REAL_WHEELBASE)
+    thetas = (-math.pi, -math.pi / 2, 0.0, math.pi / 2)
+    return [Case(float(x), float(y), th, 0.0, ctl, plant, horizon=REAL_HORIZON, dt=REAL_DT,
+                 sensing=Sensing(REAL_SAMPLE_TIME))
+            for x in np.linspace(-5, 5, 25) for y in np.linspace(-5, 5, 10) for th in thetas]
+
+
+def _summaries(cases, engine: str):
+    """Simulate and summarize a chunk (what a run with ``--no-trajectories`` computes)."""
+    from bikepark.sim import engines
+
+    result = engines.simulate_chunk(cases, engine)
+    summary, _ = engines.summarize_chunk(result, cases, engine)
+    return result, summary
+
+
+def _worker_summaries(bounds):
+    lo, hi = bounds
+    c0 = time.process_time()
+    result, _ = _summaries(_WORKLOAD[lo:hi], "numba")
+    return result.status.count("ok") + result.status.count("excluded"), \
+        time.process_time() - c0
+
+
+def bench_realistic(repeats: int, n_scipy: int):
+    """The realistic workload, summaries only: the numba engine on 1 core and on 2
+    processes, against the scipy engine (the same semantics, one case at a time) on an
+    evenly spaced subset, measured here. Returns the printed rows' numbers."""
+    cases = realistic_workload()
+    n = len(cases)
+    _summaries(cases[:2], "numba")  # compiled kernels loaded
+    wall1, low1, cpu1, (result, summary) = timed(lambda: _summaries(cases, "numba"), repeats)
+    idx = np.linspace(0, n - 1, n_scipy).astype(int)
+    sub = [cases[i] for i in idx]
+    wall_s, _, cpu_s, ref = timed(lambda: [_summaries([c], "scipy") for c in sub], 1)
+    w2, l2, c2 = bench_two_processes(cases, repeats, _worker_summaries, chunk=64)
+    outcomes = {}
+    for code in summary["outcome"]:
+        if np.isfinite(code):
+            outcomes[int(code)] = outcomes.get(int(code), 0) + 1
+    same = sum(int(summary["outcome"][i] == r[1]["outcome"][0]) for i, r in zip(
+        idx, ref, strict=True))
+    return dict(n=n, wall1=wall1, low1=low1, cpu1=cpu1, w2=w2, l2=l2, c2=c2,
+                scipy_rate=n_scipy / wall_s, scipy_cpu=n_scipy / cpu_s, n_scipy=n_scipy,
+                same_outcome=same, outcomes=outcomes,
+                failed=result.status.count("failed"))
+
+
+def bench_realism_spec(repeats: int, workdir: Path):
+    """``bikepark run experiments/realism.yaml`` end to end (fresh run directory, 2
+    workers): median and min wall, and the CPU seconds of the process tree."""
+    spec = ROOT / "experiments" / "realism.yaml"
+    walls, cpus = [], []
+    for _ in range(repeats):
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        wall, _, _ = run_end_to_end(spec, workdir / "run_realism")
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        walls.append(wall)
+        cpus.append(after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime)
+    from bikepark.experiment import spec as spec_mod
+
+    return spec_mod.load_spec(spec).n_cases, statistics.median(walls), min(walls), \
+        statistics.median(cpus)
 
 
 # ---------------------------------------------------------------------------
@@ -617,14 +711,56 @@ def bench_dask(repeats: int = 3, workers: int = 2, dt: float = 0.05, chunk_size:
 # ---------------------------------------------------------------------------
 
 
+def realistic_section(args, repeats: int) -> None:
+    """The realistic workload's lines and, unless ``--no-e2e``, experiments/realism.yaml
+    end to end."""
+    print(f"\nrealistic workload ({len(realistic_workload())} starts, Ts = "
+          f"{REAL_SAMPLE_TIME:g} s, |phi| <= 35 deg, |dphi/dt| <= 25 deg/s, |a| <= 2 m/s^2, "
+          f"T = {REAL_HORIZON:g} s, summaries only), median of {repeats}:")
+    r = bench_realistic(repeats, 6 if args.quick else 20)
+    line(f"scipy engine, one case at a time ({r['n_scipy']} cases)",
+         f"{r['scipy_rate']:8.1f} cases/s  [cpu {r['scipy_cpu']:.1f}/s]; same outcome as "
+         f"numba on {r['same_outcome']} of {r['n_scipy']}")
+    nr = r["n"]
+    line("numba, 1 core", f"{nr / r['wall1']:8.0f} cases/s  [min-wall {nr / r['low1']:.0f}/s,"
+                          f" cpu {nr / r['cpu1']:.0f}/s]  x{nr / r['wall1'] / r['scipy_rate']:.0f}")
+    line("numba, 2 processes", f"{nr / r['w2']:8.0f} cases/s  [min-wall {nr / r['l2']:.0f}/s, "
+                               f"2 free cores {2 * nr / r['c2']:.0f}/s]  "
+                               f"x{nr / r['w2'] / r['scipy_rate']:.0f}  (goal 5,000/s)")
+    names = dict(enumerate(OUTCOMES))
+    line("outcomes (numba)", ", ".join(f"{names.get(k, k)} {v}" for k, v in
+                                       sorted(r["outcomes"].items()))
+         + f", failed {r['failed']}")
+
+    if args.no_e2e:
+        return
+    with tempfile.TemporaryDirectory(prefix="bikepark-bench-") as d:
+        try:
+            n_real, wall, low, cpu = bench_realism_spec(2 if args.quick else 3, Path(d))
+            line(f"bikepark run experiments/realism.yaml ({n_real} cases)",
+                 f"{wall:6.2f} s (min {low:.2f})  process tree cpu {cpu:.1f} s = "
+                 f"{cpu / 2:.1f} s on 2 free cores  (goal < 60 s)")
+        except (RuntimeError, OSError) as exc:
+            print(f"  experiments/realism.yaml: not available: {exc}")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer repeats and smaller subsets")
     ap.add_argument("--scipy-reference", action="store_true",
                     help="reference from scipy on every case (slow: ~2 min on 2 cores)")
     ap.add_argument("--no-e2e", action="store_true", help="skip the bikepark run figures")
+    ap.add_argument("--realistic", action="store_true",
+                    help="only the realistic workload and experiments/realism.yaml")
     args = ap.parse_args(argv)
     repeats = 3 if args.quick else 7
+    if args.realistic:
+        print(f"bikepark bench: {os.cpu_count()} CPUs (shared with other jobs: medians over "
+              "repeats)")
+        print(f"  load average at start: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+        realistic_section(args, repeats)
+        print(f"\nload average at end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+        return 0
     n_ivp, n_ctl = (6, 3) if args.quick else (24, 8)
 
     import numba
@@ -762,6 +898,8 @@ def main(argv=None) -> int:
         proxy, t, *states, theta_shift=shift[:, None]), 2)
     line("jitted (engine) / numpy simulate.outputs_from_normalized",
          f"{w_jit:.3f} s / {w_np:.3f} s")
+
+    realistic_section(args, repeats)
 
     rss_self = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"\npeak RSS of this process: {rss_self:.0f} MiB")

@@ -9,6 +9,15 @@ Reads a run directory (data contract: ``cases.parquet``, the part files of
 * ``run_clf`` (V(t) against Theorem 1's bound ``V(0) exp(-2 lambda t)``) and
   ``run_rho`` (rho(t)): per case for small runs, quantile bands over cases otherwise;
 * ``run_maps_<metric>``: maps over (x0, y0) of the summary metrics (grid runs);
+* for runs with cases on the Cartesian loop (``docs/realism.md``): ``outcomes`` (counts
+  and success rates per group), ``realism_success`` (success rate against each swept
+  setting), ``realism_saturation`` and ``realism_saturation_accel`` (time saturated),
+  ``realism_outcome_map`` (outcomes over the start position; with more than
+  :data:`MAP_MAX_PANELS` panels, the share of starts that park per position, one page
+  per swept setting, ``realism_outcome_map_<setting>``, in place of the metric maps) and
+  ``realism_inputs`` (commanded against applied inputs of representative cases). Such
+  runs get no trajectory extremes or bands when large: their limited cases are often
+  chaotic, and the report presents their outcomes, not their paths;
 * ``summary``: the spec, counts by status, a table of the cases (or the extremes);
 * ``analysis_<table>`` and ``pole_map`` pages from ``RUN/analysis/`` if present;
 

@@ -6,8 +6,8 @@
 #   alone: the ideal car under sampled control (zero-order hold at Ts = 0.02 s), its
 #          wheels stopping at 85 deg, one factor changed. (Unlimited steering under a
 #          hold lets phi sit a hair from 90 deg, where theta' = v tan(phi) / L is too
-#          stiff to integrate: 200,000 steps within the first seconds. The paper's
-#          benchmark needs at most 88 deg, and the ideal-* groups are the paper's
+#          stiff to integrate: 200,000 steps within a few seconds. The paper's
+#          benchmark needs at most 87 deg here, and the ideal-* groups are the paper's
 #          continuous loop itself.)
 #   car:   the nominal car, |phi| <= 35 deg, |dphi/dt| <= 25 deg/s, |a| <= 2 m/s^2,
 #          Ts = 0.02 s, no dead time, no noise, true wheelbase 2.7 m; one factor changed.

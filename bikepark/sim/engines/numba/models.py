@@ -284,20 +284,14 @@ def _next_event(lane, p, w):
     return min(t_sample, t_arrival, w[lane, W_STEER_CORNER], w[lane, W_ACCEL_CORNER])
 
 
-def _sampled_event(i, lane, t, y, P, data, p, w):
-    """Everything due at ``t``: ramps ending, commands arriving, the controller sampling."""
-    tiny = 1e-12 * (1.0 + abs(t))
+def _arrive(t, tiny, lane, p, w):
+    """The next command in flight takes effect at ``t`` if it is due: a new hold segment
+    per input."""
     ts = p[lane, P_SAMPLE_TIME]
-    queue = int(p[lane, P_QUEUE])
-    if w[lane, W_STEER_CORNER] <= t + tiny:
-        w[lane, W_STEER_CORNER] = math.inf
-    if w[lane, W_ACCEL_CORNER] <= t + tiny:
-        w[lane, W_ACCEL_CORNER] = math.inf
-    # the next command in flight takes effect: a new hold segment per input
     if (w[lane, W_NEXT_ARRIVAL] < w[lane, W_NEXT_SAMPLE]
             and w[lane, W_NEXT_ARRIVAL] * ts + p[lane, P_DELAY] <= t + tiny):
         k = int(w[lane, W_NEXT_ARRIVAL])
-        slot = W_QUEUE + 2 * (k % queue)
+        slot = W_QUEUE + 2 * (k % int(p[lane, P_QUEUE]))
         a_now, phi_now = _applied(t, lane, p, w)
         a_target = saturate(w[lane, slot], p[lane, P_ACCEL_LIMIT])
         phi_target = saturate(w[lane, slot + 1], p[lane, P_STEER_LIMIT])
@@ -312,6 +306,19 @@ def _sampled_event(i, lane, t, y, P, data, p, w):
         w[lane, W_STEER_CORNER] = t + hold_corner(phi_now, phi_target, p[lane, P_STEER_LAG],
                                                   p[lane, P_STEER_RATE])
         w[lane, W_NEXT_ARRIVAL] = k + 1
+
+
+def _sampled_event(i, lane, t, y, P, data, p, w):
+    """Everything due at ``t``: ramps ending, commands arriving, the controller sampling,
+    and (without dead time) the command just computed arriving, in that order."""
+    tiny = 1e-12 * (1.0 + abs(t))
+    ts = p[lane, P_SAMPLE_TIME]
+    queue = int(p[lane, P_QUEUE])
+    if w[lane, W_STEER_CORNER] <= t + tiny:
+        w[lane, W_STEER_CORNER] = math.inf
+    if w[lane, W_ACCEL_CORNER] <= t + tiny:
+        w[lane, W_ACCEL_CORNER] = math.inf
+    _arrive(t, tiny, lane, p, w)
     # the controller samples
     if (w[lane, W_NEXT_SAMPLE] < p[lane, P_N_SAMPLES]
             and w[lane, W_NEXT_SAMPLE] * ts <= t + tiny):
@@ -343,6 +350,9 @@ def _sampled_event(i, lane, t, y, P, data, p, w):
         w[lane, W_ACCEL_CMD] = a_cmd
         w[lane, W_STEER_CMD] = phi_cmd
         w[lane, W_NEXT_SAMPLE] = k + 1
+        # with no dead time the command takes effect now: here, rather than in a second
+        # call of this hook at the same instant (the same operations in the same order)
+        _arrive(t, tiny, lane, p, w)
     return CODE_OK, _next_event(lane, p, w)
 
 
