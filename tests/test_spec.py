@@ -345,3 +345,54 @@ def test_position_noise_sweeps_x_and_y_together():
     assert s.n_cases == len(noise) == 2 * 2  # 2 starts x 2 levels
     assert {n[:2] for n in noise} == {(0.0, 0.0), (0.05, 0.05)}  # x = y in every case
     assert {n[2] for n in noise} == {0.01} and {n[3] for n in noise} == {0.0}
+
+
+def test_realism_spec_changes_one_factor_at_a_time():
+    """experiments/realism.yaml (docs/realism.md, "The committed study"): every
+    bench-/grid- group of a centre changes one setting of that centre's car, on the
+    paper's benchmark starts or on the start grid, with the law tuned at 2.7 m."""
+    s = load_spec(ROOT / "experiments" / "realism.yaml")
+    deg = math.pi / 180
+    centres = {"alone": {"steer_limit": 85 * deg, "steer_rate_limit": None,
+                         "accel_limit": None, "delay": 0.0, "wheelbase": 2.7,
+                         "sample_time": 0.02, "noise": 0.0},
+               "car": {"steer_limit": 35 * deg, "steer_rate_limit": 25 * deg,
+                       "accel_limit": 2.0, "delay": 0.0, "wheelbase": 2.7,
+                       "sample_time": 0.02, "noise": 0.0}}
+    factor_of = {"steer": "steer_limit", "rate": "steer_rate_limit", "accel": "accel_limit",
+                 "ts": "sample_time", "delay": "delay", "noise": "noise",
+                 "wheelbase": "wheelbase"}
+    by_group: dict[str, list] = {}
+    for c in expand(s):
+        by_group.setdefault(c.group, []).append(c.case)
+    seen = set()
+    for name, cases in by_group.items():
+        assert all(c.controller.wheelbase == 2.7 for c in cases)
+        starts = {(c.x0, c.y0, c.theta0) for c in cases}
+        if name.startswith("grid-"):
+            assert len({(x, y) for x, y, _ in starts}) == 25
+        else:
+            assert {(x, y) for x, y, _ in starts} == {(0.0, 1.0), (0.0, -1.0)}
+        parts = name.split("-")
+        if parts[1] not in centres:
+            continue
+        centre = centres[parts[1]]
+        swept = factor_of[parts[2]] if len(parts) == 4 else None
+        values = set()
+        for c in cases:
+            got = {"steer_limit": c.plant.steer_limit,
+                   "steer_rate_limit": c.plant.steer_rate_limit,
+                   "accel_limit": c.plant.accel_limit, "delay": c.plant.delay,
+                   "wheelbase": c.plant.wheelbase, "sample_time": c.sensing.sample_time,
+                   "noise": c.sensing.noise[0]}
+            assert c.sensing.noise[0] == c.sensing.noise[1]  # position noise: x = y
+            for key, value in centre.items():
+                if key != swept:
+                    assert got[key] == (value if value is None else pytest.approx(value)), \
+                        (name, key)
+            if swept is not None:
+                values.add(got[swept])
+        if swept is not None:
+            assert len(values) >= 4, (name, values)
+            seen.add((parts[0], parts[1], swept))
+    assert len(seen) == 2 * 7 + 7  # benchmark: both centres; grid: the alone centre
