@@ -90,7 +90,10 @@ EXTREMA_COLUMNS = ("x_min", "x_max", "y_min", "y_max")
 #: Default tolerances of :func:`check_metrics` (see there).
 METRICS_RTOL = 1e-6
 METRICS_ATOL = 1e-6
-METRICS_SCHEMA = 2
+METRICS_SCHEMA = 3
+#: Runs up to this many cases list every case in ``metrics.json``; larger ones (sweeps)
+#: give per-group outcome counts only, so the committed file stays small.
+METRICS_MAX_CASES = 500
 
 
 class ReportError(BikeparkError):
@@ -323,8 +326,9 @@ def _json_float(v):
 def headline_metrics(run: Run, extrema=None) -> dict:
     """The run's headline numbers (``metrics.json``).
 
-    Per case (keyed by ``case_id``): a label, the initial condition and gains,
-    status, :data:`HEADLINE_COLUMNS` from ``cases.parquet`` and the trajectory
+    Per group: the counts of statuses and outcomes. Per case (keyed by ``case_id``, for
+    runs of at most :data:`METRICS_MAX_CASES` cases): a label, the initial condition and
+    gains, status, :data:`HEADLINE_COLUMNS` from ``cases.parquet`` and the trajectory
     extrema :data:`EXTREMA_COLUMNS` [m] (``null`` when the run stored no
     trajectories). NaN (e.g. ``t_park`` of a car not parked) is written as ``null``.
 
@@ -340,11 +344,18 @@ def headline_metrics(run: Run, extrema=None) -> dict:
     """
     from .plotting.figures import case_label
 
-    if extrema is None:
-        extrema = scan_trajectories(run).extrema
-    ext = extrema.set_index("case_id") if len(extrema) else None
+    groups = {}
+    for name, sub in run.cases.groupby("group", sort=True):
+        counts = {f"status:{k}": int(v) for k, v in sub["status"].value_counts().items()}
+        counts.update({f"outcome:{k}": int(v)
+                       for k, v in sub["outcome"].dropna().value_counts().items()})
+        groups[str(name)] = dict(sorted(counts.items()))
     out = {}
-    for row in run.cases.itertuples():
+    listed = len(run.cases) <= METRICS_MAX_CASES
+    if extrema is None and listed:
+        extrema = scan_trajectories(run).extrema
+    ext = extrema.set_index("case_id") if listed and len(extrema) else None
+    for row in (run.cases.itertuples() if listed else ()):
         entry = {"label": case_label(row, escape=False), "group": row.group, "status": row.status}
         for c in ("x0", "y0", "theta0", "v0", "k1", "k2", "k3", "k4", "wheelbase", "dt"):
             entry[c] = _json_float(getattr(row, c))
@@ -364,7 +375,9 @@ def headline_metrics(run: Run, extrema=None) -> dict:
         "n_cases": len(run.cases),
         "status": {s: int(counts.get(s, 0)) for s in STATUSES},
         "tolerance": {"rtol": METRICS_RTOL, "atol": METRICS_ATOL,
-                      "t_park": "atol + one sample (dt)", "cusps": "exact"},
+                      "t_park": "atol + one sample (dt)", "cusps": "exact",
+                      "groups": "exact"},
+        "groups": groups,
         "cases": out,
     }
 
@@ -456,6 +469,10 @@ def check_metrics(new, committed, rtol: float = METRICS_RTOL, atol: float = METR
     problems = []
     if new.get("schema") != old.get("schema"):
         problems.append(f"schema: {new.get('schema')!r} != committed {old.get('schema')!r}")
+    ng, og = new.get("groups", {}), old.get("groups", {})
+    for name in sorted(set(ng) | set(og)):
+        if ng.get(name) != og.get(name):
+            problems.append(f"group {name}: counts {ng.get(name)} != committed {og.get(name)}")
     nc, oc = new.get("cases", {}), old.get("cases", {})
     for cid in sorted(set(oc) - set(nc)):
         problems.append(f"case {cid} ({oc[cid].get('label')}): missing from the new metrics")
