@@ -852,7 +852,12 @@ streamed = sum(1 for _ in s.iter_cases(0, n))
 rate = streamed / max(time.perf_counter() - t0, 1e-9)
 for i in (0, s.n_chunks() // 2, s.n_chunks() - 1):
     s.chunk(i)
-print(s.n_cases, rate, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+try:  # VmHWM starts afresh at exec; ru_maxrss keeps the parent's peak across it
+    with open("/proc/self/status") as f:
+        peak = next(int(ln.split()[1]) for ln in f if ln.startswith("VmHWM:"))
+except (OSError, StopIteration):
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+print(s.n_cases, rate, peak)
 """
 
 
