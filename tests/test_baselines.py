@@ -150,6 +150,67 @@ def test_tracked_path_stays_near_the_plan(start):
     assert summary["plan_time"][0] > 0.0
 
 
+#: The realistic plant of experiments/compare.yaml (docs/realism.md): |phi| <= 35 deg,
+#: |dphi/dt| <= 25 deg/s, |a| <= 2 m/s^2, sampled at Ts = 0.02 s.
+REAL = Plant(L, steer_limit=math.radians(35.0), steer_rate_limit=math.radians(25.0),
+             accel_limit=2.0)
+#: How far the tracked path may stray from the plan on the realistic plant [m]: the
+#: sampled, rate-limited steering lags the plan's by up to one sample (eq. rs_stops keeps
+#: the curvature steps at rest).
+REAL_TRACKING_BOUND = 0.03
+
+
+@pytest.mark.parametrize("start", [*EASY.values(), *[(*s, 0.0) for s in STARTS]])
+def test_reeds_shepp_parks_on_the_realistic_plant_near_its_plan(start):
+    from bikepark.sim.case import Sensing
+
+    params = _controller("reeds_shepp")
+    case = Case(*start, params, plant=REAL, horizon=30.0, dt=0.02,
+                sensing=Sensing(sample_time=0.02), park_tolerance=TOL)
+    path = make_plan(params, start, case.target, case.plant)
+    res = engines.simulate_chunk([case], "numba")
+    summary, finite = engines.summarize_chunk(res, [case], "numba")
+    assert finite[0], res.message
+    assert metrics.OUTCOMES[int(summary["outcome"][0])] == "parked"
+    dist = _distance_to_polyline(path.x, path.y, res.columns["x"][0], res.columns["y"][0])
+    assert dist.max() < REAL_TRACKING_BOUND
+    # the steering never moves faster than the limit, and the plan stops at every
+    # curvature step: |dkappa/dt| of the plan is 0 wherever it moves (eq. rs_stops)
+    assert summary["peak_abs_steer_rate"][0] <= REAL.steer_rate_limit * (1 + 1e-9)
+    moving = np.abs(path.v[1:]) + np.abs(path.v[:-1]) > tracking.AT_REST
+    assert np.all(np.diff(path.kappa)[moving] == 0.0)
+
+
+def test_dwell_at_every_curvature_step_under_a_rate_limit():
+    """Start (0, 1, 0): rsplan's path has 5 segments (curvatures alternating +-1/R and
+    two cusps). With the 25 deg/s limit the plan rests at every junction for
+    |delta phi| / rate; without a limit only at the cusps, with no wait."""
+    params = _controller("reeds_shepp")
+    R = params.turning_radius(REAL)
+    rate = math.radians(25.0)
+    free = rs_plan((0.0, 1.0, 0.0), (0.0, 0.0, 0.0), R, 1.5, 1.0, 0.01, L, None)
+    limited = rs_plan((0.0, 1.0, 0.0), (0.0, 0.0, 0.0), R, 1.5, 1.0, 0.01, L, rate)
+    import rsplan
+
+    segs = [s for s in rsplan.path((0.0, 1.0, 0.0), (0.0, 0.0, 0.0), R, 0.0, 0.05,
+                                   length_tolerance=0.0).segments if abs(s.length) > 1e-9]
+    kappas = [{"left": 1 / R, "right": -1 / R, "straight": 0.0}[s.type] for s in segs]
+    phis = [0.0] + [math.atan(L * k) for k in kappas]
+    dwell = sum(abs(b - a) for a, b in zip(phis[:-1], phis[1:], strict=True)) / rate
+    # each segment is its own trapezoid in the limited plan: time = dwell + sum of them
+    from bikepark.planning.reeds_shepp import profile
+
+    drive = sum(profile(abs(s.length), 1.5, 1.0)[0] for s in segs)
+    assert limited.duration == pytest.approx(dwell + drive, rel=1e-9)
+    assert free.duration < limited.duration
+    # stops: v = 0 at every junction of the limited plan
+    s_junction = np.cumsum([abs(s.length) for s in segs])[:-1]
+    arc = np.concatenate([[0.0], np.cumsum(np.abs(np.diff(limited.sigma())))])
+    for sj in s_junction:
+        i = int(np.argmin(np.abs(arc - sj)))
+        assert abs(limited.v[i]) < 0.05
+
+
 def test_turning_radius_follows_the_plant():
     params = _controller("reeds_shepp", radius_factor=1.0)
     assert params.turning_radius(Plant(L, steer_limit=math.radians(30))) == \
@@ -249,7 +310,7 @@ def runs(tmp_path_factory):
     out = {}
     for workers in (1, 2):
         path = tmp_path_factory.mktemp(f"w{workers}") / "run"
-        runner.run(spec, path, workers=workers, progress="none")
+        runner.run(spec, path, workers=workers, progress="quiet")
         out[workers] = path
     return out
 

@@ -25,7 +25,14 @@ rear axle (searched among the samples of the current gear run within
 - eq. track_steering: ``phi = arctan(L kappa_c)``;
 - eq. track_speed: ``a = a_ref + k_v (v_ref - v) + k_s (sigma_ref - sigma_p)``: the
   plan's acceleration, speed and signed arc length at time ``t`` (feed-forward and
-  feedback along the path), ``sigma_p`` the arc length of the nearest point.
+  feedback along the path), ``sigma_p`` the arc length of the nearest point;
+- eq. track_gear: where the car is stopped or moving against the plan's gear
+  (``s v <= 0``), ``s a >= -k_v s v``: the speed loop brakes a backward creep to rest
+  but never drives through zero speed against the gear, so the car stops at a cusp or
+  at the goal instead of reversing by the millimetres it arrived early;
+- eq. track_dwell: where the plan waits at rest (``|v_ref| <`` :data:`AT_REST` at both time samples
+  around ``t``: a dwell for the steering), ``kappa_p`` is the time-indexed sample's,
+  so the car steers to the curvature of the stretch ahead before it moves.
 
 After the plan's last sample the reference stays at the goal, at rest.
 
@@ -65,6 +72,10 @@ WINDOW = 1.0
 #: Floor of ``1 - kappa_p e`` in eq. track_curvature (the car beyond the centre of
 #: curvature) [-].
 MIN_CONTRACTION = 0.1
+
+#: A plan sample slower than this is at rest (eq. track_dwell) [m/s]: rounding of a
+#: profile's stop.
+AT_REST = 1e-9
 
 N_STATES = 0
 STATE_NAMES = ()
@@ -189,6 +200,9 @@ def output(t, xc, meas, target, p):
     thp = _lerp(p, j, u, C_THETA)
     sigma_p = _lerp(p, j, u, C_SIGMA)
     kappa_p = _at(p, j, C_KAPPA) if u < 0.5 else _at(p, j + 1, C_KAPPA)
+    if abs(_at(p, k, C_V)) < AT_REST and abs(_at(p, kn, C_V)) < AT_REST:
+        # the plan waits at rest (a dwell): steer to its curvature (eq. track_dwell)
+        kappa_p = _at(p, k, C_KAPPA)
     # eq. track_errors
     e = -math.sin(thp) * (x - xp) + math.cos(thp) * (y - yp)
     e_th = wrap_angle(meas[2] - thp)
@@ -200,6 +214,10 @@ def output(t, xc, meas, target, p):
     # eqs. track_steering, track_speed
     phi = math.atan(p[4] * kappa_c)
     a = a_ref + p[2] * (v_ref - meas[3]) + p[3] * (sigma_ref - sigma_p)
+    # eq. track_gear: stopped or moving against the gear, never push further against it
+    w = gear * meas[3]
+    if w <= 0.0 and gear * a < -p[2] * w:
+        a = -p[2] * meas[3]
     return a, phi
 
 

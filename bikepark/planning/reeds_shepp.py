@@ -9,9 +9,13 @@ or reverse, length) are turned into poses here in closed form, so the samples li
 the path exactly (eq. rs_geometry). Consecutive segments with one direction form a
 gear run; each run gets a trapezoidal speed profile (eq. rs_profile): accelerate at
 ``accel`` to at most ``v_max``, cruise, brake at ``accel`` to a stop at the run's end,
-so the car stops at every cusp and at the goal. Before each run the car waits at
-rest for the steering to reach the run's first curvature at the plant's steering
-rate (``dwell``; 0 without a rate limit).
+so the car stops at every cusp and at the goal. Where the steering is rate-limited
+(eq. rs_stops) a path's curvature step cannot be followed while moving (it would
+need an infinite steering rate), so the profile also brings the car to rest at every
+junction of segments with different curvatures, and the car waits there, at rest,
+for ``|arctan(L kappa_next) - arctan(L kappa_prev)| / steer_rate`` (the dwell) before
+it drives on; within a segment the curvature is constant, so the steering rate the
+path needs is 0. Without a rate limit the car stops only at cusps, with no dwell.
 
 ``rsplan`` is imported when a plan is made, so the numerical core stays light.
 """
@@ -70,11 +74,15 @@ def shortest_path(start, goal, turning_radius: float):
     return float(path.total_length), segments
 
 
-def _runs(segments):
-    """Segments grouped into gear runs: ``[(direction, [(kappa, length), ...]), ...]``."""
+def _runs(segments, stop_at_junctions: bool = False):
+    """Segments grouped into stretches driven without a stop:
+    ``[(direction, [(kappa, length), ...]), ...]``: the gear runs, or with
+    ``stop_at_junctions`` every stretch of one direction and one curvature (eq. rs_stops).
+    """
     runs = []
     for kappa, direction, length in segments:
-        if runs and runs[-1][0] == direction:
+        if runs and runs[-1][0] == direction and (not stop_at_junctions
+                                                  or runs[-1][1][-1][0] == kappa):
             runs[-1][1].append((kappa, length))
         else:
             runs.append((direction, [(kappa, length)]))
@@ -146,8 +154,10 @@ def plan(start, goal, turning_radius: float, v_max: float, accel: float, dt: flo
     wheelbase : float
         The planner's wheelbase L [m]: the dwell steering ``arctan(L kappa)``.
     steer_rate : float or None
-        The plant's steering rate limit [rad/s]; the dwell before each run is the
-        steering change over it (None: no dwell).
+        The plant's steering rate limit [rad/s]. With a limit the car stops at every
+        curvature discontinuity (segment junctions as well as cusps) and waits there
+        for the steering change over the rate (eq. rs_stops); None: it stops only at
+        cusps, with no wait.
 
     Returns
     -------
@@ -166,7 +176,7 @@ def plan(start, goal, turning_radius: float, v_max: float, accel: float, dt: flo
                                              ("a", 0.0),
                                              ("kappa", segments[0][0] if segments else 0.0))}
     t_now = 0.0
-    for direction, parts in _runs(segments):
+    for direction, parts in _runs(segments, stop_at_junctions=steer_rate is not None):
         phi_next = math.atan(wheelbase * parts[0][0])
         dwell = 0.0 if steer_rate is None else abs(phi_next - phi_prev) / steer_rate
         phi_prev = math.atan(wheelbase * parts[-1][0])
@@ -175,6 +185,7 @@ def plan(start, goal, turning_radius: float, v_max: float, accel: float, dt: flo
         n = max(2, int(math.ceil((dwell + duration) / dt)) + 1)
         tau = np.linspace(0.0, dwell + duration, n)[1:]
         s, ds, dds = position(tau - dwell)
+        dds = np.where(tau < dwell, 0.0, dds)  # at rest while waiting: a = 0
         xs = np.empty_like(s)
         ys = np.empty_like(s)
         ths = np.empty_like(s)
