@@ -1,4 +1,4 @@
-"""The baseline controllers (aicardi, reeds_shepp) in the harness: hand-derived first
+"""The baseline controllers (aicardi, reeds_shepp, optimal) in the harness: hand-derived first
 commands, the growing curvature demand of the lifted unicycle law, parking from easy
 starts, the Reeds-Shepp plan against rsplan, tracking accuracy, spec errors, the
 controllers command, the comparison table, and 1 vs 2 workers."""
@@ -78,8 +78,10 @@ def test_aicardi_curvature_demand_grows_like_one_over_rho():
     assert np.all(np.diff(steer) > 0) and steer[-1] > math.radians(85)
 
 
-@pytest.mark.parametrize("name", ["aicardi", "reeds_shepp"])
+@pytest.mark.parametrize("name", ["aicardi", "reeds_shepp", "optimal"])
 def test_parks_from_easy_starts_on_the_ideal_plant(name):
+    if name == "optimal":
+        pytest.importorskip("casadi")
     cases = [Case(*start, _controller(name), horizon=30.0, dt=0.02, park_tolerance=TOL)
              for start in EASY.values()]
     res = engines.simulate_chunk(cases, "numba")
@@ -228,6 +230,108 @@ def test_tracker_data_layout_round_trips():
                                             params.k_s, L]
     assert set(np.unique(rows[:, tracking.C_GEAR])) == {-1.0, 1.0}
     assert np.all(np.diff(rows[:, tracking.C_RUN]) >= 0)
+
+
+# -- optimal ---------------------------------------------------------------------------
+
+
+#: How much later than reeds_shepp's the optimal plan's tracked t_park may be [s]: both
+#: t_park are sample times (dt = 0.02 s) of a tracked car settling into the 5 cm
+#: tolerance; on a straight start both plans are the same bang-bang profile, so they tie
+#: up to the tracker's settling, a few samples.
+T_PARK_TOLERANCE = 0.1
+
+
+@pytest.mark.parametrize("start", [*EASY.values(), *[(*s, 0.0) for s in STARTS]])
+def test_optimal_parks_no_later_than_reeds_shepp(start):
+    """Ideal plant, the same envelope for both planners (|v| <= 1.5 m/s, |a| <= 1 m/s^2,
+    35 degrees of steering, reeds_shepp at 1.2 times the minimum radius, optimal at 0.9
+    of the steering): the time-optimal plan is at most as slow as the shortest path
+    under a trapezoidal profile, and the tracked cars park accordingly."""
+    pytest.importorskip("casadi")
+    t_park = {}
+    for name in ("reeds_shepp", "optimal"):
+        case = Case(*start, _controller(name), horizon=30.0, dt=0.02, park_tolerance=TOL)
+        res = engines.simulate_chunk([case], "numba")
+        summary, finite = engines.summarize_chunk(res, [case], "numba")
+        assert finite[0], res.message
+        assert metrics.OUTCOMES[int(summary["outcome"][0])] == "parked", name
+        t_park[name] = summary["t_park"][0]
+    assert t_park["optimal"] <= t_park["reeds_shepp"] + T_PARK_TOLERANCE, t_park
+
+
+def test_optimal_plans_within_the_plants_limits_times_the_factor():
+    pytest.importorskip("casadi")
+    from bikepark.controllers import optimal
+
+    params = _controller("optimal")
+    lim = params.limits(REAL)
+    assert lim.steer_limit == pytest.approx(0.9 * math.radians(35.0))
+    assert lim.steer_rate_limit == pytest.approx(0.9 * math.radians(25.0))
+    assert lim.accel_limit == 1.0 and lim.speed_limit == 1.5  # accel = min(1, 0.9 * 2)
+    path = optimal.make_plan(params, (0.0, 1.0, 0.0, 0.0), (0.0, 0.0, 0.0), REAL)
+    assert path.status in ("solved", "acceptable")
+    phi = np.arctan(L * path.kappa)
+    assert np.abs(phi).max() <= lim.steer_limit * (1 + 1e-6)
+    assert np.abs(np.diff(phi) / np.diff(path.t)).max() <= lim.steer_rate_limit * (1 + 1e-3)
+    assert np.abs(path.v).max() <= 1.5 * (1 + 1e-6)
+    assert math.hypot(path.x[-1], path.y[-1]) < 1e-3
+
+
+def test_a_failed_solve_is_the_cases_outcome(monkeypatch):
+    """An IPOPT failure (here: one iteration allowed) is a plan at rest at the start:
+    the case runs, the car does not move, the outcome is not_parked."""
+    pytest.importorskip("casadi")
+    from bikepark.planning import optimal as op
+
+    real = op.plan_optimal
+    monkeypatch.setattr(op, "plan_optimal", lambda *a, **kw: real(*a, **{**kw, "max_iter": 1}))
+    case = Case(0.0, 1.0, 0.0, 0.0, _controller("optimal"), horizon=3.0, dt=0.02,
+                park_tolerance=TOL)
+    res = engines.simulate_chunk([case], "numba")
+    summary, finite = engines.summarize_chunk(res, [case], "numba")
+    assert finite[0]
+    assert metrics.OUTCOMES[int(summary["outcome"][0])] == "not_parked"
+    assert np.abs(res.columns["v"][0]).max() == 0.0
+    assert summary["plan_time"][0] > 0.0
+
+
+def test_optimal_without_casadi_is_one_line_at_validation(monkeypatch):
+    import sys
+
+    from bikepark.experiment.spec import SpecError, loads_spec
+
+    monkeypatch.setitem(sys.modules, "casadi", None)
+    text = SPEC.format(extra="").replace("type: reeds_shepp", "type: optimal")
+    text = text.replace("v_max: [1.0, 1.5]", "v_max: 1.5")
+    with pytest.raises(SpecError) as err:
+        loads_spec(text, "compare.yaml")
+    message = str(err.value)
+    assert "\n" not in message
+    assert message.endswith("controller type 'optimal' needs CasADi: "
+                            "pip install 'bikepark[optimal]'")
+    assert message.startswith("compare.yaml: cases.rs.controller.type")
+
+
+@pytest.mark.parametrize("extra, words", [
+    ("n_intervals: 12.5", ["cases.rs.controller.n_intervals", "an integer"]),
+    ("n_intervals: 5", ["cases.rs.controller.n_intervals", "n_intervals >= 10"]),
+    ("limit_factor: 1.5", ["cases.rs.controller.limit_factor", "limit_factor <"]),
+    ("energy_weight: -1", ["cases.rs.controller.energy_weight", "energy_weight >= 0"]),
+    ("n_interval: 60", ["cases.rs.controller.n_interval", "did you mean 'n_intervals'"]),
+])
+def test_bad_optimal_parameters_are_one_line_errors(extra, words):
+    pytest.importorskip("casadi")
+    from bikepark.experiment.spec import SpecError, loads_spec
+
+    text = SPEC.format(extra="").replace("type: reeds_shepp, v_max: [1.0, 1.5]",
+                                         f"type: optimal, {extra}")
+    with pytest.raises(SpecError) as err:
+        loads_spec(text, "compare.yaml")
+    message = str(err.value)
+    assert "\n" not in message and message.startswith("compare.yaml")
+    for w in words:
+        assert w in message, message
 
 
 # -- spec, CLI -------------------------------------------------------------------------

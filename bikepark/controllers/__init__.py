@@ -7,9 +7,10 @@ Imports numpy and the plant only.
 
 from __future__ import annotations
 
-from . import aicardi, polar_bicycle, reeds_shepp
+from . import aicardi, optimal, polar_bicycle, reeds_shepp
 from .aicardi import Aicardi
 from .base import STATE_SLOTS, ControllerParams, ControllerType, Parameter
+from .optimal import Optimal
 from .polar_bicycle import PolarBicycle
 from .reeds_shepp import ReedsShepp
 
@@ -26,6 +27,10 @@ CONTROLLERS: dict[str, ControllerType] = {
         "reeds_shepp", ReedsShepp, reeds_shepp,
         "shortest Reeds-Shepp path (rsplan; pip install 'rsplan==1.0.10'), speed profile, "
         "rear-wheel feedback tracking"),
+    "optimal": ControllerType(
+        "optimal", Optimal, optimal,
+        "time-optimal plan under the plant's limits (CasADi + IPOPT; pip install "
+        "'bikepark[optimal]'), rear-wheel feedback tracking"),
 }
 
 #: The controller of a spec group that gives ``gains`` and no ``controller``.
@@ -61,5 +66,5 @@ def controller_type(params: ControllerParams) -> ControllerType:
 
 
 __all__ = ["CONTROLLERS", "Aicardi", "DEFAULT_CONTROLLER", "STATE_SLOTS", "ControllerParams",
-           "ControllerType", "Parameter", "PolarBicycle", "ReedsShepp", "controller_type",
-           "describe"]
+           "ControllerType", "Optimal", "Parameter", "PolarBicycle", "ReedsShepp",
+           "controller_type", "describe"]

@@ -19,6 +19,9 @@ A controller type is a module of scalar functions in python-control's
     ``p`` here, in Python, once per case before the simulation, and returns it with the
     wall time it took (the ``plan_time`` metric). Without it ``p`` is
     :meth:`ControllerParams.as_array`.
+``check_available()`` (optional)
+    Raises a one-line :class:`~bikepark.errors.BikeparkError` when an optional package
+    the type needs is not installed (spec validation calls it).
 
 with ``meas = (x, y, theta, v)`` the measured pose and speed [m, m, rad, m/s],
 ``target = (x*, y*, theta*)`` [m, m, rad], ``xc`` a tuple of :data:`STATE_SLOTS`
@@ -56,7 +59,7 @@ class Parameter:
     ``greater_than``/``at_least``/``less_than`` state the rule
     (``value > greater_than``, ``value >= at_least``, ``value < less_than``);
     ``source`` says where the rule comes from (``"Theorem 1"``); ``angle`` lets a spec
-    give it in degrees.
+    give it in degrees; ``integer`` asks for a whole number (a float that is one).
     """
 
     name: str
@@ -68,6 +71,7 @@ class Parameter:
     less_than: float | None = None
     angle: bool = False
     source: str = ""
+    integer: bool = False
 
     @property
     def required(self) -> bool:
@@ -82,6 +86,8 @@ class Parameter:
             parts.append(f"{self.name} >= {self.at_least:g}")
         if self.less_than is not None:
             parts.append(f"{self.name} < {self.less_than:g}")
+        if self.integer:
+            parts.append(f"{self.name} an integer")
         text = " and ".join(parts) or f"{self.name} finite"
         return f"{text} ({self.source})" if self.source else text
 
@@ -90,7 +96,8 @@ class Parameter:
         value = check_finite(self.name, value)
         ok = ((self.greater_than is None or value > self.greater_than)
               and (self.at_least is None or value >= self.at_least)
-              and (self.less_than is None or value < self.less_than))
+              and (self.less_than is None or value < self.less_than)
+              and (not self.integer or value == round(value)))
         if not ok:
             raise ParameterError(self.name, value, self.rule())
         return value + 0.0
@@ -183,6 +190,14 @@ class ControllerType:
             return params.as_array(), 0.0
         p, seconds = hook(params, tuple(start), tuple(target), plant)
         return np.ascontiguousarray(p, dtype=float), float(seconds)
+
+    def check_available(self) -> None:
+        """The functions' ``check_available`` hook: a one-line
+        :class:`~bikepark.errors.BikeparkError` when an optional package the type needs
+        (CasADi for ``optimal``) is missing; nothing for a type that needs none."""
+        hook = getattr(self.functions, "check_available", None)
+        if hook is not None:
+            hook()
 
     def make(self, **values) -> ControllerParams:
         """Parameters from keyword values, defaults filled in; unknown names are errors."""

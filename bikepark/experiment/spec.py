@@ -699,6 +699,10 @@ def _controller_axes(ctx, value, path, wheelbase, max_linspace) -> tuple[str, li
             raise ctx.error(_join(path, "type"), f"unknown controller{_hint(name, CONTROLLERS)} "
                             f"(known: {', '.join(CONTROLLERS)})", name)
         ctype = CONTROLLERS[name]
+        try:
+            ctype.check_available()
+        except BikeparkError as exc:  # an optional package: one line, before any work
+            raise ctx.error(_join(path, "type"), str(exc), name) from None
         names = ("type", *(p.name for p in ctype.parameters))
         _check_keys(ctx, value, path, names)
         given = {k: v for k, v in value.items() if k != "type"}

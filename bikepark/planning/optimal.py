@@ -708,3 +708,41 @@ def resample(plan: OptimalPlan, dt: float, steps: int = 8) -> OptimalPlan:
                        status=plan.status, iterations=plan.iterations, cusps=plan.cusps,
                        n_intervals=plan.n_intervals, guess=plan.guess,
                        wheelbase=plan.wheelbase)
+
+
+def as_plan(plan: OptimalPlan, dt: float):
+    """The common :class:`bikepark.planning.Plan` of an optimal plan, for the tracker.
+
+    A solved plan is :func:`resample`-d every ``dt`` [s] (samples on its own trajectory)
+    and its steering turned into curvature (:meth:`Plan.from_steering`, ``kappa =
+    tan(phi) / L``). A failed one (``status`` not in :data:`SUCCESS`) becomes a plan that
+    stays at rest at the start: following it leaves the car where it is, so the failure
+    is the case's outcome (``not_parked``), not a crash.
+
+    Parameters
+    ----------
+    plan : OptimalPlan
+    dt : float
+        Sample step [s], > 0.
+
+    Returns
+    -------
+    bikepark.planning.Plan
+        With the solver's ``status`` and ``solve_time`` [s].
+    """
+    from .base import Plan
+
+    if plan.success:
+        s = resample(plan, dt)
+        t, x, y, theta, v, phi, a = s.t, s.x, s.y, s.theta, s.v, s.phi, s.a
+    else:
+        t = np.zeros(1)
+        x, y, theta = plan.x[:1], plan.y[:1], plan.theta[:1]
+        v, phi, a = np.zeros(1), np.zeros(1), np.zeros(1)
+    if len(t) < 2:  # already parked, or failed: hold the pose for one step
+        t = np.array([0.0, dt])
+        x, y, theta, v, phi, a = (np.repeat(arr[:1], 2) for arr in (x, y, theta, v, phi, a))
+        v = np.zeros(2)
+        a = np.zeros(2)
+    return Plan.from_steering(t, x, y, theta, v, phi, a, plan.wheelbase,
+                              solve_time=plan.solve_time, status=plan.status)

@@ -1,0 +1,161 @@
+"""The controller ``optimal``: a time-optimal plan under the case's plant limits
+(:func:`bikepark.planning.optimal.plan_optimal`, CasADi and IPOPT) tracked with rear-wheel
+feedback (:mod:`.tracking`). ``docs/controllers.md``, "optimal".
+
+The plan is solved once per case, in Python, before the simulation
+(:func:`case_parameters`), and tracked open-loop in time (no receding horizon: the
+tracker corrects the deviations; replanning every sample would cost a solve, 0.1 to 1 s,
+per sample). The planner's limits (eq. opt_limits) are the plant's, times
+``limit_factor`` (< 1 leaves the tracker steering and braking authority); where the plant
+has none, ``default_steer`` and ``accel`` stand in, and the speed is at most ``v_max``
+(the same envelope as ``reeds_shepp``'s defaults, so the two compare under one car).
+The plan starts with straight wheels (``phi_start = 0``, the plant's initial steering).
+
+A solver failure is an outcome of the case, not a crash of the batch: the case's plan
+is then to stay at rest at the start, so the car does not move and the case ends
+``not_parked``; the solve time still counts in ``plan_time``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import ClassVar
+
+from .base import ControllerParams, Parameter
+from .tracking import (  # noqa: F401 (the controller interface)
+    N_STATES,
+    STATE_NAMES,
+    TRACKER_PARAMETERS,
+    derivative,
+    initial_state,
+    lyapunov,
+    output,
+    tracker_array,
+    update,
+)
+
+PARAMETERS = (
+    *TRACKER_PARAMETERS,
+    Parameter("wheelbase", "m", "the controller's wheelbase L (the plant may differ)",
+              greater_than=0.0),
+    Parameter("v_max", "m/s", "speed limit of the plan (eq. opt_limits)", default=1.5,
+              greater_than=0.0),
+    Parameter("accel", "m/s^2", "acceleration limit of the plan, at most limit_factor "
+              "times the plant's accel_limit (eq. opt_limits)", default=1.0,
+              greater_than=0.0),
+    Parameter("default_steer", "rad", "steering limit the planner assumes where the plant "
+              "has none (eq. opt_limits)", default=math.radians(35.0), greater_than=0.0,
+              less_than=math.pi / 2, angle=True),
+    Parameter("limit_factor", "-", "the plan's steering, steering-rate and acceleration "
+              "limits over the plant's, at most 1 (eq. opt_limits)", default=0.9,
+              greater_than=0.0, less_than=1.000001),
+    Parameter("energy_weight", "s^4/m^2", "weight w of the cost T + w integral a^2 dt "
+              "(eq. ocp_cost, docs/optimal.md)", default=0.0, at_least=0.0),
+    Parameter("n_intervals", "-", "shooting intervals of the refined solve (an integer; "
+              "the warm-started solves use half as many, at least 10)", default=60.0,
+              at_least=10.0, less_than=1001.0, integer=True),
+    Parameter("plan_dt", "s", "sample step of the plan handed to the tracker", default=0.02,
+              greater_than=0.0),
+)
+
+
+@dataclass(frozen=True)
+class Optimal(ControllerParams):
+    """Parameters of ``optimal`` (``docs/controllers.md``, "optimal").
+
+    Parameters
+    ----------
+    k_e : float
+        Lateral-error gain (eq. track_curvature) [1/m^2].
+    k_theta : float
+        Heading-error gain (eq. track_curvature) [1/m].
+    k_v : float
+        Speed-error gain (eq. track_speed) [1/s].
+    k_s : float
+        Arc-length-error gain (eq. track_speed) [1/s^2].
+    wheelbase : float
+        The controller's wheelbase L [m].
+    v_max : float
+        Speed limit of the plan (eq. opt_limits) [m/s].
+    accel : float
+        Acceleration limit of the plan, capped by ``limit_factor`` times the plant's
+        (eq. opt_limits) [m/s^2].
+    default_steer : float
+        Steering limit assumed without a plant limit (eq. opt_limits) [rad].
+    limit_factor : float
+        The plan's limits over the plant's, in (0, 1] (eq. opt_limits) [-].
+    energy_weight : float
+        Weight of the acceleration energy in the cost (eq. ocp_cost) [s^4/m^2].
+    n_intervals : float
+        Shooting intervals of the refined solve, an integer in [10, 1000] [-].
+    plan_dt : float
+        Sample step of the plan given to the tracker [s].
+    """
+
+    TYPE: ClassVar[str] = "optimal"
+    PARAMETERS: ClassVar[tuple[Parameter, ...]] = PARAMETERS
+
+    k_e: float
+    k_theta: float
+    k_v: float
+    k_s: float
+    wheelbase: float
+    v_max: float
+    accel: float
+    default_steer: float
+    limit_factor: float
+    energy_weight: float
+    n_intervals: float
+    plan_dt: float
+
+    def limits(self, plant):
+        """The planner's :class:`~bikepark.planning.optimal.Limits` for ``plant``
+        (eq. opt_limits): ``f`` = ``limit_factor`` times the plant's steering, steering
+        rate and acceleration limits (``default_steer``, none, ``accel`` where it has
+        none), the acceleration at most ``accel``, the speed at most ``v_max``."""
+        from ..planning.optimal import Limits
+
+        f = self.limit_factor
+        steer = f * (plant.steer_limit if plant.steer_limit is not None
+                     else self.default_steer)
+        accel = self.accel if plant.accel_limit is None else min(self.accel,
+                                                                 f * plant.accel_limit)
+        rate = None if plant.steer_rate_limit is None else f * plant.steer_rate_limit
+        return Limits(wheelbase=self.wheelbase, steer_limit=steer, accel_limit=accel,
+                      steer_rate_limit=rate, speed_limit=self.v_max)
+
+
+def check_available() -> None:
+    """:class:`~bikepark.planning.optimal.MissingDependencyError` (one line) unless
+    CasADi and rsplan import."""
+    from ..planning import optimal
+
+    optimal._casadi()
+    optimal._rsplan()
+
+
+def make_plan(params: Optimal, start, target, plant):
+    """The case's plan as a :class:`bikepark.planning.Plan` (``status`` the solver's;
+    a failed solve is a plan that stays at rest at the start)."""
+    from ..planning import optimal
+
+    n = int(params.n_intervals)
+    limits = params.limits(plant)
+    v0 = float(start[3]) if len(start) > 3 else 0.0
+    if abs(v0) > limits.speed_limit:  # a start faster than v_max: the plan may keep it
+        limits = dataclasses.replace(limits, speed_limit=abs(v0))
+    solution = optimal.plan_optimal((*start[:3], v0), target, limits=limits,
+                                    energy_weight=params.energy_weight,
+                                    n_coarse=max(10, n // 2), n_fine=n)
+    return optimal.as_plan(solution, params.plan_dt)
+
+
+def case_parameters(params: Optimal, start, target, plant):
+    """``(p, planning time [s])``: the tracker's gains and the sampled plan."""
+    path = make_plan(params, start, target, plant)
+    gains = (params.k_e, params.k_theta, params.k_v, params.k_s, params.wheelbase)
+    return tracker_array(gains, path, params.plan_dt), path.solve_time
+
+
