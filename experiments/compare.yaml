@@ -1,11 +1,12 @@
-# The paper's law against two baselines in the same harness (docs/controllers.md):
-# aicardi (Aicardi et al. 1995, lifted to the bicycle) and reeds_shepp (shortest
-# Reeds-Shepp path + rear-wheel feedback tracking). Two settings, each on the ideal plant
+# The paper's law against three baselines in the same harness (docs/controllers.md):
+# aicardi (Aicardi et al. 1995, lifted to the bicycle), reeds_shepp (shortest
+# Reeds-Shepp path + rear-wheel feedback tracking) and optimal (time-optimal plan under
+# the plant's limits, CasADi + IPOPT, same tracker; needs pip install 'bikepark[optimal]'). Two settings, each on the ideal plant
 # and on the realistic plant of docs/realism.md (L = 2.7 m, |phi| <= 35 deg,
 # |dphi/dt| <= 25 deg/s, |a| <= 2 m/s^2, sampled at Ts = 0.02 s): the paper's benchmark
 # starts (x0 = 0, y0 = +-1 m, theta0 = 0, at rest) and a grid of starts.
 name: compare
-description: "Paper's law vs aicardi vs reeds_shepp: benchmark and start grid, ideal and realistic plant"
+description: "Paper's law vs aicardi vs reeds_shepp vs optimal: benchmark and start grid, ideal and realistic plant"
 wheelbase: 2.7                      # L [m], the controllers' and the plants'
 target: {x: 0.0, y: 0.0, theta: 0.0}
 horizon: 30.0                       # T [s]
@@ -23,6 +24,9 @@ cases:
   reeds_shepp.bench.ideal:
     controller: {type: reeds_shepp}
     initial: *bench
+  optimal.bench.ideal:
+    controller: {type: optimal}
+    initial: *bench
   # the paper's benchmark starts, realistic plant
   paper.bench.real:
     controller: {type: polar_bicycle, k1: 0.6, k2: 1.4, k3: 1.0, k4: 2.0}
@@ -39,6 +43,11 @@ cases:
     initial: *bench
     plant: *real
     sensing: *sampled
+  optimal.bench.real:
+    controller: {type: optimal}
+    initial: *bench
+    plant: *real
+    sensing: *sampled
   # a grid of starts: 3 x 3 positions x 3 headings
   paper.grid.ideal:
     controller: {type: polar_bicycle, k1: 0.6, k2: 1.4, k3: 1.0, k4: 2.0}
@@ -48,6 +57,9 @@ cases:
     initial: *grid
   reeds_shepp.grid.ideal:
     controller: {type: reeds_shepp}
+    initial: *grid
+  optimal.grid.ideal:
+    controller: {type: optimal}
     initial: *grid
   paper.grid.real:
     controller: {type: polar_bicycle, k1: 0.6, k2: 1.4, k3: 1.0, k4: 2.0}
@@ -61,6 +73,11 @@ cases:
     sensing: *sampled
   reeds_shepp.grid.real:
     controller: {type: reeds_shepp}
+    initial: *grid
+    plant: *real
+    sensing: *sampled
+  optimal.grid.real:
+    controller: {type: optimal}
     initial: *grid
     plant: *real
     sensing: *sampled

@@ -176,6 +176,7 @@ def test_reeds_shepp_parks_on_the_realistic_plant_near_its_plan(start):
     assert metrics.OUTCOMES[int(summary["outcome"][0])] == "parked"
     dist = _distance_to_polyline(path.x, path.y, res.columns["x"][0], res.columns["y"][0])
     assert dist.max() < REAL_TRACKING_BOUND
+    assert summary["cusps"][0] == len(path.cusps)  # no reversal at a stop (track_stop)
     # the steering never moves faster than the limit, and the plan stops at every
     # curvature step: |dkappa/dt| of the plan is 0 wherever it moves (eq. rs_stops)
     assert summary["peak_abs_steer_rate"][0] <= REAL.steer_rate_limit * (1 + 1e-9)

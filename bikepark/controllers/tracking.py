@@ -30,6 +30,10 @@ rear axle (searched among the samples of the current gear run within
   (``s v <= 0``), ``s a >= -k_v s v``: the speed loop brakes a backward creep to rest
   but never drives through zero speed against the gear, so the car stops at a cusp or
   at the goal instead of reversing by the millimetres it arrived early;
+- eq. track_stop: the braking feed-forward is at most what stops the car within one
+  plan step ``dt``: ``s a_ref >= -max(s v, 0) / dt``. It binds only in the last
+  centimetres per second before a stop, where it keeps a braking command held for a
+  control sample (``Ts <= dt``) from carrying the car through zero speed;
 - eq. track_dwell: where the plan waits at rest (``|v_ref| <`` :data:`AT_REST` at both time samples
   around ``t``: a dwell for the steering), ``kappa_p`` is the time-indexed sample's,
   so the car steers to the curvature of the stretch ahead before it moves.
@@ -175,6 +179,10 @@ def output(t, xc, meas, target, p):
         a_ref = 0.0
     run = _at(p, k, C_RUN)
     gear = _at(p, k, C_GEAR)
+    # eq. track_stop: braking feed-forward at most what stops the car in one plan step
+    brake_max = max(gear * meas[3], 0.0) / dt
+    if gear * a_ref < -brake_max:
+        a_ref = -gear * brake_max
     # the nearest point of the current gear run near the reference
     w = int(math.ceil(WINDOW / dt))
     lo = max(0, k - w)
