@@ -55,13 +55,19 @@ tune: $(STAMP)
 	$(VENV)/bin/bikepark report runs/tune_realistic --out reports/tune_realistic
 	cp runs/tune_realistic/best.yaml reports/tune_realistic/best.yaml
 
-# The paper's law against the baselines (aicardi, reeds_shepp), ideal and realistic plant,
-# and its report into reports/compare/ (the compute-time column is wall time: it differs
-# from machine to machine; every other number is reproducible).
+# The paper's law against the baselines (aicardi, reeds_shepp, optimal: needs
+# pip install '.[optimal]'), ideal and realistic plant, its report into reports/compare/
+# (the compute-time column is wall time: it differs from machine to machine; every other
+# number is reproducible) and the clip reports/compare/compare.gif: the start
+# (-6, 0.5, 0) on the realistic plant under each controller (the four case ids of that
+# start in the grid.real groups; they change when the spec's cases do).
+COMPARE_CLIP := 93c7ddd96429a22a b2bffde332cad26d b68409460e570088 5ffb5591afb8a3ad
 compare: $(STAMP)
 	rm -rf runs/compare
 	$(VENV)/bin/bikepark run experiments/compare.yaml --out runs/compare
 	$(VENV)/bin/bikepark report runs/compare --out reports/compare
+	$(VENV)/bin/bikepark animate runs/compare --out reports/compare/compare.gif \
+		$(addprefix --case ,$(COMPARE_CLIP)) --size 800x450 --fps 8 --speed 2
 
 clean:
 	rm -rf $(VENV) runs

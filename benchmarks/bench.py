@@ -10,13 +10,16 @@ Printed in one run: per-case solve_ivp (``simulate.simulate``, on a subset,
 extrapolated), python-control ``input_output_response`` (subset), the numba
 engine on 1 core, on 2 processes and on 2 prange threads, the right-hand-side
 floor, the max error against the tight reference, compile times (cold/warm, in
-a fresh cache directory), peak RSS, the end-to-end ``bikepark run`` figures and the
-seconds per frame of ``bikepark animate``.
+a fresh cache directory), peak RSS, the end-to-end ``bikepark run`` figures, the
+seconds per frame of ``bikepark animate`` and the compute time per case of each
+controller type (polar_bicycle compiled, aicardi, reeds_shepp, optimal) on the same
+starts, as ratios against the compiled law.
 Times are medians over repeats (wall clock; CPU time of this process in
 brackets where it is meaningful): the machine is shared, so wall-clock minima
 and CPU times are printed as well.
 
-Usage: ``python benchmarks/bench.py [--quick] [--scipy-reference] [--no-e2e]``.
+Usage: ``python benchmarks/bench.py [--quick] [--scipy-reference] [--no-e2e]
+[--tune-only] [--controllers-only]``.
 """
 
 from __future__ import annotations
@@ -577,6 +580,78 @@ def bench_optimal(repeats: int = 3):
     return rows
 
 
+def controller_starts():
+    """The start grid of experiments/compare.yaml: x0 in {-6, -3, 4} m, y0 in {-2, 0.5, 3}
+    m, theta0 in {-45, 0, 90} degrees, at rest (27 starts)."""
+    return [(x, y, math.radians(th), 0.0) for x in (-6.0, -3.0, 4.0)
+            for y in (-2.0, 0.5, 3.0) for th in (-45.0, 0.0, 90.0)]
+
+
+def bench_controllers(repeats: int = 3):
+    """Compute time per case of each controller type on the same starts, one chunk per
+    type and plant, in this process (warm kernels: one untimed chunk first).
+
+    The setting of experiments/compare.yaml: L = 2.7 m, T = 30 s, dt = 0.02 s, the start
+    grid of :func:`controller_starts`, the ideal plant and the realistic one (35 deg,
+    25 deg/s, 2 m/s^2, sampled at 0.02 s), default parameters (the paper's forward gains).
+    ``optimal`` is skipped without CasADi. Returns ``{plant: [(type, median wall per case
+    [s], median planning per case [s], parked)]}``: wall time of ``simulate_chunk`` +
+    ``summarize_chunk`` (planning included) over the number of starts.
+    """
+    from bikepark.controllers import CONTROLLERS
+    from bikepark.plant import Plant
+    from bikepark.sim import engines, metrics
+    from bikepark.sim.case import ParkTolerance, Sensing
+
+    L = 2.7
+    tol = ParkTolerance(0.05, math.radians(2.0), 0.05)
+    plants = {"ideal": (None, Sensing()),
+              "realistic": (Plant(L, steer_limit=math.radians(35.0),
+                                  steer_rate_limit=math.radians(25.0), accel_limit=2.0),
+                            Sensing(sample_time=0.02))}
+    types = ["polar_bicycle", "aicardi", "reeds_shepp", "optimal"]
+    try:
+        CONTROLLERS["optimal"].check_available()
+    except ImportError:
+        types.remove("optimal")
+    out = {}
+    for pname, (plant, sensing) in plants.items():
+        rows = []
+        for name in types:
+            kw = dict(k1=0.6, k2=1.4, k3=1.0, k4=2.0) if name == "polar_bicycle" else {}
+            params = CONTROLLERS[name].make(wheelbase=L, **kw)
+            cases = [Case(*st, params, plant=plant, horizon=30.0, dt=0.02, sensing=sensing,
+                          park_tolerance=tol) for st in controller_starts()]
+
+            def run(cases=cases):
+                res = engines.simulate_chunk(cases, "numba")
+                return engines.summarize_chunk(res, cases, "numba")[0]
+
+            run()  # compile / load the kernels, build the NLP
+            wall, _, _, summary = timed(run, repeats)
+            parked = int(np.sum([metrics.OUTCOMES[int(o)] == "parked"
+                                 for o in summary["outcome"]]))
+            rows.append((name, wall / len(cases), float(np.median(summary["plan_time"])),
+                         parked))
+        out[pname] = rows
+    return out
+
+
+def print_controllers(repeats: int) -> None:
+    """The compute time per case of each controller type, as ratios against the compiled
+    paper law measured in the same process."""
+    n = len(controller_starts())
+    print(f"\ncontroller types: compute time per case ({n} starts of experiments/compare.yaml"
+          f", T = 30 s, dt = 0.02 s, 1 process, median of {repeats}; planning in Python "
+          "inside the case):")
+    for plant, rows in bench_controllers(repeats).items():
+        base = rows[0][1]
+        for name, per_case, plan, parked in rows:
+            line(f"{plant:<9} {name}",
+                 f"{per_case * 1e3:8.2f} ms/case  x{per_case / base:7.1f} of polar_bicycle  "
+                 f"(planning {plan * 1e3:.1f} ms; parked {parked}/{n})")
+
+
 def bench_dask(repeats: int = 3, workers: int = 2, dt: float = 0.05, chunk_size: int = 64):
     """Throughput of ``bikepark run`` on the Dask executor against the local process pool.
 
@@ -790,9 +865,14 @@ def main(argv=None) -> int:
     ap.add_argument("--no-e2e", action="store_true", help="skip the bikepark run figures")
     ap.add_argument("--tune-only", action="store_true",
                     help="only the tune objective against bikepark run")
+    ap.add_argument("--controllers-only", action="store_true",
+                    help="only the compute time per case of each controller type")
     args = ap.parse_args(argv)
     if args.tune_only:
         print_tune(3 if args.quick else 7)
+        return 0
+    if args.controllers_only:
+        print_controllers(3 if args.quick else 5)
         return 0
     repeats = 3 if args.quick else 7
     n_ivp, n_ctl = (6, 3) if args.quick else (24, 8)
@@ -983,6 +1063,7 @@ def main(argv=None) -> int:
     for label, sec in rows:
         line(label, f"{sec * 1e3:7.1f} ms/frame  x{base / sec:.2f} vs whole figure")
     print_tune(repeats)
+    print_controllers(3 if args.quick else 5)
     print(f"\nload average at end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     return 0
 

@@ -497,7 +497,9 @@ def case_table(cases):
     for r in cases.itertuples():
         rows.append({
             "case": case_label(r, with_gains=False)[:44],
-            "k1, k2, k3, k4": f"{r.k1:g}, {r.k2:g}, {r.k3:g}, {r.k4:g}",
+            "k1, k2, k3, k4": (f"{r.k1:g}, {r.k2:g}, {r.k3:g}, {r.k4:g}"
+                               if getattr(r, "controller", "polar_bicycle") == "polar_bicycle"
+                               else r.controller),
             "status": r.status,
             "t_park [s]": _fmt(r.t_park),
             "|φ| max [°]": _fmt(math.degrees(r.peak_abs_steer)
@@ -681,7 +683,9 @@ def build_figures(run: Run):
               C.comparison_table(cases))], figsize=(16.5, 8.27))))
         if have_traj and starts:
             pages.append(("compare_trajectories",
-                          C.plot_overlaid_trajectories(cases, scan.kept, starts)))
+                          C.plot_overlaid_trajectories(
+                              cases, dict(tuple(scan.kept.groupby("case_id", sort=False))),
+                              starts)))
         pages.append(("compare_pareto", C.plot_pareto(cases)))
     if have_traj and small:
         sel = ordered_cases(cases)

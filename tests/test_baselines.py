@@ -450,3 +450,46 @@ def test_comparison_table_counts_the_runs_outcomes(runs):
         assert row["cases"] == str(len(sub))
     starts = comparison.chosen_starts(cases)
     assert len(starts) == 2  # both starts ran with every controller
+
+
+def test_optimal_without_casadi_exits_2_from_the_cli(monkeypatch, tmp_path):
+    import sys
+
+    from click.testing import CliRunner
+
+    from bikepark.cli import main
+
+    monkeypatch.setitem(sys.modules, "casadi", None)
+    spec = tmp_path / "opt.yaml"
+    spec.write_text(SPEC.format(extra="").replace("type: reeds_shepp, v_max: [1.0, 1.5]",
+                                                  "type: optimal"))
+    result = CliRunner().invoke(main, ["run", str(spec), "--out", str(tmp_path / "run")])
+    assert result.exit_code == 2
+    assert result.output.strip().endswith("controller type 'optimal' needs CasADi: "
+                                          "pip install 'bikepark[optimal]'")
+    assert len(result.output.strip().splitlines()) == 1
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.slow
+def test_report_overlays_every_contenders_path(runs):
+    """The comparison page draws one path per case at each chosen start, and the path is
+    the stored trajectory (the page once drew only the markers)."""
+    import matplotlib.pyplot as plt
+
+    from bikepark.iotools.rundir import open_run
+    from bikepark.plotting import comparison
+    from bikepark.report import build_figures
+
+    run = open_run(runs[1])
+    pages, scan = build_figures(run)
+    fig = dict(pages)["compare_trajectories"]
+    lines = {ln.get_gid(): ln for ax in fig.axes for ln in ax.get_lines()
+             if (ln.get_gid() or "").startswith("overlay:")}
+    ids = comparison.overlay_ids(run.cases, comparison.chosen_starts(run.cases))
+    assert set(lines) == {f"overlay:{cid}" for cid in ids} and len(ids) == 8  # 2 + 2 + 4
+    for cid in ids:
+        stored = scan.kept[scan.kept["case_id"] == cid]
+        assert np.array_equal(lines[f"overlay:{cid}"].get_xdata(), stored["x"].to_numpy())
+    for _, f in pages:
+        plt.close(f)

@@ -89,7 +89,11 @@ def plain_text(text) -> str:
 
 
 def gains_label(row) -> str:
-    """``"k = (k1, k2, k3, k4)"`` of a cases row."""
+    """``"k = (k1, k2, k3, k4)"`` of a cases row of the paper's law; the controller type
+    (``"reeds_shepp"``) of a row of another controller (its k columns are null)."""
+    controller = getattr(row, "controller", "polar_bicycle")
+    if controller != "polar_bicycle":
+        return str(controller)
     return f"k = ({row.k1:g}, {row.k2:g}, {row.k3:g}, {row.k4:g})"
 
 
