@@ -349,24 +349,30 @@ def _straight_guess(z0, n):
     return T, X, np.zeros((n, _NU))
 
 
-def _kappa(segment, radius):
-    if segment.type == "straight":
-        return 0.0
-    return (1.0 if segment.type == "left" else -1.0) / radius
-
-
 def _arc(pose, signed_length, kappa):
-    """Pose after ``signed_length`` [m] (negative: reversing) at curvature ``kappa`` [1/m]."""
-    x, y, th = pose
-    if kappa == 0.0:
-        return x + signed_length * math.cos(th), y + signed_length * math.sin(th), th
-    dth = signed_length * kappa
-    return (x + (math.sin(th + dth) - math.sin(th)) / kappa,
-            y - (math.cos(th + dth) - math.cos(th)) / kappa, th + dth)
+    """Pose after ``signed_length`` [m] (negative: reversing) at curvature ``kappa`` [1/m]
+    (eq. rs_geometry of :mod:`.reeds_shepp`, its one owner)."""
+    from .reeds_shepp import _pose_along
+
+    x, y, th = _pose_along(*pose, kappa, signed_length)
+    return float(x), float(y), float(th)
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One segment of a Reeds-Shepp path: curvature ``kappa`` (``+-1/R`` or 0) [1/m],
+    ``direction`` (+1 forward, -1 reverse) and ``length`` > 0 [m]."""
+
+    kappa: float
+    direction: int
+    length: float
 
 
 def reeds_shepp_segments(start, limits: Limits):
-    """The shortest Reeds-Shepp path from ``start`` to the origin (target frame).
+    """The shortest Reeds-Shepp path from ``start`` to the origin (target frame), from
+    :func:`bikepark.planning.reeds_shepp.shortest_path` (the one owner of the ``rsplan``
+    call, with ``length_tolerance=0.0``: rsplan's default returns a path up to 2 m longer
+    than the shortest, ``docs/optimal.md``).
 
     Parameters
     ----------
@@ -377,16 +383,15 @@ def reeds_shepp_segments(start, limits: Limits):
 
     Returns
     -------
-    list
-        rsplan segments with nonzero length (``type``, ``direction``, ``length`` [m]);
-        empty when the start is the target. rsplan is called with
-        ``length_tolerance=0.0``: its default returns a path up to 2 m longer than the
-        shortest (``docs/optimal.md``).
+    list of Segment
+        Empty when the start is the target.
     """
-    rsplan = _rsplan()
-    path = rsplan.path(tuple(float(c) for c in start), (0.0, 0.0, 0.0), limits.turning_radius,
-                       0.0, 0.05, length_tolerance=0.0)
-    return [s for s in path.segments if abs(s.length) > 1e-12]
+    from .reeds_shepp import shortest_path
+
+    _rsplan()
+    _, segments = shortest_path(tuple(float(c) for c in start), (0.0, 0.0, 0.0),
+                                limits.turning_radius)
+    return [Segment(kappa, direction, length) for kappa, direction, length in segments]
 
 
 def _reeds_shepp_guess(z0, n, limits: Limits):
@@ -400,7 +405,6 @@ def _reeds_shepp_guess(z0, n, limits: Limits):
     (capped by ``speed_limit``), which keeps its speed and acceleration within the limits.
     The controls are finite differences, clipped.
     """
-    radius = limits.turning_radius
     accel = limits.accel_limit
     v0, phi0 = float(z0[3]), float(z0[4])
     brake_T = abs(v0) / accel
@@ -417,7 +421,7 @@ def _reeds_shepp_guess(z0, n, limits: Limits):
         else:
             runs.append([seg])
     v_guess = min(GUESS_SPEED, math.inf if limits.speed_limit is None else limits.speed_limit)
-    run_len = [sum(abs(s.length) for s in run) for run in runs]
+    run_len = [sum(seg.length for seg in run) for run in runs]
     run_T = [max(2 * ln / v_guess, math.sqrt(2 * math.pi * ln / accel), 1.0)
              for ln in run_len]
     edges = brake_T + np.concatenate(([0.0], np.cumsum(run_T)))
@@ -426,7 +430,7 @@ def _reeds_shepp_guess(z0, n, limits: Limits):
     for run in runs:
         pose = run_start[-1]
         for seg in run:
-            pose = _arc(pose, seg.direction * abs(seg.length), _kappa(seg, radius))
+            pose = _arc(pose, seg.direction * seg.length, seg.kappa)
         run_start.append(pose)
 
     X = np.zeros((n + 1, _NX))
@@ -443,8 +447,8 @@ def _reeds_shepp_guess(z0, n, limits: Limits):
         speed = run_len[i] * (1 - math.cos(2 * math.pi * tau)) / run_T[i]
         pose, kappa = run_start[i], 0.0
         for j, seg in enumerate(runs[i]):
-            length = abs(seg.length)
-            kappa = _kappa(seg, radius)
+            length = seg.length
+            kappa = seg.kappa
             if s <= length or j == len(runs[i]) - 1:
                 pose = _arc(pose, seg.direction * min(s, length), kappa)
                 break
