@@ -53,6 +53,13 @@ cases:
 N_CHUNKS = 50
 
 
+
+def _unmeasured(frame):
+    """A cases table without the measured (wall-time) columns, which differ run to run."""
+    from bikepark.sim.metrics import METRICS
+
+    return frame.drop(columns=[m.name for m in METRICS if m.measured and m.name in frame])
+
 def invoke(*args):
     return CliRunner().invoke(main, [str(a) for a in args])
 
@@ -189,8 +196,8 @@ def _done(out):
 
 
 def assert_equal_runs(a, b):
-    pd.testing.assert_frame_equal(pd.read_parquet(a / store.CASES),
-                                  pd.read_parquet(b / store.CASES))
+    pd.testing.assert_frame_equal(_unmeasured(pd.read_parquet(a / store.CASES)),
+                                  _unmeasured(pd.read_parquet(b / store.CASES)))
     pd.testing.assert_frame_equal(pd.read_parquet(a / store.TRAJECTORIES),
                                   pd.read_parquet(b / store.TRAJECTORIES))
 

@@ -52,8 +52,15 @@ cases:
 MANY_CHUNKS = 40
 
 
+
+def _unmeasured(frame):
+    """A cases table without the measured (wall-time) columns, which differ run to run."""
+    from bikepark.sim.metrics import METRICS
+
+    return frame.drop(columns=[m.name for m in METRICS if m.measured and m.name in frame])
+
 def read(run_dir):
-    return (pd.read_parquet(run_dir / store.CASES),
+    return (_unmeasured(pd.read_parquet(run_dir / store.CASES)),
             pd.read_parquet(run_dir / store.TRAJECTORIES))
 
 

@@ -66,6 +66,13 @@ cases:
 N_FEW = 8
 
 
+
+def _unmeasured(frame):
+    """A cases table without the measured (wall-time) columns, which differ run to run."""
+    from bikepark.sim.metrics import METRICS
+
+    return frame.drop(columns=[m.name for m in METRICS if m.measured and m.name in frame])
+
 def invoke(*args, **kw):
     return CliRunner().invoke(main, [str(a) for a in args], **kw)
 
@@ -82,8 +89,8 @@ def one_error_line(result, code: int = 2) -> str:
 
 
 def assert_equal_runs(a: Path, b: Path, trajectories: bool = True) -> None:
-    pd.testing.assert_frame_equal(pd.read_parquet(a / store.CASES),
-                                  pd.read_parquet(b / store.CASES))
+    pd.testing.assert_frame_equal(_unmeasured(pd.read_parquet(a / store.CASES)),
+                                  _unmeasured(pd.read_parquet(b / store.CASES)))
     if trajectories:
         pd.testing.assert_frame_equal(pd.read_parquet(a / store.TRAJECTORIES),
                                       pd.read_parquet(b / store.TRAJECTORIES))
