@@ -1,4 +1,4 @@
-"""The baseline controllers (aicardi, reeds_shepp) in the harness: hand-derived first
+"""The baseline controllers (aicardi, reeds_shepp, optimal) in the harness: hand-derived first
 commands, the growing curvature demand of the lifted unicycle law, parking from easy
 starts, the Reeds-Shepp plan against rsplan, tracking accuracy, spec errors, the
 controllers command, the comparison table, and 1 vs 2 workers."""
@@ -78,8 +78,10 @@ def test_aicardi_curvature_demand_grows_like_one_over_rho():
     assert np.all(np.diff(steer) > 0) and steer[-1] > math.radians(85)
 
 
-@pytest.mark.parametrize("name", ["aicardi", "reeds_shepp"])
+@pytest.mark.parametrize("name", ["aicardi", "reeds_shepp", "optimal"])
 def test_parks_from_easy_starts_on_the_ideal_plant(name):
+    if name == "optimal":
+        pytest.importorskip("casadi")
     cases = [Case(*start, _controller(name), horizon=30.0, dt=0.02, park_tolerance=TOL)
              for start in EASY.values()]
     res = engines.simulate_chunk(cases, "numba")
@@ -150,6 +152,68 @@ def test_tracked_path_stays_near_the_plan(start):
     assert summary["plan_time"][0] > 0.0
 
 
+#: The realistic plant of experiments/compare.yaml (docs/realism.md): |phi| <= 35 deg,
+#: |dphi/dt| <= 25 deg/s, |a| <= 2 m/s^2, sampled at Ts = 0.02 s.
+REAL = Plant(L, steer_limit=math.radians(35.0), steer_rate_limit=math.radians(25.0),
+             accel_limit=2.0)
+#: How far the tracked path may stray from the plan on the realistic plant [m]: the
+#: sampled, rate-limited steering lags the plan's by up to one sample (eq. rs_stops keeps
+#: the curvature steps at rest).
+REAL_TRACKING_BOUND = 0.03
+
+
+@pytest.mark.parametrize("start", [*EASY.values(), *[(*s, 0.0) for s in STARTS]])
+def test_reeds_shepp_parks_on_the_realistic_plant_near_its_plan(start):
+    from bikepark.sim.case import Sensing
+
+    params = _controller("reeds_shepp")
+    case = Case(*start, params, plant=REAL, horizon=30.0, dt=0.02,
+                sensing=Sensing(sample_time=0.02), park_tolerance=TOL)
+    path = make_plan(params, start, case.target, case.plant)
+    res = engines.simulate_chunk([case], "numba")
+    summary, finite = engines.summarize_chunk(res, [case], "numba")
+    assert finite[0], res.message
+    assert metrics.OUTCOMES[int(summary["outcome"][0])] == "parked"
+    dist = _distance_to_polyline(path.x, path.y, res.columns["x"][0], res.columns["y"][0])
+    assert dist.max() < REAL_TRACKING_BOUND
+    assert summary["cusps"][0] == len(path.cusps)  # no reversal at a stop (track_stop)
+    # the steering never moves faster than the limit, and the plan stops at every
+    # curvature step: |dkappa/dt| of the plan is 0 wherever it moves (eq. rs_stops)
+    assert summary["peak_abs_steer_rate"][0] <= REAL.steer_rate_limit * (1 + 1e-9)
+    moving = np.abs(path.v[1:]) + np.abs(path.v[:-1]) > tracking.AT_REST
+    assert np.all(np.diff(path.kappa)[moving] == 0.0)
+
+
+def test_dwell_at_every_curvature_step_under_a_rate_limit():
+    """Start (0, 1, 0): rsplan's path has 5 segments (curvatures alternating +-1/R and
+    two cusps). With the 25 deg/s limit the plan rests at every junction for
+    |delta phi| / rate; without a limit only at the cusps, with no wait."""
+    params = _controller("reeds_shepp")
+    R = params.turning_radius(REAL)
+    rate = math.radians(25.0)
+    free = rs_plan((0.0, 1.0, 0.0), (0.0, 0.0, 0.0), R, 1.5, 1.0, 0.01, L, None)
+    limited = rs_plan((0.0, 1.0, 0.0), (0.0, 0.0, 0.0), R, 1.5, 1.0, 0.01, L, rate)
+    import rsplan
+
+    segs = [s for s in rsplan.path((0.0, 1.0, 0.0), (0.0, 0.0, 0.0), R, 0.0, 0.05,
+                                   length_tolerance=0.0).segments if abs(s.length) > 1e-9]
+    kappas = [{"left": 1 / R, "right": -1 / R, "straight": 0.0}[s.type] for s in segs]
+    phis = [0.0] + [math.atan(L * k) for k in kappas]
+    dwell = sum(abs(b - a) for a, b in zip(phis[:-1], phis[1:], strict=True)) / rate
+    # each segment is its own trapezoid in the limited plan: time = dwell + sum of them
+    from bikepark.planning.reeds_shepp import profile
+
+    drive = sum(profile(abs(s.length), 1.5, 1.0)[0] for s in segs)
+    assert limited.duration == pytest.approx(dwell + drive, rel=1e-9)
+    assert free.duration < limited.duration
+    # stops: v = 0 at every junction of the limited plan
+    s_junction = np.cumsum([abs(s.length) for s in segs])[:-1]
+    arc = np.concatenate([[0.0], np.cumsum(np.abs(np.diff(limited.sigma())))])
+    for sj in s_junction:
+        i = int(np.argmin(np.abs(arc - sj)))
+        assert abs(limited.v[i]) < 0.05
+
+
 def test_turning_radius_follows_the_plant():
     params = _controller("reeds_shepp", radius_factor=1.0)
     assert params.turning_radius(Plant(L, steer_limit=math.radians(30))) == \
@@ -167,6 +231,108 @@ def test_tracker_data_layout_round_trips():
                                             params.k_s, L]
     assert set(np.unique(rows[:, tracking.C_GEAR])) == {-1.0, 1.0}
     assert np.all(np.diff(rows[:, tracking.C_RUN]) >= 0)
+
+
+# -- optimal ---------------------------------------------------------------------------
+
+
+#: How much later than reeds_shepp's the optimal plan's tracked t_park may be [s]: both
+#: t_park are sample times (dt = 0.02 s) of a tracked car settling into the 5 cm
+#: tolerance; on a straight start both plans are the same bang-bang profile, so they tie
+#: up to the tracker's settling, a few samples.
+T_PARK_TOLERANCE = 0.1
+
+
+@pytest.mark.parametrize("start", [*EASY.values(), *[(*s, 0.0) for s in STARTS]])
+def test_optimal_parks_no_later_than_reeds_shepp(start):
+    """Ideal plant, the same envelope for both planners (|v| <= 1.5 m/s, |a| <= 1 m/s^2,
+    35 degrees of steering, reeds_shepp at 1.2 times the minimum radius, optimal at 0.9
+    of the steering): the time-optimal plan is at most as slow as the shortest path
+    under a trapezoidal profile, and the tracked cars park accordingly."""
+    pytest.importorskip("casadi")
+    t_park = {}
+    for name in ("reeds_shepp", "optimal"):
+        case = Case(*start, _controller(name), horizon=30.0, dt=0.02, park_tolerance=TOL)
+        res = engines.simulate_chunk([case], "numba")
+        summary, finite = engines.summarize_chunk(res, [case], "numba")
+        assert finite[0], res.message
+        assert metrics.OUTCOMES[int(summary["outcome"][0])] == "parked", name
+        t_park[name] = summary["t_park"][0]
+    assert t_park["optimal"] <= t_park["reeds_shepp"] + T_PARK_TOLERANCE, t_park
+
+
+def test_optimal_plans_within_the_plants_limits_times_the_factor():
+    pytest.importorskip("casadi")
+    from bikepark.controllers import optimal
+
+    params = _controller("optimal")
+    lim = params.limits(REAL)
+    assert lim.steer_limit == pytest.approx(0.9 * math.radians(35.0))
+    assert lim.steer_rate_limit == pytest.approx(0.9 * math.radians(25.0))
+    assert lim.accel_limit == 1.0 and lim.speed_limit == 1.5  # accel = min(1, 0.9 * 2)
+    path = optimal.make_plan(params, (0.0, 1.0, 0.0, 0.0), (0.0, 0.0, 0.0), REAL)
+    assert path.status in ("solved", "acceptable")
+    phi = np.arctan(L * path.kappa)
+    assert np.abs(phi).max() <= lim.steer_limit * (1 + 1e-6)
+    assert np.abs(np.diff(phi) / np.diff(path.t)).max() <= lim.steer_rate_limit * (1 + 1e-3)
+    assert np.abs(path.v).max() <= 1.5 * (1 + 1e-6)
+    assert math.hypot(path.x[-1], path.y[-1]) < 1e-3
+
+
+def test_a_failed_solve_is_the_cases_outcome(monkeypatch):
+    """An IPOPT failure (here: one iteration allowed) is a plan at rest at the start:
+    the case runs, the car does not move, the outcome is not_parked."""
+    pytest.importorskip("casadi")
+    from bikepark.planning import optimal as op
+
+    real = op.plan_optimal
+    monkeypatch.setattr(op, "plan_optimal", lambda *a, **kw: real(*a, **{**kw, "max_iter": 1}))
+    case = Case(0.0, 1.0, 0.0, 0.0, _controller("optimal"), horizon=3.0, dt=0.02,
+                park_tolerance=TOL)
+    res = engines.simulate_chunk([case], "numba")
+    summary, finite = engines.summarize_chunk(res, [case], "numba")
+    assert finite[0]
+    assert metrics.OUTCOMES[int(summary["outcome"][0])] == "not_parked"
+    assert np.abs(res.columns["v"][0]).max() == 0.0
+    assert summary["plan_time"][0] > 0.0
+
+
+def test_optimal_without_casadi_is_one_line_at_validation(monkeypatch):
+    import sys
+
+    from bikepark.experiment.spec import SpecError, loads_spec
+
+    monkeypatch.setitem(sys.modules, "casadi", None)
+    text = SPEC.format(extra="").replace("type: reeds_shepp", "type: optimal")
+    text = text.replace("v_max: [1.0, 1.5]", "v_max: 1.5")
+    with pytest.raises(SpecError) as err:
+        loads_spec(text, "compare.yaml")
+    message = str(err.value)
+    assert "\n" not in message
+    assert message.endswith("controller type 'optimal' needs CasADi: "
+                            "pip install 'bikepark[optimal]'")
+    assert message.startswith("compare.yaml: cases.rs.controller.type")
+
+
+@pytest.mark.parametrize("extra, words", [
+    ("n_intervals: 12.5", ["cases.rs.controller.n_intervals", "an integer"]),
+    ("n_intervals: 5", ["cases.rs.controller.n_intervals", "n_intervals >= 10"]),
+    ("limit_factor: 1.5", ["cases.rs.controller.limit_factor", "limit_factor <"]),
+    ("energy_weight: -1", ["cases.rs.controller.energy_weight", "energy_weight >= 0"]),
+    ("n_interval: 60", ["cases.rs.controller.n_interval", "did you mean 'n_intervals'"]),
+])
+def test_bad_optimal_parameters_are_one_line_errors(extra, words):
+    pytest.importorskip("casadi")
+    from bikepark.experiment.spec import SpecError, loads_spec
+
+    text = SPEC.format(extra="").replace("type: reeds_shepp, v_max: [1.0, 1.5]",
+                                         f"type: optimal, {extra}")
+    with pytest.raises(SpecError) as err:
+        loads_spec(text, "compare.yaml")
+    message = str(err.value)
+    assert "\n" not in message and message.startswith("compare.yaml")
+    for w in words:
+        assert w in message, message
 
 
 # -- spec, CLI -------------------------------------------------------------------------
@@ -249,7 +415,7 @@ def runs(tmp_path_factory):
     out = {}
     for workers in (1, 2):
         path = tmp_path_factory.mktemp(f"w{workers}") / "run"
-        runner.run(spec, path, workers=workers, progress="none")
+        runner.run(spec, path, workers=workers, progress="quiet")
         out[workers] = path
     return out
 
@@ -284,3 +450,46 @@ def test_comparison_table_counts_the_runs_outcomes(runs):
         assert row["cases"] == str(len(sub))
     starts = comparison.chosen_starts(cases)
     assert len(starts) == 2  # both starts ran with every controller
+
+
+def test_optimal_without_casadi_exits_2_from_the_cli(monkeypatch, tmp_path):
+    import sys
+
+    from click.testing import CliRunner
+
+    from bikepark.cli import main
+
+    monkeypatch.setitem(sys.modules, "casadi", None)
+    spec = tmp_path / "opt.yaml"
+    spec.write_text(SPEC.format(extra="").replace("type: reeds_shepp, v_max: [1.0, 1.5]",
+                                                  "type: optimal"))
+    result = CliRunner().invoke(main, ["run", str(spec), "--out", str(tmp_path / "run")])
+    assert result.exit_code == 2
+    assert result.output.strip().endswith("controller type 'optimal' needs CasADi: "
+                                          "pip install 'bikepark[optimal]'")
+    assert len(result.output.strip().splitlines()) == 1
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.slow
+def test_report_overlays_every_contenders_path(runs):
+    """The comparison page draws one path per case at each chosen start, and the path is
+    the stored trajectory (the page once drew only the markers)."""
+    import matplotlib.pyplot as plt
+
+    from bikepark.iotools.rundir import open_run
+    from bikepark.plotting import comparison
+    from bikepark.report import build_figures
+
+    run = open_run(runs[1])
+    pages, scan = build_figures(run)
+    fig = dict(pages)["compare_trajectories"]
+    lines = {ln.get_gid(): ln for ax in fig.axes for ln in ax.get_lines()
+             if (ln.get_gid() or "").startswith("overlay:")}
+    ids = comparison.overlay_ids(run.cases, comparison.chosen_starts(run.cases))
+    assert set(lines) == {f"overlay:{cid}" for cid in ids} and len(ids) == 8  # 2 + 2 + 4
+    for cid in ids:
+        stored = scan.kept[scan.kept["case_id"] == cid]
+        assert np.array_equal(lines[f"overlay:{cid}"].get_xdata(), stored["x"].to_numpy())
+    for _, f in pages:
+        plt.close(f)
