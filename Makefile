@@ -29,14 +29,21 @@ paper: $(STAMP)
 	$(VENV)/bin/bikepark report runs/paper --out reports/paper
 	$(VENV)/bin/bikepark animate runs/paper --out reports/paper/parking.gif --size 800x450 --fps 12
 
+# The clip of reports/realism/: the benchmark start (0, 1, 0) with forward gains on the ideal
+# plant, with the steering limited to 80 degrees (parks) and to 35 degrees (diverges), and on
+# the nominal car (35 deg, 25 deg/s, 2 m/s^2, 50 Hz; circles). Case ids of experiments/realism.yaml.
+REALISM_CLIP := d316087a26359639 2570aef14e1951b6 096cf9bf4ec9f43f ee56152dc44af29f
+
 # Does the law park a real car? experiments/realism.yaml (the benchmark and a start grid
 # at L = 2.7 m under limits, sampling, dead time, noise and a wrong wheelbase, one factor
 # at a time) from scratch: run, then the report (PDF, PNGs, metrics.json) into
-# reports/realism/.
+# reports/realism/, and its clip reports/realism/realism.gif.
 realism: $(STAMP)
 	rm -rf runs/realism
 	$(VENV)/bin/bikepark run experiments/realism.yaml --out runs/realism
 	$(VENV)/bin/bikepark report runs/realism --out reports/realism
+	$(VENV)/bin/bikepark animate runs/realism --out reports/realism/realism.gif \
+		$(addprefix --case ,$(REALISM_CLIP)) --size 800x450 --fps 8 --speed 2
 
 test: $(STAMP_TEST)
 	$(PY) -m pytest
