@@ -905,7 +905,6 @@ def render_report(run_dir, out=None, fmt: str = "both", dpi: int = DPI) -> Repor
         If the run directory is unusable or ``fmt``/``dpi`` is invalid.
     """
     import matplotlib as mpl
-    from matplotlib.backends.backend_pdf import PdfPages
 
     from .plotting.figures import STYLE
 
@@ -934,47 +933,45 @@ def render_report(run_dir, out=None, fmt: str = "both", dpi: int = DPI) -> Repor
                      "recompute them")
     out = Path(out) if out is not None else run.path / "report"
     out.mkdir(parents=True, exist_ok=True)
-    files = []
     with mpl.rc_context(STYLE):
         pages, scan = build_figures(run)
-        if fmt in ("png", "both"):
-            for name, fig in pages:
-                path = out / f"{name}.png"
-                fig.savefig(path, dpi=dpi, metadata=PNG_METADATA)
-                files.append(path)
-        if fmt in ("pdf", "both"):
-            path = out / "report.pdf"
-            with PdfPages(path, metadata=PDF_METADATA) as pdf:
-                for _, fig in pages:
-                    pdf.savefig(fig)
-            files.append(path)
+        files = _save_pages(pages, out, fmt, dpi)
     files.append(write_metrics(run, out / "metrics.json", scan.extrema))
     return ReportResult(out, files, [name for name, _ in pages], notes)
+
+
+def _save_pages(pages, out: Path, fmt: str, dpi: int) -> list[Path]:
+    """Save ``pages`` (``(name, figure)`` pairs) into ``out``: one PNG per page and/or one
+    multi-page ``report.pdf``, without timestamps (byte-reproducible). Call inside the
+    report's style context."""
+    from matplotlib.backends.backend_pdf import PdfPages
+
+    files = []
+    if fmt in ("png", "both"):
+        for name, fig in pages:
+            path = out / f"{name}.png"
+            fig.savefig(path, dpi=dpi, metadata=PNG_METADATA)
+            files.append(path)
+    if fmt in ("pdf", "both"):
+        path = out / "report.pdf"
+        with PdfPages(path, metadata=PDF_METADATA) as pdf:
+            for _, fig in pages:
+                pdf.savefig(fig)
+        files.append(path)
+    return files
 
 
 def _render(tune_run, out, fmt, dpi) -> ReportResult:
     """:func:`render_report` for a tune directory."""
     import matplotlib as mpl
-    from matplotlib.backends.backend_pdf import PdfPages
 
     from .plotting.figures import STYLE
 
     out = Path(out) if out is not None else tune_run.path / "report"
     out.mkdir(parents=True, exist_ok=True)
-    files = []
     with mpl.rc_context(STYLE):
         pages = build_tune_figures(tune_run)
-        if fmt in ("png", "both"):
-            for name, fig in pages:
-                path = out / f"{name}.png"
-                fig.savefig(path, dpi=dpi, metadata=PNG_METADATA)
-                files.append(path)
-        if fmt in ("pdf", "both"):
-            path = out / "report.pdf"
-            with PdfPages(path, metadata=PDF_METADATA) as pdf:
-                for _, fig in pages:
-                    pdf.savefig(fig)
-            files.append(path)
+        files = _save_pages(pages, out, fmt, dpi)
     path = out / "metrics.json"
     path.write_text(json.dumps(tune_metrics(tune_run), indent=2, sort_keys=True,
                                allow_nan=False) + "\n", encoding="utf-8")
