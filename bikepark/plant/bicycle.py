@@ -4,9 +4,17 @@ Models follow python-control's ``(t, x, u, params)`` convention. States and
 inputs are named in :data:`CARTESIAN_STATES`, :data:`POLAR_STATES` and
 :data:`INPUTS`. Every function here is branch-free arithmetic on floats or numpy
 arrays, so :mod:`bikepark.sim.engines.numba` compiles the same source.
+
+The kinematics of eq. bicycle_cartesian are written once, in :func:`bicycle_rates`
+(scalar); every closed loop calls it (both engines' Cartesian loops), and the models of
+python-control (:func:`bicycle_cartesian`) and of CasADi
+(:mod:`bikepark.planning.optimal`) are thin wrappers that pass their own ``cos``,
+``sin`` and ``tan``.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -27,6 +35,33 @@ def wrap_angle(angle):
     return wrapped + 2.0 * np.pi * (wrapped == -np.pi)
 
 
+def bicycle_rates(theta, v, a, phi, wheelbase, cos=math.cos, sin=math.sin, tan=math.tan):
+    """Right-hand side of the Cartesian kinematic bicycle (eq. bicycle_cartesian).
+
+    Parameters
+    ----------
+    theta : float
+        Heading [rad].
+    v : float
+        Velocity [m/s].
+    a : float
+        Applied acceleration [m/s^2].
+    phi : float
+        Applied steering angle [rad] in ``(-pi/2, pi/2)``.
+    wheelbase : float
+        Wheelbase L [m].
+    cos, sin, tan : callable
+        The trigonometric functions: ``math``'s by default (scalars, and what numba
+        compiles); numpy's for arrays, CasADi's for its symbols.
+
+    Returns
+    -------
+    tuple
+        ``(x', y', theta', v') = (v cos theta, v sin theta, v tan(phi) / L, a)``.
+    """
+    return v * cos(theta), v * sin(theta), v * tan(phi) / wheelbase, a
+
+
 def bicycle_cartesian(t, state, u, params):
     """Cartesian kinematic bicycle (eq. bicycle_cartesian).
 
@@ -44,12 +79,12 @@ def bicycle_cartesian(t, state, u, params):
     Returns
     -------
     ndarray, shape (4, ...)
-        ``(x', y', theta', v') = (v cos theta, v sin theta, v tan(phi) / L, a)``.
+        :func:`bicycle_rates` of the state and the inputs.
     """
     x, y, theta, v = state
     a, phi = u
-    wheelbase = params["wheelbase"]
-    return np.array([v * np.cos(theta), v * np.sin(theta), v / wheelbase * np.tan(phi), a])
+    return np.array(bicycle_rates(theta, v, a, phi, params["wheelbase"], np.cos, np.sin,
+                                  np.tan))
 
 
 def bicycle_polar(t, state, u, params):

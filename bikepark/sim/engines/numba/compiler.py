@@ -3,7 +3,9 @@
 :func:`compiled` rebuilds a Python function of bikepark (the law, the plant, a
 controller, the metrics) from its own code object with :class:`types.FunctionType`, in
 a namespace where ``np`` and ``math`` are the modules, integer and float module
-constants keep their values, and every other global name that is a bikepark function is
+constants keep their values, numpy arrays among them are numba's global arrays (frozen
+into the machine code as constants: tables computed once at import), and every other
+global name that is a bikepark function is
 its compiled version (compiled first, recursively); then it wraps the clone in
 :func:`numba.njit`. What numba compiles is therefore the very bytecode that numpy runs.
 A global name that is none of these is an error: the kernels would no longer be
@@ -53,8 +55,8 @@ def compiled(func, inline: bool = True, bindings: dict | None = None, tag: str =
     ----------
     func : function
         A function of a bikepark module whose globals are numpy (``np``), ``math``,
-        numeric constants, builtins numba knows (``abs``, ``min``, ``range``, ...) and
-        other such functions.
+        numeric constants, numpy arrays (read-only tables), builtins numba knows
+        (``abs``, ``min``, ``range``, ...) and other such functions.
     inline : bool
         ``inline="always"``: numba inlines it into its callers at IR level, so LLVM
         shares the subexpressions of the law across functions.
@@ -86,6 +88,8 @@ def compiled(func, inline: bool = True, bindings: dict | None = None, tag: str =
         elif _is_bikepark_function(value):
             namespace[name] = compiled(value, inline=True)
         elif type(value) in (int, float, bool) or value is None:
+            namespace[name] = value
+        elif isinstance(value, np.ndarray):  # a table: a compile-time constant
             namespace[name] = value
         elif isinstance(value, types.BuiltinFunctionType) and name in __builtins__:
             continue  # abs, min, max, range, ...: numba's own

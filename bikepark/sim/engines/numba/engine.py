@@ -2,9 +2,12 @@
 
 A chunk's cases are sorted by closed loop (:attr:`bikepark.sim.case.Case.loop` and,
 for the Cartesian loop, controller type and continuous or sampled control); each group
-runs through its kernel (:mod:`.models`, :mod:`.integrator`) with one of three
-Runge-Kutta pairs: Tsitouras 5(4) (``"Tsit5"``, the default), Dormand-Prince 5(4)
-(``"RK45"``) or Dormand-Prince 8(5,3) (``"DOP853"``).
+runs through its kernel. Under continuous control (:mod:`.models`, :mod:`.integrator`)
+that is one of three adaptive Runge-Kutta pairs: Tsitouras 5(4) (``"Tsit5"``, the
+default), Dormand-Prince 5(4) (``"RK45"``) or Dormand-Prince 8(5,3) (``"DOP853"``).
+Under sampled control it is the exact propagation of each hold piece (:mod:`.sampled`,
+:mod:`.exact`), which has no tolerances: ``method``, ``rtol`` and ``atol`` are checked but
+do not apply to it (``docs/realism.md``, "accuracy").
 
 Why Tsit5 (measured, ``benchmarks/RESULTS.md``): at the defaults below, which meet the
 1e-6 bar on x, y, theta, v with a margin, it needs fewer right-hand-side evaluations
@@ -16,8 +19,9 @@ Statuses follow :func:`bikepark.sim.engines.scipy.simulate_chunk_scipy`: a start
 the excluded set is ``excluded`` with :func:`bikepark.sim.case.excluded_message`; a
 parked start gives a constant trajectory; a Cartesian-loop case past a divergence
 bound stops there (``ok``, ``diverged``); a non-finite state or right-hand side,
-step-size underflow or too many steps is ``failed`` with the reason; rows of cases
-that are not ``ok`` are NaN.
+step-size underflow or too many steps is ``failed`` with the reason
+(:data:`bikepark.sim.engines.numba.codes.KERNEL_STATUS`); rows of cases that are not
+``ok`` are NaN.
 """
 
 from __future__ import annotations
@@ -52,26 +56,21 @@ from ...case import (
 )
 from ...reference import certificate_weight_end, certificate_weighted_rhs
 from ...trajectory import OUTPUT_COLUMNS, parked_columns
-from ..base import (
-    STATUS_EXCLUDED,
-    STATUS_FAILED,
-    STATUS_OK,
-    ChunkResult,
-    check_chunk,
-    summarize_with,
-)
+from ..base import STATUS_FAILED, STATUS_OK, ChunkResult, check_chunk, summarize_with
 from . import models
-from .compiler import compiled
-from .integrator import (
+from .codes import (
     CODE_DIVERGED,
     CODE_MAX_STEPS,
     CODE_NONFINITE,
     CODE_OK,
     CODE_SKIP,
     CODE_STIFF,
-    FAIL_REASONS,
-    build_kernels,
+    KERNEL_STATUS,
+    START_STATUS,
 )
+from .compiler import compiled
+from .integrator import build_kernels
+from .sampled import sampled_kernel
 from .tableaus import METHOD_CODES
 
 #: Default tolerances of the paper's loop per method. Each meets the 1e-6 bar on
@@ -79,13 +78,12 @@ from .tableaus import METHOD_CODES
 #: benchmark workload and on seeded samples with winding starts, reverse gains,
 #: v0 != 0 and moved targets (tests/test_engine.py, benchmarks/RESULTS.md).
 DEFAULT_TOLERANCES = {"Tsit5": (8e-9, 8e-9), "RK45": (4e-9, 4e-9), "DOP853": (3e-11, 3e-11)}
-#: Default tolerances of the Cartesian loops per method (states in output units), under
-#: continuous and under sampled control; tests/test_realism.py holds them to the same 1e-6
-#: bar. Continuous control needs the tighter ones: saturation and rate limits put kinks
-#: into its right-hand side, which the steps cross; sampled control stops at every event.
+#: Default tolerances of the Cartesian loop under continuous control per method (states
+#: in output units); tests/test_realism.py holds them to the same 1e-6 bar. They are tight:
+#: saturation and rate limits put kinks into its right-hand side, which the steps cross.
+#: (Sampled control has no tolerances: its pieces are propagated exactly.)
 CONTINUOUS_TOLERANCES = {"Tsit5": (2e-10, 2e-10), "RK45": (1e-10, 1e-10),
                          "DOP853": (1e-12, 1e-12)}
-SAMPLED_TOLERANCES = {"Tsit5": (1e-8, 1e-8), "RK45": (5e-9, 5e-9), "DOP853": (1e-10, 1e-10)}
 DEFAULT_METHOD = "Tsit5"
 #: Default cap on the number of steps (accepted and rejected) per case.
 DEFAULT_MAX_STEPS = MAX_STEPS
@@ -110,13 +108,12 @@ def _kernel(model: models.Model, method: str, parallel: bool):
     return _KERNELS[key]
 
 
-def resolve(method: str, rtol, atol, loop: str = LOOP_NORMALIZED, sampled: bool = False):
-    """``(rtol, atol)`` of ``method`` for ``loop`` (and continuous or ``sampled`` control on
-    the Cartesian loop) with defaults filled in and checked."""
+def resolve(method: str, rtol, atol, loop: str = LOOP_NORMALIZED):
+    """``(rtol, atol)`` of ``method`` for ``loop`` (the Cartesian loop: under continuous
+    control) with defaults filled in and checked."""
     if method not in METHOD_CODES:
         raise ParameterError("method", method, f"one of {', '.join(METHOD_CODES)}")
-    table = (DEFAULT_TOLERANCES if loop == LOOP_NORMALIZED
-             else SAMPLED_TOLERANCES if sampled else CONTINUOUS_TOLERANCES)
+    table = DEFAULT_TOLERANCES if loop == LOOP_NORMALIZED else CONTINUOUS_TOLERANCES
     d_rtol, d_atol = table[method]
     rtol = d_rtol if rtol is None else float(rtol)
     atol = d_atol if atol is None else float(atol)
@@ -189,15 +186,64 @@ def integrate(model: models.Model, y0, P, t, active=None, data=None, method=DEFA
     n_done = np.zeros(n, dtype=np.int64)
     kernel = _kernel(model, method, parallel)
     first = 0.0 if first_step is None else float(first_step)
-    kernel(y0, P, data, active, t, float(rtol), float(atol), int(max_steps), first, int(work),
-           out, code, t_reached, nfev, n_done)
-    for i in range(n):
+    kernel((y0, P, data, active, t), (float(rtol), float(atol), int(max_steps), first,
+                                      int(work)), (out, code, t_reached, nfev, n_done))
+    _blank(out, code, n_done)
+    return out, code, t_reached, nfev, n_done
+
+
+def _blank(out, code, n_done) -> None:
+    """NaN past each case's last sample and for cases not simulated to the end or to a
+    divergence bound; a non-finite sample makes a case ``CODE_NONFINITE``."""
+    for i in range(out.shape[1]):
         if code[i] == CODE_OK or code[i] == CODE_DIVERGED:
             out[:, i, n_done[i]:] = np.nan
             if not np.isfinite(out[:4, i, :n_done[i]]).all():
                 code[i] = CODE_NONFINITE
     out[:, (code != CODE_OK) & (code != CODE_DIVERGED)] = np.nan
-    return out, code, t_reached, nfev, n_done
+
+
+def integrate_sampled(controller: str, y0, P, t, active=None, data=None, work: int = 0):
+    """The Cartesian loop under sampled control for many cases, propagated exactly
+    (:mod:`.sampled`).
+
+    Parameters
+    ----------
+    controller : str
+        The controller type (a key of :data:`bikepark.controllers.CONTROLLERS`).
+    y0 : ndarray, shape (n, 4)
+        Starts ``x, y, theta, v``.
+    P : ndarray, shape (n, k)
+        Parameters per case (``models.P_*``; as :func:`integrate`).
+    t : ndarray, shape (m,)
+        Output times [s].
+    active : ndarray of bool, shape (n,), optional
+    data : ndarray, shape (n, k), optional
+        Measurement noise per control sample (``x, y, theta, v``).
+    work : int
+        Work slots per case (:func:`bikepark.sim.engines.numba.models.work_size`).
+
+    Returns
+    -------
+    out, code, t_reached, pieces, n_done
+        As :func:`integrate`, with the pieces propagated per case in place of ``nfev``.
+    """
+    y0 = np.ascontiguousarray(y0, dtype=float)
+    P = np.ascontiguousarray(P, dtype=float)
+    t = np.ascontiguousarray(t, dtype=float)
+    n = y0.shape[0]
+    active = (np.ones(n, dtype=np.bool_) if active is None
+              else np.ascontiguousarray(active, dtype=np.bool_))
+    data = np.zeros((n, 0)) if data is None else np.ascontiguousarray(data, dtype=float)
+    out = np.empty((12, n, len(t)))
+    code = np.full(n, CODE_SKIP, dtype=np.int64)
+    t_reached = np.zeros(n)
+    pieces = np.zeros(n, dtype=np.int64)
+    n_done = np.zeros(n, dtype=np.int64)
+    sampled_kernel(controller)((y0, P, data, t), active, int(work),
+                               (out, code, t_reached, pieces, n_done))
+    _blank(out, code, n_done)
+    return out, code, t_reached, pieces, n_done
 
 
 def integrate_normalized(y0, params, t, active=None, method: str = DEFAULT_METHOD,
@@ -457,9 +503,10 @@ def _cartesian_params(case: Case, shift: float) -> tuple[np.ndarray, float]:
 def _run_cartesian(cases, keys, t, method, rtol, atol, max_steps, first_step):
     """The Cartesian-loop cases of one controller type and sensing kind."""
     sampled = cases[0].sensing.sampled
-    model = models.cartesian_model(cases[0].controller.TYPE, sampled)
+    controller = cases[0].controller.TYPE
+    n_params = models.cartesian_params(controller)
     n = len(cases)
-    y0 = np.zeros((n, model.n_states))
+    y0 = np.zeros((n, 4 if sampled else models.N_CONTINUOUS))
     kind = np.zeros(n, dtype=np.int64)
     rows = []
     plan_time = np.zeros(n)
@@ -470,10 +517,10 @@ def _run_cartesian(cases, keys, t, method, rtol, atol, max_steps, first_step):
         if k == bicycle.KIND_RUN:
             row, plan_time[i] = _cartesian_params(c, float(shift))
         else:  # parked or excluded: not simulated, nothing to plan
-            row = np.zeros(model.n_params)
+            row = np.zeros(n_params)
         rows.append(row)
     # rows as wide as the widest (per-case data: a plan), padded with zeros
-    P = np.zeros((n, max(model.n_params, *(len(r) for r in rows))))
+    P = np.zeros((n, max(n_params, *(len(r) for r in rows))))
     for i, row in enumerate(rows):
         P[i, :len(row)] = row
     data = None
@@ -488,9 +535,13 @@ def _run_cartesian(cases, keys, t, method, rtol, atol, max_steps, first_step):
                     noise = measurement_noise(c, keys[i]).reshape(-1)
                     data[i, :noise.size] = noise
     active = kind == bicycle.KIND_RUN
-    out, code, t_reached, _, n_done = integrate(model, y0, P, t, active, data, method, rtol,
-                                                atol, max_steps, False, first_step,
-                                                work)
+    if sampled:
+        out, code, t_reached, _, n_done = integrate_sampled(controller, y0, P, t, active,
+                                                            data, work)
+    else:
+        out, code, t_reached, _, n_done = integrate(models.continuous_model(controller), y0,
+                                                    P, t, active, data, method, rtol, atol,
+                                                    max_steps, False, first_step, work)
     return out, code, t_reached, n_done, kind, plan_time
 
 
@@ -507,12 +558,13 @@ def simulate_chunk_numba(cases: Sequence[Case], rtol: float | None = None,
         Cases sharing ``horizon`` and ``dt``.
     rtol, atol : float, optional
         Tolerances of ``method``; the loop's defaults when omitted
-        (:data:`DEFAULT_TOLERANCES`, :data:`CONTINUOUS_TOLERANCES`,
-        :data:`SAMPLED_TOLERANCES`).
+        (:data:`DEFAULT_TOLERANCES`, :data:`CONTINUOUS_TOLERANCES`). Checked, and not
+        used by sampled-control cases (propagated exactly).
     method : {"Tsit5", "RK45", "DOP853"}
-        Runge-Kutta pair.
+        Runge-Kutta pair (of the adaptive loops; likewise).
     max_steps : int
-        Cap on attempted steps per case; a case that needs more fails.
+        Cap on attempted steps per case of the adaptive loops; a case that needs more
+        fails. The sampled loop has no steps to cap.
     parallel : bool
         Use ``numba.prange`` threads over the paper's-loop cases (the runner uses
         processes instead).
@@ -553,7 +605,7 @@ def simulate_chunk_numba(cases: Sequence[Case], rtol: float | None = None,
             cols = outputs(states, params, target, shift, code == CODE_OK)
             n_done = np.where(code == CODE_OK, len(t), 0)
         else:
-            rt, at = resolve(method, rtol, atol, "cartesian", sampled=key[2])
+            rt, at = resolve(method, rtol, atol, "cartesian")
             cols, code, t_reached, n_done, kind, planned = _run_cartesian(
                 sub, [keys[i] for i in idx], t, method, rt, at, max_steps, DEFAULT_FIRST_STEP)
         # each case: its own planning, and an equal share of the group's integration
@@ -569,7 +621,9 @@ def simulate_chunk_numba(cases: Sequence[Case], rtol: float | None = None,
             rows = np.asarray(idx)
             for name, values in _columns(cols).items():
                 result.columns[name][rows] = values
-        _fill(result, idx, sub, code, t_reached, n_done, kind, method, rt, at, max_steps)
+        how = ("exact sampled-data propagation" if key[0] != LOOP_NORMALIZED and key[2]
+               else f"{method}, rtol={rt:g}, atol={at:g}")
+        _fill(result, idx, sub, code, t_reached, n_done, kind, how, max_steps)
     result.plan_time = plan_time
     result.compute_time = compute_time
     return result
@@ -585,31 +639,32 @@ def _columns(cols) -> dict:
     return {name: out[name] for name in OUTPUT_COLUMNS}
 
 
-def _fill(result, idx, cases, code, t_reached, n_done, kind, method, rtol, atol, max_steps):
-    """Statuses, messages and valid samples of one loop's cases; parked starts get their
-    constant rows, other non-ok rows are NaN already."""
+def _fill(result, idx, cases, code, t_reached, n_done, kind, how, max_steps):
+    """Statuses, messages and valid samples of one loop's cases (:data:`START_STATUS`,
+    :data:`KERNEL_STATUS`); parked starts get their constant rows, other non-ok rows are
+    NaN already. ``how`` names the integration in a failed case's message."""
     t = result.t
     for j, i in enumerate(idx):
+        status = START_STATUS[int(kind[j])]
+        if status is None:
+            status, reason = KERNEL_STATUS[int(code[j])]
         if kind[j] == KIND_EXCLUDED:
-            result.status[i], result.message[i] = STATUS_EXCLUDED, excluded_message(cases[j])
-            continue
-        if kind[j] == bicycle.KIND_PARKED:
+            result.status[i], result.message[i] = status, excluded_message(cases[j])
+        elif kind[j] == bicycle.KIND_PARKED:
             c = cases[j]
             parked = parked_columns(t, c.target[0], c.target[1], c.theta0)
             for name, row in result.columns.items():
                 row[i] = parked[name]
-            result.status[i], result.message[i] = STATUS_OK, ""
+            result.status[i], result.message[i] = status, ""
             result.n_valid[i] = len(t)
-            continue
-        if code[j] in (CODE_OK, CODE_DIVERGED):
-            result.status[i], result.message[i] = STATUS_OK, ""
+        elif status == STATUS_OK:
+            result.status[i], result.message[i] = status, ""
             result.n_valid[i] = int(n_done[j])
             result.diverged[i] = code[j] == CODE_DIVERGED
-            continue
-        reason = FAIL_REASONS[int(code[j])].format(max_steps=max_steps)
-        result.status[i] = STATUS_FAILED
-        result.message[i] = (f"SimulationError: integrator failed at t={t_reached[j]:.6g} "
-                             f"({method}, rtol={rtol:g}, atol={atol:g}): {reason}")
+        else:
+            result.status[i] = STATUS_FAILED
+            result.message[i] = (f"SimulationError: integrator failed at t={t_reached[j]:.6g} "
+                                 f"({how}): {reason.format(max_steps=max_steps)}")
 
 
 _summary_kernel = None

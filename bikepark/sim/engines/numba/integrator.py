@@ -1,25 +1,22 @@
 """The compiled adaptive Runge-Kutta integrator, written once and bound per model.
 
-One integrator serves every closed loop of bikepark. A *model* (:mod:`.models`)
-supplies its state count and six hooks, compiled with numba; :func:`build_kernels`
+One integrator serves the closed loops of bikepark whose inputs are functions of the state
+(the paper's loop and the Cartesian loops under continuous control; sampled control has
+its own exact kernel, :mod:`.sampled`). A *model* (:mod:`.models`) supplies its state
+count and five hooks, compiled with numba; :func:`build_kernels`
 binds them and a Runge-Kutta tableau (:mod:`.tableaus`) into a copy of the kernels
 below, as compile-time constants, so each (model, method) pair is its own machine code
 with the hooks inlined:
 
-``MODEL_START(i, lane, y0, P, data, p, w, y) -> (code, t_event)``
+``MODEL_START(i, lane, y0, P, data, p, w, y) -> code``
     Load case ``i`` into ``lane``: its state ``y[lane]``, its parameters ``p[lane]``
-    and its work slots ``w[lane]``; return the time of its first event.
+    and its work slots ``w[lane]``.
 ``MODEL_RHS(t, y, lane, p, w, K, row) -> ok``
     ``K[lane, row] = f(t, y[lane])``; False if a component is not finite.
 ``MODEL_WEIGHT(t, y, y_new, lane, p, ascale) -> float``
     Factor on the error weights of a step from ``y`` to ``y_new`` ending at ``t``; it
     may also set ``ascale[lane, k]``, the factor on component ``k``'s absolute tolerance
     (1 unless the model sets it).
-``MODEL_EVENT(i, lane, t, y, P, data, p, w) -> (code, t_event)``
-    Apply what happens at the event time ``t`` (a sample of the controller, a command
-    arriving, an actuator's rate limit ending) and return the next event's time. The
-    integrator never steps across an event, and the right-hand side is re-evaluated
-    after one (the inputs may jump there).
 ``MODEL_RECORD(i, jj, t, ys, lane, p, w, out)``
     Write the output columns of sample ``jj`` (time ``t``, state ``ys[lane]``) into
     ``out[:, i, jj]``.
@@ -27,10 +24,13 @@ with the hooks inlined:
     The last sample recorded, ``ys[lane]``, is past a divergence bound: the case stops
     there.
 
-The pieces of a step are separate functions: the stages (:func:`_stages_py`), the
-error norm (:func:`_error_norm_py`), the step-size control (in the main loop) and the
-dense output (:func:`_dense_coefficients_py`, :func:`_interpolate_py`). The step-size
-controller, the initial step and the dense output are scipy's
+The pieces of a step are separate functions: starting cases in idle lanes
+(:func:`_start_lanes_py`), the step sizes (:func:`_choose_steps_py`), the stages
+(:func:`_stages_py`), the error norm (:func:`_error_norm_py`), the step-size control and
+acceptance (:func:`_conclude_py`), the stiffness test (:func:`_stiff_py`) and the dense
+output (:func:`_dense_coefficients_py`, :func:`_interpolate_py`,
+:func:`_record_step_py`). The step-size controller, the initial step and the dense
+output are scipy's
 (:mod:`scipy.integrate._ivp.rk`). Outputs on the case grid come from the dense
 output, not from stopping at each sample.
 
@@ -67,18 +67,19 @@ import math
 import numba
 import numpy as np
 
-from .compiler import specialize
+from .codes import (
+    CODE_DIVERGED,
+    CODE_MAX_STEPS,
+    CODE_NONFINITE,
+    CODE_OK,
+    CODE_SKIP,
+    CODE_STEP_SMALL,
+    CODE_STIFF,
+    finish_case,
+)
+from .compiler import compiled, specialize
 from .tableaus import TABLEAUS
 
-#: Per-case status codes of the kernels.
-(CODE_OK, CODE_NONFINITE, CODE_STEP_SMALL, CODE_MAX_STEPS, CODE_SKIP, CODE_DIVERGED,
- CODE_STIFF) = range(7)
-FAIL_REASONS = {
-    CODE_NONFINITE: "non-finite state or right-hand side",
-    CODE_STEP_SMALL: "required step size is less than spacing between numbers",
-    CODE_MAX_STEPS: "maximum number of steps ({max_steps}) exceeded",
-    CODE_STIFF: "stiff: the explicit steps are limited by stability",
-}
 #: Retries of the first step's probe, each 100 times closer, when it is not finite.
 PROBE_RETRIES = 30
 #: Accepted steps above the stiffness bound that stop a case as stiff, and steps below it
@@ -89,19 +90,15 @@ STIFF_STEPS, NONSTIFF_RESET = 100, 6
 N_LANES = 2
 #: Cases per work item of the prange kernel.
 PARALLEL_BLOCK = 8
-#: Events closer than ``EVENT_MERGE (1 + |t|)`` to the current time are applied now, and
-#: output samples that close before an event are recorded after it [-]: an event time and
-#: a sample time computed in different ways may differ by a few ulps.
-EVENT_MERGE = 1e-12
-
 # Placeholders: build_kernels binds the model's hooks and constants and the method's
 # tableau in a copy of this module's namespace, as compile-time constants.
 N = NP = STIFF_STOP = None
-MODEL_START = MODEL_RHS = MODEL_WEIGHT = MODEL_EVENT = MODEL_RECORD = MODEL_DIVERGED = None
+MODEL_START = MODEL_RHS = MODEL_WEIGHT = MODEL_RECORD = MODEL_DIVERGED = None
 DENSE = ORDER = N_STAGES = N_EXT = N_DENSE = None
 A = B = C = E = E3 = D = None
 _solve_range = _initial_step = _stages = _error_norm = _dense_coefficients = None
-_interpolate = _finish = _rms = _apply_events = _rhs_cold = None
+_interpolate = _rms = _rhs_cold = _apply_step = _stiff = _record_step = None
+_start_lanes = _choose_steps = _conclude = None
 
 
 def _rms_py(v, lane, n):
@@ -264,285 +261,287 @@ def _interpolate_py(lane, x, y_old, F, ys):
         ys[lane, k] = acc + y_old[lane, k]
 
 
-def _finish_py(i, code, t, evals, jj, status, t_reached, nfev, n_done):
-    """Record case ``i``'s end: status, time reached, evaluations, samples written."""
-    status[i] = code
-    t_reached[i] = t
-    nfev[i] = evals
-    n_done[i] = jj
+def _apply_step_py(lane, y, y_new, y_old, f, K, lanes):
+    """Accept the step of ``lane``: ``y_old`` the state before it, ``y`` after it, ``f`` its
+    derivative there; returns ``(t_old, t)``."""
+    n = N
+    t = lanes[5]
+    t_new = lanes[6]
+    t_old = t[lane]
+    t[lane] = t_new[lane]
+    for k in range(n):
+        y_old[lane, k] = y[lane, k]
+        y[lane, k] = y_new[lane, k]
+        f[lane, k] = K[lane, N_STAGES, k]
+    return t_old, t[lane]
 
 
-def _apply_events_py(i, lane, t, t_event, y, P, data, p, w):
-    """Apply every event due at ``t`` (within :data:`EVENT_MERGE`); the next event time."""
-    tiny = EVENT_MERGE * (1.0 + abs(t))
-    code = CODE_OK
-    while code == CODE_OK and t_event <= t + tiny:
-        code, t_event = MODEL_EVENT(i, lane, t, y, P, data, p, w)
-    return code, t_event
+def _stiff_py(lane, h, y_new, ytmp, K, n_stiff, n_nonstiff):
+    """Hairer's stiffness test on the step just accepted (see the module docstring):
+    True once it has fired on :data:`STIFF_STEPS` steps without :data:`NONSTIFF_RESET`
+    below it in between."""
+    n = N
+    num = 0.0
+    den = 0.0
+    for k in range(n):
+        df = K[lane, N_STAGES, k] - K[lane, N_STAGES - 1, k]
+        dy = y_new[lane, k] - ytmp[lane, k]
+        num += df * df
+        den += dy * dy
+    if den > 0.0 and h * h * num > STIFF_STOP * STIFF_STOP * den:
+        n_stiff[lane] += 1
+        n_nonstiff[lane] = 0
+        return n_stiff[lane] >= STIFF_STEPS
+    n_nonstiff[lane] += 1
+    if n_nonstiff[lane] >= NONSTIFF_RESET:
+        n_stiff[lane] = 0
+    return False
 
 
-def _solve_range_py(lo, hi, y0, P, data, active, t_samples, rtol, atol, max_steps,
-                    first_step, nw, out, status, t_reached, nfev, n_done):
+def _record_step_py(i, lane, jj, t_old, tl, hl, t_samples, bufs, evals, out):
+    """Record the output samples on ``(t_old, tl]`` of the step just accepted, from the
+    dense output (a sample exactly at ``tl``, the last of its kind, from the state
+    itself). Returns ``(code, samples written so far)``."""
+    K, y, y_new, y_old, ytmp, ys, f, scale, err, err3, ascale, F, p, w = bufs
+    n = N
+    m = t_samples.shape[0]
+    if t_samples[jj] > tl:
+        return CODE_OK, jj
+    exact = t_samples[jj] == tl and (jj + 1 == m or t_samples[jj + 1] > tl)
+    if not exact:
+        ok, ev = _dense_coefficients(lane, hl, t_old, y, y_old, f, ytmp, K, F, p, w)
+        evals[lane] += ev
+        if not ok:
+            return CODE_NONFINITE, jj
+        inv_h = 1.0 / hl
+        while jj < m and t_samples[jj] <= tl:
+            if DENSE == 0:
+                _interpolate(lane, (t_samples[jj] - t_old) * inv_h, y_old, F, ys)
+            else:
+                _interpolate(lane, (t_samples[jj] - t_old) / hl, y_old, F, ys)
+            MODEL_RECORD(i, jj, t_samples[jj], ys, lane, p, w, out)
+            jj += 1
+    elif t_samples[jj] == tl:
+        for k in range(n):
+            ys[lane, k] = y[lane, k]
+        MODEL_RECORD(i, jj, t_samples[jj], ys, lane, p, w, out)
+        jj += 1
+    return CODE_OK, jj
+
+
+def _start_lanes_py(nxt, hi, inputs, settings, bufs, lanes, results):
+    """Every idle lane takes the next active case (its start, its first sample and its
+    first step); returns ``(next case, busy lanes)``."""
+    y0, P, data, active, t_samples = inputs
+    rtol, atol, max_steps, first_step, nw = settings
+    K, y, y_new, y_old, ytmp, ys, f, scale, err, err3, ascale, F, p, w = bufs
+    (case, busy, fresh, go, rejected, t, t_new, h, h_abs, min_step, j, steps, evals,
+     nonfinite, n_stiff, n_nonstiff) = lanes
+    out, status, t_reached, nfev, n_done = results
+    n = N
+    t_bound = t_samples[t_samples.shape[0] - 1]
+    n_busy = 0
+    for lane in range(N_LANES):
+        while not busy[lane] and nxt < hi:
+            i = nxt
+            nxt += 1
+            if not active[i]:
+                status[i] = CODE_SKIP
+                continue
+            code = MODEL_START(i, lane, y0, P, data, p, w, y)
+            if code != CODE_OK:
+                finish_case(i, code, 0.0, 0, 0, status, t_reached, nfev, n_done)
+                continue
+            for k in range(n):
+                ys[lane, k] = y[lane, k]
+            MODEL_RECORD(i, 0, t_samples[0], ys, lane, p, w, out)
+            code, h_first, ev = _initial_step(lane, rtol, atol, 0.0, t_bound, first_step,
+                                              y, f, ytmp, K, scale, err, err3, p, w)
+            if code != CODE_OK:
+                finish_case(i, code, 0.0, ev, 1, status, t_reached, nfev, n_done)
+                continue
+            case[lane] = i
+            busy[lane] = True
+            fresh[lane] = True
+            t[lane] = 0.0
+            h_abs[lane] = h_first
+            j[lane] = 1
+            steps[lane] = 0
+            evals[lane] = ev
+            nonfinite[lane] = False
+            n_stiff[lane] = 0
+            n_nonstiff[lane] = 0
+            for k in range(n):
+                ascale[lane, k] = 1.0
+        if busy[lane]:
+            n_busy += 1
+    return nxt, n_busy
+
+
+def _choose_steps_py(t_bound, max_steps, f, K, lanes, results):
+    """The step size of each busy lane's attempt (scipy ``RungeKutta._step_impl``); a lane
+    past the step cap or below the spacing of floats finishes its case."""
+    (case, busy, fresh, go, rejected, t, t_new, h, h_abs, min_step, j, steps, evals,
+     nonfinite, n_stiff, n_nonstiff) = lanes
+    out, status, t_reached, nfev, n_done = results
+    n = N
+    for lane in range(N_LANES):
+        go[lane] = False
+        if not busy[lane]:
+            continue
+        if fresh[lane]:
+            min_step[lane] = 10.0 * abs(np.nextafter(t[lane], np.inf) - t[lane])
+            if h_abs[lane] < min_step[lane]:
+                h_abs[lane] = min_step[lane]
+            rejected[lane] = False
+            fresh[lane] = False
+        steps[lane] += 1
+        if steps[lane] > max_steps:
+            finish_case(case[lane], CODE_MAX_STEPS, t[lane], evals[lane], j[lane], status,
+                        t_reached, nfev, n_done)
+            busy[lane] = False
+            continue
+        if h_abs[lane] < min_step[lane]:
+            finish_case(case[lane], CODE_NONFINITE if nonfinite[lane] else CODE_STEP_SMALL,
+                        t[lane], evals[lane], j[lane], status, t_reached, nfev, n_done)
+            busy[lane] = False
+            continue
+        tn = t[lane] + h_abs[lane]
+        if tn > t_bound:
+            tn = t_bound
+        t_new[lane] = tn
+        h[lane] = tn - t[lane]
+        h_abs[lane] = abs(h[lane])
+        for k in range(n):
+            K[lane, 0, k] = f[lane, k]
+        go[lane] = True
+
+
+def _conclude_py(lane, t_samples, settings, bufs, lanes, results):
+    """Error norm, step-size control and, if the step is accepted, the stiffness test, the
+    output samples it covers and the case's end (at the horizon or a divergence bound)."""
+    rtol, atol, max_steps, first_step, nw = settings
+    K, y, y_new, y_old, ytmp, ys, f, scale, err, err3, ascale, F, p, w = bufs
+    (case, busy, fresh, go, rejected, t, t_new, h, h_abs, min_step, j, steps, evals,
+     nonfinite, n_stiff, n_nonstiff) = lanes
+    out, status, t_reached, nfev, n_done = results
+    error_exponent = -1.0 / (ORDER + 1)
+    weight = MODEL_WEIGHT(t_new[lane], y, y_new, lane, p, ascale)
+    error_norm = _error_norm(lane, h_abs[lane], rtol, atol, weight, ascale, y, y_new, K,
+                             scale, err, err3)
+    if error_norm >= 1.0:
+        h_abs[lane] *= max(0.2, 0.9 * error_norm ** error_exponent)
+        rejected[lane] = True
+        return
+    if error_norm == 0.0:
+        factor = 10.0
+    else:
+        factor = min(10.0, 0.9 * error_norm ** error_exponent)
+    if rejected[lane]:
+        factor = min(1.0, factor)
+    h_abs[lane] *= factor
+    # accept
+    fresh[lane] = True
+    i = case[lane]
+    if STIFF_STOP > 0.0 and _stiff(lane, h[lane], y_new, ytmp, K, n_stiff, n_nonstiff):
+        finish_case(i, CODE_STIFF, t[lane], evals[lane], j[lane], status, t_reached, nfev,
+                    n_done)
+        busy[lane] = False
+        return
+    t_old, tl = _apply_step(lane, y, y_new, y_old, f, K, lanes)
+    code, jj = _record_step(i, lane, j[lane], t_old, tl, h[lane], t_samples, bufs, evals,
+                            out)
+    if code != CODE_OK:
+        finish_case(i, code, tl, evals[lane], jj, status, t_reached, nfev, n_done)
+        busy[lane] = False
+        return
+    if jj == j[lane]:
+        return
+    j[lane] = jj
+    if MODEL_DIVERGED(ys, lane, p):
+        finish_case(i, CODE_DIVERGED, tl, evals[lane], jj, status, t_reached, nfev, n_done)
+        busy[lane] = False
+    elif jj >= t_samples.shape[0]:
+        finish_case(i, CODE_OK, tl, evals[lane], jj, status, t_reached, nfev, n_done)
+        busy[lane] = False
+
+
+def _solve_range_py(lo, hi, inputs, settings, results):
     """Integrate cases ``lo .. hi-1``, :data:`N_LANES` at a time; outputs into
     ``out[:, i, :]`` through ``MODEL_RECORD``.
 
     scipy's ``RungeKutta._step_impl`` per case (error norm: see the module
-    docstring), with the stages of the cases in the lanes interleaved, steps ending at
-    the model's events. Fills ``status``, ``t_reached``, ``nfev`` and ``n_done`` (the
-    samples written) per case.
+    docstring), with the stages of the cases in the lanes interleaved. ``inputs`` are
+    ``(y0, P, data, active, t_samples)``, ``settings`` ``(rtol, atol, max_steps,
+    first_step, work slots)``, ``results`` ``(out, status, t_reached, nfev, n_done)``
+    (the samples written per case).
     """
+    y0, P, data, active, t_samples = inputs
+    rtol, atol, max_steps, first_step, nw = settings
     n = N
-    m = t_samples.shape[0]
-    t_bound = t_samples[m - 1]
-    n_stages = N_STAGES
-    error_exponent = -1.0 / (ORDER + 1)
     K = np.empty((N_LANES, N_EXT, n))
     y = np.empty((N_LANES, n))
-    y_new = np.empty((N_LANES, n))
-    y_old = np.empty((N_LANES, n))
-    ytmp = np.empty((N_LANES, n))
-    ys = np.empty((N_LANES, n))
-    f = np.empty((N_LANES, n))
-    scale = np.empty((N_LANES, n))
-    err = np.empty((N_LANES, n))
-    err3 = np.empty((N_LANES, n))
     ascale = np.ones((N_LANES, n))
-    F = np.empty((7, n))
     p = np.empty((N_LANES, max(NP, P.shape[1])))  # NP or more: per-case data (a plan)
-    w = np.zeros((N_LANES, nw))
-    case = np.zeros(N_LANES, dtype=np.int64)
-    busy = np.zeros(N_LANES, dtype=np.bool_)
-    fresh = np.zeros(N_LANES, dtype=np.bool_)  # the next attempt starts a new step
-    go = np.zeros(N_LANES, dtype=np.bool_)  # the lane attempts a step in this round
-    rejected = np.zeros(N_LANES, dtype=np.bool_)
-    t = np.zeros(N_LANES)
-    t_new = np.zeros(N_LANES)
-    t_ev = np.zeros(N_LANES)
-    h = np.zeros(N_LANES)
-    h_abs = np.zeros(N_LANES)
-    min_step = np.zeros(N_LANES)
-    j = np.zeros(N_LANES, dtype=np.int64)
-    steps = np.zeros(N_LANES, dtype=np.int64)
-    evals = np.zeros(N_LANES, dtype=np.int64)
-    nonfinite = np.zeros(N_LANES, dtype=np.bool_)  # a trial stage was not finite
-    n_stiff = np.zeros(N_LANES, dtype=np.int64)
-    n_nonstiff = np.zeros(N_LANES, dtype=np.int64)
+    bufs = (K, y, np.empty((N_LANES, n)), np.empty((N_LANES, n)), np.empty((N_LANES, n)),
+            np.empty((N_LANES, n)), np.empty((N_LANES, n)), np.empty((N_LANES, n)),
+            np.empty((N_LANES, n)), np.empty((N_LANES, n)), ascale, np.empty((7, n)), p,
+            np.zeros((N_LANES, nw)))
+    y_new, ytmp, f = bufs[2], bufs[4], bufs[6]
+    # per lane: case, busy, fresh (the next attempt starts a new step), go (attempts a step
+    # in this round), rejected, t, t_new, h, h_abs, min_step, j (next sample), steps,
+    # evals, nonfinite (a trial stage was not finite), n_stiff, n_nonstiff
+    lanes = (np.zeros(N_LANES, dtype=np.int64), np.zeros(N_LANES, dtype=np.bool_),
+             np.zeros(N_LANES, dtype=np.bool_), np.zeros(N_LANES, dtype=np.bool_),
+             np.zeros(N_LANES, dtype=np.bool_), np.zeros(N_LANES), np.zeros(N_LANES),
+             np.zeros(N_LANES), np.zeros(N_LANES), np.zeros(N_LANES),
+             np.zeros(N_LANES, dtype=np.int64), np.zeros(N_LANES, dtype=np.int64),
+             np.zeros(N_LANES, dtype=np.int64), np.zeros(N_LANES, dtype=np.bool_),
+             np.zeros(N_LANES, dtype=np.int64), np.zeros(N_LANES, dtype=np.int64))
+    go, rejected, t, h, h_abs, evals, nonfinite = (lanes[3], lanes[4], lanes[5], lanes[7],
+                                                   lanes[8], lanes[12], lanes[13])
+    t_bound = t_samples[t_samples.shape[0] - 1]
     nxt = lo
     while True:
-        # every idle lane takes the next active case
-        n_busy = 0
-        for lane in range(N_LANES):
-            while not busy[lane] and nxt < hi:
-                i = nxt
-                nxt += 1
-                if not active[i]:
-                    status[i] = CODE_SKIP
-                    continue
-                code, te = MODEL_START(i, lane, y0, P, data, p, w, y)
-                if code == CODE_OK:
-                    code, te = _apply_events(i, lane, 0.0, te, y, P, data, p, w)
-                if code != CODE_OK:
-                    _finish(i, code, 0.0, 0, 0, status, t_reached, nfev, n_done)
-                    continue
-                for k in range(n):
-                    ys[lane, k] = y[lane, k]
-                MODEL_RECORD(i, 0, t_samples[0], ys, lane, p, w, out)
-                code, h_first, ev = _initial_step(lane, rtol, atol, 0.0, t_bound, first_step,
-                                                  y, f, ytmp, K, scale, err, err3, p, w)
-                if code != CODE_OK:
-                    _finish(i, code, 0.0, ev, 1, status, t_reached, nfev, n_done)
-                    continue
-                case[lane] = i
-                busy[lane] = True
-                fresh[lane] = True
-                t[lane] = 0.0
-                t_ev[lane] = te
-                h_abs[lane] = h_first
-                j[lane] = 1
-                steps[lane] = 0
-                evals[lane] = ev
-                nonfinite[lane] = False
-                n_stiff[lane] = 0
-                n_nonstiff[lane] = 0
-                for k in range(n):
-                    ascale[lane, k] = 1.0
-            if busy[lane]:
-                n_busy += 1
+        nxt, n_busy = _start_lanes(nxt, hi, inputs, settings, bufs, lanes, results)
         if n_busy == 0:
             return
-        # the step size of each lane's attempt (scipy RungeKutta._step_impl)
-        for lane in range(N_LANES):
-            go[lane] = False
-            if not busy[lane]:
-                continue
-            if fresh[lane]:
-                min_step[lane] = 10.0 * abs(np.nextafter(t[lane], np.inf) - t[lane])
-                if h_abs[lane] < min_step[lane]:
-                    h_abs[lane] = min_step[lane]
-                rejected[lane] = False
-                fresh[lane] = False
-            steps[lane] += 1
-            if steps[lane] > max_steps:
-                _finish(case[lane], CODE_MAX_STEPS, t[lane], evals[lane], j[lane], status,
-                        t_reached, nfev, n_done)
-                busy[lane] = False
-                continue
-            if h_abs[lane] < min_step[lane]:
-                _finish(case[lane], CODE_NONFINITE if nonfinite[lane] else CODE_STEP_SMALL,
-                        t[lane], evals[lane], j[lane], status, t_reached, nfev, n_done)
-                busy[lane] = False
-                continue
-            tn = t[lane] + h_abs[lane]
-            if tn > t_bound:
-                tn = t_bound
-            if tn > t_ev[lane]:
-                tn = t_ev[lane]
-            t_new[lane] = tn
-            h[lane] = tn - t[lane]
-            h_abs[lane] = abs(h[lane])
-            for k in range(n):
-                K[lane, 0, k] = f[lane, k]
-            go[lane] = True
+        _choose_steps(t_bound, max_steps, f, K, lanes, results)
         # the stages, interleaved across lanes
-        for s in range(1, n_stages + 1):
+        for s in range(1, N_STAGES + 1):
             for lane in range(N_LANES):
                 if not go[lane]:
                     continue
-                ok = _stages(s, lane, t[lane], h[lane], y, y_new, ytmp, K, p, w)
+                ok = _stages(s, lane, t[lane], h[lane], y, y_new, ytmp, K, p, bufs[13])
                 evals[lane] += 1
                 if not ok:  # a rejected step (see the module docstring)
                     h_abs[lane] *= 0.2
                     rejected[lane] = True
                     nonfinite[lane] = True
                     go[lane] = False
-        # error norm, step-size control, acceptance and dense output, lane by lane
         for lane in range(N_LANES):
-            if not go[lane]:
-                continue
-            weight = MODEL_WEIGHT(t_new[lane], y, y_new, lane, p, ascale)
-            error_norm = _error_norm(lane, h_abs[lane], rtol, atol, weight, ascale, y, y_new,
-                                     K, scale, err, err3)
-            if error_norm >= 1.0:
-                h_abs[lane] *= max(0.2, 0.9 * error_norm ** error_exponent)
-                rejected[lane] = True
-                continue
-            if error_norm == 0.0:
-                factor = 10.0
-            else:
-                factor = min(10.0, 0.9 * error_norm ** error_exponent)
-            if rejected[lane]:
-                factor = min(1.0, factor)
-            h_abs[lane] *= factor
-            # accept
-            fresh[lane] = True
-            i = case[lane]
-            if STIFF_STOP > 0.0:
-                num = 0.0
-                den = 0.0
-                for k in range(n):
-                    df = K[lane, n_stages, k] - K[lane, n_stages - 1, k]
-                    dy = y_new[lane, k] - ytmp[lane, k]
-                    num += df * df
-                    den += dy * dy
-                if den > 0.0 and h[lane] * h[lane] * num > STIFF_STOP * STIFF_STOP * den:
-                    n_stiff[lane] += 1
-                    n_nonstiff[lane] = 0
-                    if n_stiff[lane] >= STIFF_STEPS:
-                        _finish(i, CODE_STIFF, t[lane], evals[lane], j[lane], status,
-                                t_reached, nfev, n_done)
-                        busy[lane] = False
-                        continue
-                else:
-                    n_nonstiff[lane] += 1
-                    if n_nonstiff[lane] >= NONSTIFF_RESET:
-                        n_stiff[lane] = 0
-            t_old = t[lane]
-            tl = t_new[lane]
-            t[lane] = tl
-            hl = h[lane]
-            for k in range(n):
-                y_old[lane, k] = y[lane, k]
-                y[lane, k] = y_new[lane, k]
-                f[lane, k] = K[lane, n_stages, k]
-            jj = j[lane]
-            tiny = EVENT_MERGE * (1.0 + abs(tl))
-            event_now = t_ev[lane] <= tl + tiny
-            if t_samples[jj] > tl and not event_now:
-                continue
-            # dense output on (t_old, t] (before an event: on (t_old, t - tiny))
-            if t_samples[jj] <= tl:
-                exact = t_samples[jj] == tl and (event_now or jj + 1 == m
-                                                  or t_samples[jj + 1] > tl)
-                if not (exact or (event_now and t_samples[jj] >= tl - tiny)):
-                    ok, ev = _dense_coefficients(lane, hl, t_old, y, y_old, f, ytmp, K, F, p, w)
-                    evals[lane] += ev
-                    if not ok:
-                        _finish(i, CODE_NONFINITE, tl, evals[lane], jj, status, t_reached,
-                                nfev, n_done)
-                        busy[lane] = False
-                        continue
-                    inv_h = 1.0 / hl
-                    while jj < m and ((event_now and t_samples[jj] < tl - tiny)
-                                      or (not event_now and t_samples[jj] <= tl)):
-                        if DENSE == 0:
-                            _interpolate(lane, (t_samples[jj] - t_old) * inv_h, y_old, F, ys)
-                        else:
-                            _interpolate(lane, (t_samples[jj] - t_old) / hl, y_old, F, ys)
-                        MODEL_RECORD(i, jj, t_samples[jj], ys, lane, p, w, out)
-                        jj += 1
-            if event_now:
-                code, te = _apply_events(i, lane, tl, t_ev[lane], y, P, data, p, w)
-                t_ev[lane] = te
-                evals[lane] += 1
-                if code == CODE_OK and not _rhs_cold(tl, y, lane, p, w, K, 0):
-                    code = CODE_NONFINITE
-                if code != CODE_OK:
-                    _finish(i, code, tl, evals[lane], jj, status, t_reached, nfev, n_done)
-                    busy[lane] = False
-                    continue
-                for k in range(n):
-                    f[lane, k] = K[lane, 0, k]
-                if jj < m and t_samples[jj] <= tl + tiny and t_samples[jj] >= tl - tiny:
-                    for k in range(n):
-                        ys[lane, k] = y[lane, k]
-                    MODEL_RECORD(i, jj, t_samples[jj], ys, lane, p, w, out)
-                    jj += 1
-            elif jj < m and t_samples[jj] == tl:
-                for k in range(n):
-                    ys[lane, k] = y[lane, k]
-                MODEL_RECORD(i, jj, t_samples[jj], ys, lane, p, w, out)
-                jj += 1
-            recorded = jj > j[lane]
-            j[lane] = jj
-            if recorded and MODEL_DIVERGED(ys, lane, p):
-                _finish(i, CODE_DIVERGED, tl, evals[lane], jj, status, t_reached, nfev, n_done)
-                busy[lane] = False
-            elif jj >= m:
-                _finish(i, CODE_OK, tl, evals[lane], jj, status, t_reached, nfev, n_done)
-                busy[lane] = False
+            if go[lane]:
+                _conclude(lane, t_samples, settings, bufs, lanes, results)
 
 
-def _solve_chunk_py(y0, P, data, active, t_samples, rtol, atol, max_steps, first_step, nw,
-                    out, status, t_reached, nfev, n_done):
-    _solve_range(0, y0.shape[0], y0, P, data, active, t_samples, rtol, atol, max_steps,
-                 first_step, nw, out, status, t_reached, nfev, n_done)
+def _solve_chunk_py(inputs, settings, results):
+    _solve_range(0, inputs[0].shape[0], inputs, settings, results)
 
 
-def _solve_chunk_parallel_py(y0, P, data, active, t_samples, rtol, atol, max_steps,
-                             first_step, nw, out, status, t_reached, nfev, n_done):
-    n = y0.shape[0]
+def _solve_chunk_parallel_py(inputs, settings, results):
+    n = inputs[0].shape[0]
     n_blocks = (n + PARALLEL_BLOCK - 1) // PARALLEL_BLOCK
     for b in numba.prange(n_blocks):
         lo = b * PARALLEL_BLOCK
-        _solve_range(lo, min(n, lo + PARALLEL_BLOCK), y0, P, data, active, t_samples, rtol,
-                     atol, max_steps, first_step, nw, out, status, t_reached, nfev, n_done)
+        _solve_range(lo, min(n, lo + PARALLEL_BLOCK), inputs, settings, results)
 
 
 #: Helper kernels, specialized in this order (each may call the previous ones).
-_HELPERS = ("_rms", "_finish", "_rhs_cold", "_apply_events", "_initial_step", "_stages",
-            "_error_norm", "_dense_coefficients", "_interpolate", "_solve_range")
+_HELPERS = ("_rms", "_rhs_cold", "_initial_step", "_stages", "_error_norm",
+            "_dense_coefficients", "_interpolate", "_apply_step", "_stiff", "_record_step",
+            "_start_lanes", "_choose_steps", "_conclude", "_solve_range")
 #: Helpers compiled as calls, not inlined: the cold paths, and the kernel itself.
-_CALLED = ("_rhs_cold", "_apply_events", "_initial_step", "_dense_coefficients",
+_CALLED = ("_rhs_cold", "_initial_step", "_dense_coefficients", "_start_lanes",
            "_solve_range")
 
 
@@ -561,7 +560,8 @@ def build_kernels(model, method: str, parallel: bool = False) -> dict:
     -------
     dict
         ``"serial"`` (and ``"parallel"``): dispatchers with the signature of
-        :func:`_solve_chunk_py`.
+        :func:`_solve_chunk_py`: ``(inputs, settings, results)`` as
+        :func:`_solve_range_py`'s.
     """
     dense, order, n_stages, A_, B_, C_, E_, E3_, D_ = TABLEAUS[method]
     namespace = dict(globals())
@@ -569,9 +569,9 @@ def build_kernels(model, method: str, parallel: bool = False) -> dict:
         DENSE=dense, ORDER=order, N_STAGES=n_stages, N_EXT=A_.shape[0],
         N_DENSE=D_.shape[0] if dense == 1 else D_.shape[1], A=A_, B=B_, C=C_, E=E_,
         E3=E3_, D=D_, N=model.n_states, NP=model.n_params, STIFF_STOP=model.stiff_stop,
-        MODEL_START=model.start,
-        MODEL_RHS=model.rhs, MODEL_WEIGHT=model.weight, MODEL_EVENT=model.event,
+        MODEL_START=model.start, MODEL_RHS=model.rhs, MODEL_WEIGHT=model.weight,
         MODEL_RECORD=model.record, MODEL_DIVERGED=model.diverged,
+        finish_case=compiled(finish_case),
     )
     suffix = f"{model.name}_{method}"
     for name in _HELPERS:

@@ -1,4 +1,5 @@
-"""The closed loops the compiled integrator knows, as hooks (:mod:`.integrator`).
+"""The closed loops of the compiled engine, as hooks: of the integrator
+(:mod:`.integrator`) and of the sampled-data kernel (:mod:`.sampled`).
 
 ``normalized``
     The paper's closed loop in ``(ln rho, bar_delta, bar_z, bar_v)``
@@ -10,12 +11,13 @@
     with or without a rate limit) and a controller evaluated on the true state,
     continuously. States: ``x, y, theta, v``, the controller's four state slots, the
     applied steering angle and acceleration (used only where the actuator lags).
-``sampled_<controller>``
+The sampled-data loop
     The same plant under sampled-data control: at ``t_k = k Ts`` the controller
     measures (with noise), updates its state and computes a command, which takes effect
     ``delay`` later and is held; each actuator follows its closed form on every hold
-    segment (:func:`bikepark.plant.actuators.hold_response`). States: ``x, y, theta,
-    v``; the events are the samples, the arrivals and the ends of rate-limited ramps.
+    segment (:func:`bikepark.plant.actuators.hold_response`). Its event hooks
+    (:func:`_sampled_event`: the samples, the arrivals and the ends of rate-limited
+    ramps) drive :mod:`.sampled`, which propagates the plant exactly between them.
 
 The semantics are stated in ``docs/realism.md``. Layouts of the per-case parameters
 ``P`` and the per-lane work ``w`` are the ``P_*`` and ``W_*`` constants below.
@@ -30,11 +32,11 @@ from ....controllers import CONTROLLERS, STATE_SLOTS
 from ....controllers.base import unwrap_to
 from ....controllers.polar_bicycle import closed_loop_normalized, guaranteed_rate
 from ....plant.actuators import hold_corner, hold_response, lag_derivative, saturate
-from ....plant.bicycle import wrap_angle
+from ....plant.bicycle import bicycle_rates, wrap_angle
 from ...case import DIVERGED_RANGE_FACTOR, DIVERGED_RANGE_OFFSET, DIVERGED_SPEED
 from ...metrics import CERTIFIED_STATE_RATIO
+from .codes import CODE_NONFINITE, CODE_OK
 from .compiler import compiled
-from .integrator import CODE_NONFINITE, CODE_OK
 
 
 @dataclass(frozen=True)
@@ -48,7 +50,6 @@ class Model:
     start: object
     rhs: object
     weight: object
-    event: object
     record: object
     diverged: object
     #: Hairer's stiffness bound on ``h |lambda|`` that stops a case as stiff (0: no test;
@@ -75,7 +76,7 @@ def _normalized_start(i, lane, y0, P, data, p, w, y):
         y[lane, k] = y0[i, k]
     for k in range(NORMALIZED_PARAMS):
         p[lane, k] = P[i, k]
-    return CODE_OK, math.inf
+    return CODE_OK
 
 
 def _normalized_rhs(t, y, lane, p, w, K, row):
@@ -110,10 +111,6 @@ def _normalized_weight(t, y, y_new, lane, p, ascale):
     ascale[lane, 2] = g
     ascale[lane, 3] = g
     return 1.0 / max(1.0, math.exp(max(y[lane, 0], y_new[lane, 0])))
-
-
-def _no_event(i, lane, t, y, P, data, p, w):
-    return CODE_OK, math.inf
 
 
 def _normalized_record(i, jj, t, ys, lane, p, w, out):
@@ -214,7 +211,7 @@ def _continuous_start(i, lane, y0, P, data, p, w, y):
         y[lane, S_XC + k] = xc[k]
     y[lane, S_STEER] = 0.0
     y[lane, S_ACCEL] = 0.0
-    return CODE_OK, math.inf
+    return CODE_OK
 
 
 def _continuous_inputs(t, y, lane, p):
@@ -236,12 +233,8 @@ def _continuous_inputs(t, y, lane, p):
 
 def _continuous_rhs(t, y, lane, p, w, K, row):
     a_cmd, phi_cmd, a, phi, dxc = _continuous_inputs(t, y, lane, p)
-    theta = y[lane, 2]
-    v = y[lane, 3]
-    K[lane, row, 0] = v * math.cos(theta)
-    K[lane, row, 1] = v * math.sin(theta)
-    K[lane, row, 2] = v * math.tan(phi) / p[lane, P_WHEELBASE]
-    K[lane, row, 3] = a
+    K[lane, row, 0], K[lane, row, 1], K[lane, row, 2], K[lane, row, 3] = bicycle_rates(
+        y[lane, 2], y[lane, 3], a, phi, p[lane, P_WHEELBASE])
     for k in range(STATE_SLOTS):
         K[lane, row, S_XC + k] = dxc[k]
     dphi = 0.0
@@ -274,6 +267,11 @@ def _continuous_record(i, jj, t, ys, lane, p, w, out):
 
 # -- sampled-data control ------------------------------------------------------------
 
+#: Events closer than ``EVENT_MERGE (1 + |t|)`` to the current time are applied now, and
+#: output samples that close to an event are recorded after it [-]: an event time and a
+#: sample time computed in different ways may differ by a few ulps.
+EVENT_MERGE = 1e-12
+
 
 def _applied(t, lane, p, w):
     """Applied ``(a, phi)`` at ``t`` from the current hold segments."""
@@ -286,6 +284,7 @@ def _applied(t, lane, p, w):
 
 
 def _sampled_start(i, lane, y0, P, data, p, w, y):
+    """Load case ``i``; its first event (the first sample) is at 0."""
     _load_case(i, lane, y0, P, p, y)
     for k in range(w.shape[1]):
         w[lane, k] = 0.0
@@ -333,7 +332,7 @@ def _arrive(t, tiny, lane, p, w):
 def _sampled_event(i, lane, t, y, P, data, p, w):
     """Everything due at ``t``: ramps ending, commands arriving, the controller sampling,
     and (without dead time) the command just computed arriving, in that order."""
-    tiny = 1e-12 * (1.0 + abs(t))
+    tiny = EVENT_MERGE * (1.0 + abs(t))
     ts = p[lane, P_SAMPLE_TIME]
     queue = int(p[lane, P_QUEUE])
     if w[lane, W_STEER_CORNER] <= t + tiny:
@@ -378,17 +377,6 @@ def _sampled_event(i, lane, t, y, P, data, p, w):
     return CODE_OK, _next_event(lane, p, w)
 
 
-def _sampled_rhs(t, y, lane, p, w, K, row):
-    a, phi = _applied(t, lane, p, w)
-    theta = y[lane, 2]
-    v = y[lane, 3]
-    K[lane, row, 0] = v * math.cos(theta)
-    K[lane, row, 1] = v * math.sin(theta)
-    K[lane, row, 2] = v * math.tan(phi) / p[lane, P_WHEELBASE]
-    K[lane, row, 3] = a
-    return math.isfinite(K[lane, row, 0] + K[lane, row, 1] + K[lane, row, 2] + a)
-
-
 def _sampled_record(i, jj, t, ys, lane, p, w, out):
     a, phi = _applied(t, lane, p, w)
     _record_common(i, jj, t, ys[lane, 0], ys[lane, 1], ys[lane, 2], ys[lane, 3], a, phi,
@@ -407,16 +395,17 @@ def normalized_model() -> Model:
     if "normalized" not in _MODELS:
         _MODELS["normalized"] = Model(
             "normalized", 4, NORMALIZED_PARAMS, 4, compiled(_normalized_start),
-            compiled(_normalized_rhs), compiled(_normalized_weight), compiled(_no_event),
+            compiled(_normalized_rhs), compiled(_normalized_weight),
             compiled(_normalized_record), compiled(_never_diverged),
             stiff_stop=NORMALIZED_STIFF_STOP)
     return _MODELS["normalized"]
 
 
-def _controller_bindings(controller: str) -> dict:
+def controller_bindings(controller: str) -> dict:
     """The controller's functions, each compiled as its own function (called, not
     inlined: the law is large, and inlining it at every call site of the loop's hooks
-    costs minutes of compile time for no measurable speed)."""
+    costs minutes of compile time for no measurable speed), as the bindings of the
+    hooks' placeholders ``CTRL_*``."""
     funcs = CONTROLLERS[controller].functions
     return {name: compiled(getattr(funcs, attr), inline=False)
             for name, attr in (("CTRL_INITIAL", "initial_state"), ("CTRL_UPDATE", "update"),
@@ -424,45 +413,51 @@ def _controller_bindings(controller: str) -> dict:
                                ("CTRL_LYAPUNOV", "lyapunov"))}
 
 
-def cartesian_model(controller: str, sampled: bool) -> Model:
+def cartesian_params(controller: str) -> int:
+    """Parameters per case of the Cartesian loops with ``controller``, at least (a
+    controller with per-case data, a plan, makes the rows longer)."""
+    return P_CONTROLLER + len(CONTROLLERS[controller].parameters)
+
+
+def continuous_model(controller: str) -> Model:
     """The Cartesian loop with the controller type ``controller`` (a key of
-    :data:`bikepark.controllers.CONTROLLERS`), continuous or sampled."""
-    name = f"{'sampled' if sampled else 'continuous'}_{controller}"
+    :data:`bikepark.controllers.CONTROLLERS`) under continuous control."""
+    name = f"continuous_{controller}"
     if name in _MODELS:
         return _MODELS[name]
-    bindings = _controller_bindings(controller)
-    # at least: a controller with per-case data (a plan) makes the rows longer
-    n_params = P_CONTROLLER + len(CONTROLLERS[controller].parameters)
+    bindings = controller_bindings(controller)
 
     def bound(func, inline=False):
         return compiled(func, inline=inline, bindings=bindings, tag=controller)
 
     # Only the right-hand side is inlined into the integrator (it runs at every stage);
-    # the other hooks run once per sample or event and are calls, which keeps compile
-    # times down.
-    record_common = bound(_record_common)
-    if sampled:
-        hooks = dict(start=compiled(_sampled_start, inline=False),
-                     rhs=compiled(_sampled_rhs), event=bound(_sampled_event),
-                     record=compiled(_sampled_record, inline=False,
-                                     bindings={"_record_common": record_common},
-                                     tag=controller))
-        n_states = 4
-    else:
-        inputs = bound(_continuous_inputs)
-        hooks = dict(start=bound(_continuous_start),
-                     rhs=compiled(_continuous_rhs, bindings={"_continuous_inputs": inputs},
+    # the other hooks run once per sample and are calls, which keeps compile times down.
+    inputs = bound(_continuous_inputs)
+    model = Model(name, N_CONTINUOUS, cartesian_params(controller), 12,
+                  start=bound(_continuous_start),
+                  rhs=compiled(_continuous_rhs, bindings={"_continuous_inputs": inputs},
+                               tag=controller),
+                  weight=compiled(_unit_weight),
+                  record=compiled(_continuous_record, inline=False,
+                                  bindings={"_continuous_inputs": inputs,
+                                            "_record_common": bound(_record_common)},
                                   tag=controller),
-                     event=compiled(_no_event),
-                     record=compiled(_continuous_record, inline=False,
-                                     bindings={"_continuous_inputs": inputs,
-                                               "_record_common": record_common},
-                                     tag=controller))
-        n_states = N_CONTINUOUS
-    model = Model(name, n_states, n_params, 12, weight=compiled(_unit_weight),
-                  diverged=compiled(_diverged), **hooks)
+                  diverged=compiled(_diverged))
     _MODELS[name] = model
     return model
+
+
+def sampled_bindings(controller: str) -> dict:
+    """The sampled loop's hooks with the controller type ``controller``, compiled as
+    calls: the bindings of :mod:`.sampled`'s kernel."""
+    bindings = controller_bindings(controller)
+    record_common = compiled(_record_common, inline=False, bindings=bindings,
+                             tag=controller)
+    return {"_sampled_event": compiled(_sampled_event, inline=False, bindings=bindings,
+                                       tag=controller),
+            "_sampled_record": compiled(_sampled_record, inline=False,
+                                        bindings={"_record_common": record_common},
+                                        tag=controller)}
 
 
 def queue_slots(delay: float, sample_time: float) -> int:
@@ -473,5 +468,3 @@ def queue_slots(delay: float, sample_time: float) -> int:
 def work_size(queue: int) -> int:
     """Per-lane work slots of the Cartesian loops with ``queue`` command slots."""
     return N_WORK_FIXED + 2 * queue
-
-

@@ -1,0 +1,158 @@
+"""The compiled kernel of the Cartesian loop under sampled-data control.
+
+Between two events (a sample ``k Ts``, a command arriving at ``t_k + delay``, the end
+of a rate-limited ramp) the plant is open-loop and each applied input is a closed form
+(:func:`bikepark.plant.actuators.hold_piece`), so the kernel propagates the state
+exactly over each piece (:func:`bikepark.sim.engines.numba.exact.propagate`) instead of
+integrating an ODE: no tolerances, no step-size control, no step cap. A piece ends at
+the next event or the next output time, whichever comes first; the events are the
+sampled loop's own hooks (:func:`bikepark.sim.engines.numba.models._sampled_event`),
+applied in their order at one instant, and an output time within
+:data:`~bikepark.sim.engines.numba.models.EVENT_MERGE` of an event is recorded after it
+(``docs/data.md``: the applied inputs at a sampling instant are the new command's).
+
+The kernel is compiled per controller type from the project's sources
+(:func:`bikepark.sim.engines.numba.compiler.compiled`, the controller's functions bound
+by :func:`bikepark.sim.engines.numba.models.sampled_bindings`). Semantics:
+``docs/realism.md``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ....plant.actuators import hold_piece
+from .codes import CODE_DIVERGED, CODE_NONFINITE, CODE_OK, CODE_SKIP, finish_case
+from .compiler import compiled
+from .exact import MAX_NODES, propagate
+from .models import (
+    EVENT_MERGE,
+    P_ACCEL_LAG,
+    P_ACCEL_RATE,
+    P_STEER_LAG,
+    P_STEER_RATE,
+    P_WHEELBASE,
+    W_ACCEL_T0,
+    W_ACCEL_TARGET,
+    W_ACCEL_U0,
+    W_STEER_T0,
+    W_STEER_TARGET,
+    W_STEER_U0,
+    _diverged,
+    _sampled_start,
+    sampled_bindings,
+)
+
+# Placeholders bound per controller type (models.sampled_bindings).
+_sampled_event = _sampled_record = None
+
+
+def _events_due(i, t, t_event, y, P, data, p, w):
+    """Apply every event due at ``t`` (within ``EVENT_MERGE``); the next event's time."""
+    tiny = EVENT_MERGE * (1.0 + abs(t))
+    code = CODE_OK
+    while code == CODE_OK and t_event <= t + tiny:
+        code, t_event = _sampled_event(i, 0, t, y, P, data, p, w)
+    return code, t_event
+
+
+def _piece_inputs(t, h, p, w, accel, steer):
+    """Each applied input over ``[t, t + h]``: ``base, slope, gap, lag``
+    (:func:`bikepark.plant.actuators.hold_piece`)."""
+    accel[0], accel[1], accel[2] = hold_piece(w[0, W_ACCEL_U0], w[0, W_ACCEL_TARGET],
+                                              p[0, P_ACCEL_LAG], p[0, P_ACCEL_RATE],
+                                              t - w[0, W_ACCEL_T0], h)
+    accel[3] = p[0, P_ACCEL_LAG]
+    steer[0], steer[1], steer[2] = hold_piece(w[0, W_STEER_U0], w[0, W_STEER_TARGET],
+                                              p[0, P_STEER_LAG], p[0, P_STEER_RATE],
+                                              t - w[0, W_STEER_T0], h)
+    steer[3] = p[0, P_STEER_LAG]
+
+
+def _run_case(i, inputs, p, w, y, scratch, results):
+    """Case ``i`` from its start to the horizon or a divergence bound."""
+    y0, P, data, t_samples = inputs
+    out, status, t_reached, pieces, n_done = results
+    accel, steer, work = scratch
+    m = t_samples.shape[0]
+    code, t_event = _sampled_start(i, 0, y0, P, data, p, w, y)
+    t = 0.0
+    if code == CODE_OK:
+        code, t_event = _events_due(i, t, t_event, y, P, data, p, w)
+    if code != CODE_OK:
+        finish_case(i, code, t, 0, 0, status, t_reached, pieces, n_done)
+        return
+    _sampled_record(i, 0, t_samples[0], y, 0, p, w, out)
+    if _diverged(y, 0, p):
+        finish_case(i, CODE_DIVERGED, t, 0, 1, status, t_reached, pieces, n_done)
+        return
+    jj = 1
+    count = 0
+    while jj < m:
+        t_out = t_samples[jj]
+        tiny = EVENT_MERGE * (1.0 + abs(t_out))
+        event = t_event <= t_out + tiny  # an output that close is recorded after it
+        t_end = t_event if event else t_out
+        _piece_inputs(t, t_end - t, p, w, accel, steer)
+        count += propagate(t_end - t, y[0], accel, steer, p[0, P_WHEELBASE], work)
+        t = t_end
+        if not math.isfinite(y[0, 0] + y[0, 1] + y[0, 2] + y[0, 3]):
+            finish_case(i, CODE_NONFINITE, t, count, jj, status, t_reached, pieces, n_done)
+            return
+        if event:
+            code, t_event = _events_due(i, t, t_event, y, P, data, p, w)
+            if code != CODE_OK:
+                finish_case(i, code, t, count, jj, status, t_reached, pieces, n_done)
+                return
+        if abs(t_out - t) <= tiny:
+            _sampled_record(i, jj, t_out, y, 0, p, w, out)
+            jj += 1
+            if _diverged(y, 0, p):
+                finish_case(i, CODE_DIVERGED, t, count, jj, status, t_reached, pieces,
+                            n_done)
+                return
+    finish_case(i, CODE_OK, t, count, jj, status, t_reached, pieces, n_done)
+
+
+def _solve_sampled_py(inputs, active, nw, results):
+    """Every active case of a chunk (others get ``CODE_SKIP``).
+
+    ``inputs`` are ``(y0, P, data, t_samples)``: starts ``x, y, theta, v``, the
+    parameter rows (``models.P_*``), the per-case data (measurement noise) and the output
+    times; ``nw`` the work slots per case; ``results`` ``(out, status, t_reached,
+    pieces, n_done)``, as :func:`bikepark.sim.engines.numba.integrator._solve_range_py`'s
+    with the pieces propagated in place of right-hand-side evaluations.
+    """
+    y0, P = inputs[0], inputs[1]
+    status = results[1]
+    p = np.empty((1, P.shape[1]))
+    w = np.zeros((1, nw))
+    y = np.empty((1, 4))
+    scratch = (np.empty(4), np.empty(4), np.empty((2, MAX_NODES)))
+    for i in range(y0.shape[0]):
+        if not active[i]:
+            status[i] = CODE_SKIP
+            continue
+        _run_case(i, inputs, p, w, y, scratch, results)
+
+
+_KERNELS: dict[str, object] = {}
+
+
+def sampled_kernel(controller: str):
+    """The compiled kernel of the sampled loop with the controller type ``controller``
+    (signature of :func:`_solve_sampled_py`)."""
+    if controller not in _KERNELS:
+        hooks = sampled_bindings(controller)
+        events = compiled(_events_due, bindings={"_sampled_event": hooks["_sampled_event"]},
+                          tag=controller)
+        # the propagation is a call (one compiled copy for every controller type)
+        run = compiled(_run_case, inline=False, tag=controller,
+                       bindings={"_events_due": events, "propagate": compiled(propagate,
+                                                                              inline=False),
+                                 "_sampled_record": hooks["_sampled_record"]})
+        _KERNELS[controller] = compiled(_solve_sampled_py, inline=False,
+                                        bindings={"_run_case": run}, tag=controller)
+    return _KERNELS[controller]
