@@ -207,6 +207,98 @@ def bench_realistic(repeats: int, n_scipy: int):
                 failed=result.status.count("failed"))
 
 
+#: The last commit whose engine integrated sampled control with the adaptive Runge-Kutta
+#: pairs (Tsit5 per hold segment, a step cap): the baseline of the exact propagation.
+PREVIOUS_ENGINE = "279c05b"
+
+#: The child that times one code base on the realistic workload: ``bikepark`` from its
+#: PYTHONPATH, the cases from the JSON in argv[1], 2 worker processes (fork) over chunks
+#: of 64, summaries only; prints JSON (wall per repeat, summed worker CPU per repeat,
+#: failed cases).
+_ENGINE_CHILD = textwrap.dedent("""
+    import json, multiprocessing, sys, time
+    from concurrent.futures import ProcessPoolExecutor
+    from bikepark.controllers import PolarBicycle
+    from bikepark.plant import Plant
+    from bikepark.sim import engines
+    from bikepark.sim.case import Case, Sensing
+
+    SPEC = json.loads(sys.argv[1])
+    CASES = [Case(*start, PolarBicycle(*SPEC["gains"]), Plant(**SPEC["plant"]),
+                  horizon=SPEC["horizon"], dt=SPEC["dt"], sensing=Sensing(SPEC["ts"]))
+             for start in SPEC["starts"]]
+
+    def run(bounds):
+        c0 = time.process_time()
+        chunk = CASES[bounds[0]:bounds[1]]
+        result = engines.simulate_chunk(chunk, "numba")
+        engines.summarize_chunk(result, chunk, "numba")
+        return time.process_time() - c0, result.status.count("failed")
+
+    bounds = [(lo, min(lo + 64, len(CASES))) for lo in range(0, len(CASES), 64)]
+    walls, cpus = [], []
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("fork")) as pool:
+        list(pool.map(run, [(0, 2), (2, 4)]))  # both workers load their kernels
+        for _ in range(SPEC["repeats"]):
+            t0 = time.perf_counter()
+            res = list(pool.map(run, bounds))
+            walls.append(time.perf_counter() - t0)
+            cpus.append(sum(r[0] for r in res))
+    print(json.dumps({"walls": walls, "cpus": cpus, "failed": sum(r[1] for r in res)}))
+""")
+
+
+def _time_engine(tree: Path, spec: dict, env_extra: dict | None = None) -> dict:
+    """:data:`_ENGINE_CHILD` with ``bikepark`` imported from ``tree``."""
+    import json
+
+    env = dict(os.environ, PYTHONPATH=str(tree), **(env_extra or {}))
+    res = subprocess.run([sys.executable, "-c", _ENGINE_CHILD, json.dumps(spec)], env=env,
+                         capture_output=True, text=True, cwd=tree, timeout=3600)
+    if res.returncode != 0:
+        raise RuntimeError(res.stderr.strip().splitlines()[-1] if res.stderr else "failed")
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def bench_previous_engine(rounds: int, repeats: int = 2):
+    """The realistic workload on 2 processes, summaries only, with this engine and with
+    the previous one (:data:`PREVIOUS_ENGINE`, extracted by ``git archive`` into a
+    temporary directory, removed afterwards), alternating ``rounds`` times, ``repeats``
+    timings each. The previous engine's compile cache lives in the user cache directory
+    (``~/.cache/bikepark/bench-previous``), so only the first run compiles it.
+
+    Returns ``{"previous": ..., "current": ...}``, each with the median wall [s] of the
+    whole workload, the median engine (worker CPU) time per case [s] and the failed cases.
+    """
+    cases = realistic_workload()
+    c = cases[0]
+    plant = c.plant
+    spec = {"starts": [[k.x0, k.y0, k.theta0, k.v0] for k in cases],
+            "gains": [*c.controller.gains(), c.controller.wheelbase],
+            "plant": {"wheelbase": plant.wheelbase, "steer_limit": plant.steer_limit,
+                      "steer_rate_limit": plant.steer_rate_limit,
+                      "accel_limit": plant.accel_limit},
+            "horizon": c.horizon, "dt": c.dt, "ts": c.sensing.sample_time, "repeats": repeats}
+    cache = Path(os.path.expanduser("~")) / ".cache" / "bikepark" / "bench-previous"
+    runs = {"previous": [], "current": []}
+    with tempfile.TemporaryDirectory(prefix="bikepark-previous-") as d:
+        archive = subprocess.run(["git", "archive", PREVIOUS_ENGINE, "bikepark"], cwd=ROOT,
+                                 capture_output=True, check=True).stdout
+        subprocess.run(["tar", "-x", "-C", d], input=archive, check=True)
+        for _ in range(rounds):
+            runs["previous"].append(_time_engine(Path(d), spec,
+                                                 {"NUMBA_CACHE_DIR": str(cache)}))
+            runs["current"].append(_time_engine(ROOT, spec))
+    out = {}
+    for key, rs in runs.items():
+        walls = [w for r in rs for w in r["walls"]]
+        cpus = [x for r in rs for x in r["cpus"]]
+        out[key] = {"wall": statistics.median(walls), "cpu_per_case":
+                    statistics.median(cpus) / len(cases), "failed": rs[-1]["failed"],
+                    "n": len(cases)}
+    return out
+
+
 def bench_realism_spec(repeats: int, workdir: Path):
     """``bikepark run experiments/realism.yaml`` end to end (fresh run directory, 2
     workers): median and min wall, and the CPU seconds of the process tree."""
@@ -976,6 +1068,20 @@ def realistic_section(args, repeats: int) -> None:
     line("outcomes (numba)", ", ".join(f"{names.get(k, k)} {v}" for k, v in
                                        sorted(r["outcomes"].items()))
          + f", failed {r['failed']}")
+
+    try:
+        prev = bench_previous_engine(2 if args.quick else 3)
+        p, q = prev["previous"], prev["current"]
+        print(f"\n  against the previous engine (git {PREVIOUS_ENGINE}: Tsit5 per hold segment), "
+              f"same workload, 2 processes, summaries only:")
+        for label, r in (("previous engine", p), ("this engine (exact propagation)", q)):
+            line(label, f"{r['n'] / r['wall']:8.0f} cases/s  wall {r['wall']:.2f} s, engine "
+                        f"time {1e3 * r['cpu_per_case']:.3f} ms/case, failed {r['failed']}")
+        line("ratio, this / previous", f"x{p['wall'] / q['wall']:.2f} cases/s, "
+                                       f"x{p['cpu_per_case'] / q['cpu_per_case']:.2f} engine "
+                                       "time  (goal 3, floor 2)")
+    except (RuntimeError, OSError, subprocess.CalledProcessError) as exc:
+        print(f"  previous engine: not available: {exc}")
 
     if args.no_e2e:
         return

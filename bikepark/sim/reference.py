@@ -9,11 +9,13 @@ to the paper's setting (:attr:`bikepark.sim.case.Case.loop` is ``"normalized"``)
 plant's own wheelbase) with its actuator chain and the controller in the loop:
 continuously, the controller's state (for the paper's law the continuous delta,
 ``docs/numerics.md``, trap 2) integrated with the plant; or under sampled-data control,
-segment by segment between the events (samples, command arrivals, ends of rate-limited
-ramps), with the actuators' closed forms (``docs/realism.md``). The event logic here
-is written independently of the compiled engine's (:mod:`bikepark.sim.engines.numba`);
-the two share only the controller, the plant and the actuator functions, so their
-agreement checks the loop.
+piece by piece between the events (samples, command arrivals, ends of rate-limited
+ramps), with the actuators' closed forms (``docs/realism.md``): the speed and distance in
+closed form, an arc where the steering is constant, DOP853 where it moves. The event
+logic and the propagation here are written independently of the compiled engine's
+(:mod:`bikepark.sim.engines.numba`, whose moving pieces are Gauss-Legendre collocation);
+the two share only the controller, the plant's right-hand side and the actuator's
+``hold_response``, so their agreement checks the loop.
 
 The normalized and Cartesian paths share only the law's formulas, not the closed-loop
 algebra, so their agreement on the paper's setting checks both.
@@ -41,6 +43,7 @@ from .case import (
     MAX_STEPS,
     Case,
     InitialState,
+    control_samples,
     controller_parameters,
     initial_state,
 )
@@ -51,7 +54,11 @@ from .trajectory import TRAJECTORY_COLUMNS, Trajectory, parked_columns
 #: benchmark and on winding grids against rtol 1e-12, atol 1e-14; see tests).
 DEFAULT_TOLERANCES = {"normalized": (1e-10, 1e-10), "cartesian": (1e-11, 1e-13)}
 METHODS = tuple(DEFAULT_TOLERANCES)
-#: Cap on the right-hand-side evaluations of one case: :data:`MAX_STEPS` DOP853 steps.
+#: Default tolerances under sampled control: of DOP853 on the increments of ``theta, x,
+#: y`` over a piece where the steering moves (every other piece is a closed form).
+SAMPLED_TOLERANCES = (1e-12, 1e-14)
+#: Cap on the right-hand-side evaluations of one case of the adaptive paths (continuous
+#: control): :data:`MAX_STEPS` DOP853 steps. The sampled path has none.
 MAX_EVALUATIONS = 12 * MAX_STEPS
 
 
@@ -236,10 +243,6 @@ class _Loop:
                                                              case.v0, case.target)
         self.rho0 = math.hypot(case.x0 - case.target[0], case.y0 - case.target[1])
 
-    def plant_rhs(self, x, y, theta, v, a, phi):
-        return (v * math.cos(theta), v * math.sin(theta),
-                v * math.tan(phi) / self.plant.wheelbase, a)
-
     def diverged(self, x, y, v) -> bool:
         rho = math.hypot(x - self.target[0], y - self.target[1])
         return (abs(v) > DIVERGED_SPEED
@@ -290,7 +293,8 @@ def _simulate_continuous(case: Case, rtol: float, atol: float) -> Trajectory:
                 if s_lag > 0 else 0.0)
         da = (actuators.lag_derivative(a, actuators.saturate(a_cmd, a_lim), a_lag, a_rate)
               if a_lag > 0 else 0.0)
-        return [*loop.plant_rhs(s[0], s[1], s[2], s[3], a, phi), *dxc, dphi, da]
+        return [*bicycle.bicycle_rates(s[2], s[3], a, phi, loop.plant.wheelbase), *dxc, dphi,
+                da]
 
     meas0 = (case.x0, case.y0, case.theta0, case.v0)
     s0 = [*meas0, *funcs.initial_state(meas0, target, p), 0.0, 0.0]
@@ -340,38 +344,122 @@ def _extend_one_sample(sol, rhs, t, rtol, atol, budget):
     return sol
 
 
+class _Input:
+    """One actuator under sampled control: its hold segment and where its form changes.
+
+    Written for the reference alone (the compiled engine derives the shapes its own way,
+    :func:`bikepark.plant.actuators.hold_piece`): on a piece ``[t, t + h]`` with no
+    event inside, the applied input is linear (a ramp at the rate limit before the
+    segment's corner, a constant after it) or, with a lag, past the corner or without
+    one, the lag's exponential ``target + (u(t) - target) e^(-s/tau)``.
+    """
+
+    def __init__(self, limit: float, rate: float, lag: float):
+        self.limit, self.rate, self.lag = limit, rate, lag
+        self.t0 = self.u0 = self.target = 0.0  # actuators start at 0
+        self.corner = math.inf  # the segment's corner time (kept after it has passed)
+
+    def value(self, t: float) -> float:
+        return actuators.hold_response(self.u0, self.target, self.lag, self.rate,
+                                       t - self.t0)[0]
+
+    def hold(self, t: float, command: float) -> float:
+        """A command arrives at ``t``: a new segment from the applied value. Returns the
+        segment's corner time [s] (inf: none)."""
+        u_now = self.value(t)
+        self.target = actuators.saturate(command, self.limit)
+        self.t0, self.u0 = t, u_now
+        self.corner = t + actuators.hold_corner(u_now, self.target, self.lag, self.rate)
+        return self.corner
+
+    def shape(self, t: float, h: float):
+        """``("linear", u(t), du/dt, tau)`` or ``("lag", u(t), target, tau)`` on
+        ``[t, t + h]`` (which side of the corner: decided at the piece's middle)."""
+        u, du = actuators.hold_response(self.u0, self.target, self.lag, self.rate,
+                                        t - self.t0)
+        if math.isfinite(self.corner) and t + 0.5 * h < self.corner:
+            return "linear", u, du, self.lag  # the ramp
+        if self.lag > 0.0 and u != self.target:
+            return "lag", u, self.target, self.lag
+        return "linear", u, 0.0, self.lag
+
+
+def _speed_and_distance(shape, v0, s):
+    """``v(s)`` and the signed distance ``S(s) = int_0^s v`` [m/s, m] at the times ``s``
+    [s] into a piece, from the acceleration's shape (:meth:`_Input.shape`) and ``v0``.
+
+    Linear: ``a = a0 + j s``, so ``v = v0 + a0 s + j s^2 / 2`` and ``S = v0 s + a0 s^2 / 2
+    + j s^3 / 6``. Lag: ``a = A + (a0 - A) e^(-s/tau)``, so ``v = v0 + A s - (a0 - A) tau
+    expm1(-s/tau)`` and ``S = v0 s + A s^2 / 2 + (a0 - A) tau^2 (s/tau + expm1(-s/tau))``.
+    """
+    kind, a0, third, tau = shape
+    if kind == "linear":
+        return (v0 + a0 * s + 0.5 * third * s * s,
+                v0 * s + 0.5 * a0 * s * s + third * s * s * s / 6.0)
+    g = a0 - third
+    e = np.expm1(-s / tau) if isinstance(s, np.ndarray) else math.expm1(-s / tau)
+    return v0 + third * s - g * tau * e, v0 * s + 0.5 * third * s ** 2 + g * tau * (s + tau * e)
+
+
+def _propagate_piece(wheelbase, accel, steer, state, t, s, rtol, atol):
+    """The plant's state at the times ``t + s`` of a piece with no event inside
+    (``s[-1]`` its end), as an array of shape (4, len(s)).
+
+    Steering constant: the arc ``theta = theta0 + kappa S``, ``x = x0 + S sinc(kappa S /
+    2) cos(theta0 + kappa S / 2)`` (likewise ``y``), ``kappa = tan(phi) / L``; moving
+    steering: DOP853 on the increments of ``theta, x, y`` at ``rtol, atol`` with ``v`` in
+    closed form (:func:`_speed_and_distance`) and ``phi`` from the actuator's
+    :func:`bikepark.plant.actuators.hold_response`.
+    """
+    from scipy.integrate import solve_ivp
+
+    x0, y0, theta0, v0 = state
+    a_shape = accel.shape(t, s[-1])
+    v, dist = _speed_and_distance(a_shape, v0, s)
+    kind, phi, rate, _ = steer.shape(t, s[-1])
+    if kind == "linear" and rate == 0.0:
+        kappa = bicycle.bicycle_rates(0.0, 1.0, 0.0, phi, wheelbase)[2]
+        half = 0.5 * kappa * dist
+        chord = dist * np.sinc(half / math.pi)
+        return np.array([x0 + chord * np.cos(theta0 + half), y0 + chord * np.sin(theta0 + half),
+                         theta0 + kappa * dist, v])
+
+    def rhs(sigma, d):
+        speed = _speed_and_distance(a_shape, v0, float(sigma))[0]
+        dx, dy, dth, _ = bicycle.bicycle_rates(float(theta0 + d[0]), speed, 0.0,
+                                               steer.value(t + sigma), wheelbase)
+        return (dth, dx, dy)
+
+    # the whole piece as the first step: the error control shrinks it where it must
+    sol = solve_ivp(rhs, (0.0, s[-1]), [0.0, 0.0, 0.0], method="DOP853", t_eval=s,
+                    rtol=rtol, atol=atol, first_step=s[-1])
+    if sol.status != 0 or sol.y.shape[1] != len(s):
+        raise SimulationError(f"integrator failed at t={t:g}: {sol.message}")
+    return np.array([x0 + sol.y[1], y0 + sol.y[2], theta0 + sol.y[0], v])
+
+
 def _simulate_sampled(case: Case, rtol: float, atol: float,
                       noise: np.ndarray | None) -> Trajectory:
-    """The Cartesian loop under sampled-data control, segment by segment.
+    """The Cartesian loop under sampled-data control, piece by piece.
 
     Events, in order at one instant: a rate-limited ramp ending (nothing changes but the
     form of the input), the oldest command in flight arriving (a new hold segment per
-    input), the controller sampling (measure, update, command). Between two events the
-    inputs are the actuators' closed forms and the plant is integrated with DOP853.
+    input), the controller sampling (measure, update, command; with no dead time its
+    command arrives at once). Between two events the inputs are the actuators' closed
+    forms and the plant is propagated by :func:`_propagate_piece`: closed forms, and
+    DOP853 only where the steering moves; no evaluation cap (the pieces are at most
+    ``Ts`` long and smooth).
     """
-    budget = _Budget()
-
     loop = _Loop(case)
     funcs, p, target = loop.funcs, loop.p, loop.target
     ts = case.sensing.sample_time
     delay = case.plant.delay
-    n_control = int(math.floor(case.horizon / ts * (1.0 + 1e-12))) + 1
+    n_control = control_samples(case)
     t_out = case.times
     horizon = t_out[-1]
     tiny = 1e-12
-    # hold segments: (t0, u0, target, lag, rate) per input; actuators start at 0
-    seg = {"accel": [0.0, 0.0, 0.0, loop.accel[2], loop.accel[1]],
-           "steer": [0.0, 0.0, 0.0, loop.steer[2], loop.steer[1]]}
-    limit = {"accel": loop.accel[0], "steer": loop.steer[0]}
-    corner = {"accel": math.inf, "steer": math.inf}
-
-    def applied(name, t):
-        t0, u0, tgt, lag, rate = seg[name]
-        return actuators.hold_response(u0, tgt, lag, rate, t - t0)[0]
-
-    def rhs(t, s):
-        return loop.plant_rhs(s[0], s[1], s[2], s[3], applied("accel", t), applied("steer", t))
-
+    inputs = {"accel": _Input(*loop.accel), "steer": _Input(*loop.steer)}
+    corner = {"accel": math.inf, "steer": math.inf}  # corners still ahead
     state = np.array([case.x0, case.y0, case.theta0, case.v0], dtype=float)
     xc = None
     pending: list[tuple[float, float, float]] = []  # (arrival time, a_cmd, phi_cmd)
@@ -384,10 +472,11 @@ def _simulate_sampled(case: Case, rtol: float, atol: float,
         rows["t"].append(tj)
         for name, value in zip(("x", "y", "theta", "v"), s, strict=True):
             rows[name].append(value)
-        rows["accel"].append(applied("accel", tj))
-        rows["steer"].append(applied("steer", tj))
+        rows["accel"].append(inputs["accel"].value(tj))
+        rows["steer"].append(inputs["steer"].value(tj))
         rows["accel_cmd"].append(cmd[0])
         rows["steer_cmd"].append(cmd[1])
+        return loop.diverged(s[0], s[1], s[3])
 
     t = 0.0
     j_out = 0
@@ -396,17 +485,13 @@ def _simulate_sampled(case: Case, rtol: float, atol: float,
         changed = True
         while changed:
             changed = False
-            for name in ("accel", "steer"):
+            for name in corner:
                 if corner[name] <= t + tiny * (1 + t):
                     corner[name] = math.inf
             while pending and pending[0][0] <= t + tiny * (1 + t):
                 _, a_c, phi_c = pending.pop(0)
-                for name, u_c in (("accel", a_c), ("steer", phi_c)):
-                    u_now = applied(name, t)
-                    u_s = actuators.saturate(u_c, limit[name])
-                    lag, rate = seg[name][3], seg[name][4]
-                    seg[name] = [t, u_now, u_s, lag, rate]
-                    corner[name] = t + actuators.hold_corner(u_now, u_s, lag, rate)
+                corner["accel"] = inputs["accel"].hold(t, a_c)
+                corner["steer"] = inputs["steer"].hold(t, phi_c)
                 changed = True
             if k_next < n_control and k_next * ts <= t + tiny * (1 + t):
                 meas = tuple(state + (noise[k_next] if noise is not None else 0.0))
@@ -420,31 +505,28 @@ def _simulate_sampled(case: Case, rtol: float, atol: float,
                 k_next += 1
                 changed = True
         # outputs at the current instant (after its events)
+        stop = False
         while j_out < len(t_out) and abs(t_out[j_out] - t) <= tiny * (1 + t):
-            record(t_out[j_out], state)
+            stop = record(t_out[j_out], state)
             j_out += 1
-        if j_out > 0 and loop.diverged(rows["x"][-1], rows["y"][-1], rows["v"][-1]):
-            break
-        if j_out >= len(t_out) or t >= horizon:
+        if stop or j_out >= len(t_out) or t >= horizon:
             break
         t_next = min(k_next * ts if k_next < n_control else math.inf,
                      pending[0][0] if pending else math.inf, corner["accel"],
                      corner["steer"], horizon)
         inside = [tj for tj in t_out[j_out:] if tj < t_next - tiny * (1 + t_next)]
-        sol = budget.solve(rhs, (t, t_next), state, rtol=rtol, atol=atol,
-                           t_eval=[*inside, t_next] if inside else [t_next])
-        if sol.status != 0 or not np.all(np.isfinite(sol.y)):
-            raise SimulationError(f"integrator failed at t={t:g}: {sol.message}")
-        stop = False
+        states = _propagate_piece(case.plant.wheelbase, inputs["accel"], inputs["steer"],
+                                  state, t, np.array([*inside, t_next]) - t, rtol, atol)
+        if not np.all(np.isfinite(states)):
+            raise SimulationError(f"non-finite state at t={t:g}")
         for k, tj in enumerate(inside):
-            record(tj, sol.y[:, k])
             j_out += 1
-            if loop.diverged(rows["x"][-1], rows["y"][-1], rows["v"][-1]):
+            if record(tj, states[:, k]):
                 stop = True
                 break
         if stop:
             break
-        state = sol.y[:, -1].copy()
+        state = states[:, -1].copy()
         t = t_next
     cols = {name: np.asarray(values, dtype=float) for name, values in rows.items()}
     return _truncate_diverged(loop, loop.columns(
@@ -464,7 +546,8 @@ def simulate(case: Case, method: str | None = None, rtol: float | None = None,
         Integration path (see the module docstring); default the case's own loop.
         ``"normalized"`` needs the paper's setting.
     rtol, atol : float, optional
-        Tolerances; defaults in :data:`DEFAULT_TOLERANCES`.
+        Tolerances; defaults in :data:`DEFAULT_TOLERANCES` (:data:`SAMPLED_TOLERANCES`
+        under sampled control, where they apply to the pieces with moving steering).
     noise : ndarray, shape (n_control_samples, 4), optional
         Measurement noise of a sampled case (``x, y, theta, v`` per control sample);
         default none.
@@ -487,7 +570,8 @@ def simulate(case: Case, method: str | None = None, rtol: float | None = None,
     if method == LOOP_NORMALIZED and case.loop != LOOP_NORMALIZED:
         raise ParameterError("method", method, "the normalized path needs the paper's "
                              "setting (its law, the ideal plant, continuous control)")
-    d_rtol, d_atol = DEFAULT_TOLERANCES[method]
+    d_rtol, d_atol = (SAMPLED_TOLERANCES if case.sensing.sampled
+                      else DEFAULT_TOLERANCES[method])
     rtol = d_rtol if rtol is None else rtol
     atol = d_atol if atol is None else atol
     init = initial_state(case)

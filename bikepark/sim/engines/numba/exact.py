@@ -92,13 +92,12 @@ def _gauss_tables(n_max: int):
 
 GAUSS_NODES, GAUSS_WEIGHTS, GAUSS_COLLOCATION = _gauss_tables(MAX_NODES)
 
-#: The Bernstein-ellipse parameters tried by :func:`nodes_needed`, descending (ratio
-#: 2^(1/4) from 2^14 to 2^(5/4)), with their semi-axes and logarithms.
-RHO_GRID = 2.0 ** (np.arange(56, 4, -1) / 4.0)
+#: The Bernstein-ellipse parameters :func:`nodes_needed` may try, ascending (ratio sqrt(2)
+#: from 2^(3/2) to 2^12), with their semi-axes and logarithms.
+RHO_GRID = 2.0 ** (np.arange(3, 25) / 2.0)
 RHO_MAJOR = 0.5 * (RHO_GRID + 1.0 / RHO_GRID)
 RHO_MINOR = 0.5 * (RHO_GRID - 1.0 / RHO_GRID)
-LN_RHO = np.log(RHO_GRID)
-LN_RHO2M1 = np.log(RHO_GRID ** 2 - 1.0)
+INV_2LN_RHO = 0.5 / np.log(RHO_GRID)
 
 for _table in (GAUSS_NODES, GAUSS_WEIGHTS, GAUSS_COLLOCATION, RHO_GRID):
     add_to_stamp(_table.tobytes())  # compiled in as constants
@@ -113,8 +112,11 @@ def arc(x, y, theta, distance, curvature):
     ``kappa = 0``.
     """
     half = 0.5 * curvature * distance
-    chord = distance
-    if half != 0.0:
+    if abs(half) <= TURN_BELOW:  # sinc by its Taylor polynomial (see _turn)
+        h2 = half * half
+        chord = distance * (1.0 - h2 * (1.0 / 6.0) * (1.0 - h2 * (1.0 / 20.0) * (
+            1.0 - h2 * (1.0 / 42.0) * (1.0 - h2 * (1.0 / 72.0)))))
+    else:
         chord = distance * (math.sin(half) / half)
     mid = theta + half
     return x + chord * math.cos(mid), y + chord * math.sin(mid), theta + 2.0 * half
@@ -122,8 +124,19 @@ def arc(x, y, theta, distance, curvature):
 
 def _ellipse_parameter(re, im):
     """``rho`` of the Bernstein ellipse (foci -1 and 1) through ``re + i im``."""
-    major = 0.5 * (math.hypot(re - 1.0, im) + math.hypot(re + 1.0, im))
+    if im == 0.0:
+        major = max(abs(re), 1.0)
+    else:
+        major = 0.5 * (math.hypot(re - 1.0, im) + math.hypot(re + 1.0, im))
     return major + math.sqrt(max(major * major - 1.0, 0.0))
+
+
+def _ln_above(x):
+    """An upper bound of ``ln x`` for ``x > 0``: ``x - 1`` up to 2 (within 0.31 of it,
+    and no call), ``ln x`` above."""
+    if x <= 2.0:
+        return x - 1.0
+    return math.log(x)
 
 
 def steer_pole(base, slope, gap, lag, h):
@@ -131,10 +144,10 @@ def steer_pole(base, slope, gap, lag, h):
     :func:`bikepark.plant.actuators.hold_value`.
 
     Poles are where ``phi = pi/2 + k pi``. On a ramp (``slope != 0``) they are real,
-    ``s = (pi/2 + k pi - base) / slope``, and the nearest are those of ``+-pi/2``. Under
-    the lag, ``gap e^(-s/tau) = pi/2 + k pi - base = q_k gap`` gives
-    ``s = -tau ln|q_k|``, real for ``q_k > 0`` and ``+-i pi tau`` off the real axis for
-    ``q_k < 0``; the nearest is among ``k = -2 .. 1``.
+    ``s = (pi/2 + k pi - base) / slope``, and the nearest are those of ``+-pi/2``, one
+    ahead of the piece and one behind it. Under the lag, ``gap e^(-s/tau) = pi/2 + k pi
+    - base = q_k gap`` gives ``s = -tau ln|q_k|``, real for ``q_k > 0`` and ``+-i pi
+    tau`` off the real axis for ``q_k < 0``; the nearest is among ``k = -2 .. 1``.
 
     Returns
     -------
@@ -143,48 +156,67 @@ def steer_pole(base, slope, gap, lag, h):
     rate : float
         ``|phi'|`` at the pole [rad/s].
     """
+    if slope != 0.0:  # real poles: the one nearer to [0, h] has the smaller |zeta|
+        zeta_up = abs(2.0 * (0.5 * math.pi - base) / (slope * h) - 1.0)
+        zeta_down = abs(2.0 * (-0.5 * math.pi - base) / (slope * h) - 1.0)
+        return _ellipse_parameter(min(zeta_up, zeta_down), 0.0), abs(slope)
     best = math.inf
     rate = 0.0
     for k in range(-2, 2):
         pole = 0.5 * math.pi + k * math.pi
-        if slope != 0.0:
-            if k != 0 and k != -1:
-                continue
-            re = (pole - base) / slope
-            im = 0.0
-            d = abs(slope)
-        else:
-            q = (pole - base) / gap
-            re = -lag * math.log(abs(q))
-            im = math.pi * lag if q < 0.0 else 0.0
-            d = abs(pole - base) / lag
+        q = (pole - base) / gap
+        re = -lag * math.log(abs(q))
+        im = math.pi * lag if q < 0.0 else 0.0
         r = _ellipse_parameter(2.0 * re / h - 1.0, 2.0 * im / h)
         if r < best:
             best = r
-            rate = d
+            rate = abs(pole - base) / lag
     return best, rate
 
 
+def _nodes_at(j, half, v_mid, inv_v, a_base, a_slope, a_gap, a_lag, tan_piece, rho_p,
+              dphi, wheelbase):
+    """The real-valued node count of Trefethen's bound on the ellipse ``RHO_GRID[j]``
+    (see :func:`nodes_needed`; ``inv_v = 1 / v_piece``); inf where the bounds overflow."""
+    rho = RHO_GRID[j]
+    major = half * RHO_MAJOR[j]
+    minor = half * RHO_MINOR[j]
+    distance = 0.5 * half * (rho_p - rho) * (1.0 - 1.0 / (rho * rho_p))
+    tan_bound = 1.0 + 1.0 / (dphi * distance)
+    a_bound = abs(a_base) + abs(a_slope) * (major + half)
+    if a_gap != 0.0:
+        a_bound += abs(a_gap) * math.exp(min((major - half) / a_lag, 700.0))
+    v_bound = abs(v_mid) + a_bound * major
+    ln_ratio = (_ln_above(v_bound * inv_v)
+                + max(_ln_above(tan_bound / tan_piece), minor * v_bound * tan_bound / wheelbase))
+    if not ln_ratio < 1e3:
+        return math.inf
+    return (LN_BOUND + ln_ratio) * INV_2LN_RHO[j]
+
+
 def nodes_needed(h, v0, a_base, a_slope, a_gap, a_lag, p_base, p_slope, p_gap, p_lag,
-                 wheelbase):
+                 wheelbase, tan_start):
     """Gauss-Legendre nodes that integrate the piece ``[0, h]`` to :data:`QUADRATURE_EPS`
     by the a-priori bound, or 0 if that needs more than :data:`MAX_NODES`.
 
-    For each ``rho`` of :data:`RHO_GRID` below the pole's (:func:`steer_pole`), the
-    integrands are bounded on the ellipse ``E_rho`` (semi-axes ``R, B`` in time) relative
-    to their size on the piece:
+    On the ellipse ``E_rho`` (semi-axes ``R, B`` in time) the integrands are bounded
+    relative to their size on the piece:
 
     * ``|tan(phi)| <= 1 + 1 / (|phi'| d)``, ``d`` the distance from ``E_rho`` to the pole
-      (at least ``(h/4) (rho_p - rho) (1 - 1 / (rho rho_p))``, on the major axis),
-      against ``max(1, |tan(phi)|)`` at the piece's ends (phi is monotone on a piece);
+      (:func:`steer_pole`; at least ``(h/4) (rho_p - rho) (1 - 1 / (rho rho_p))``, on the
+      major axis), against ``max(1, |tan(phi)|)`` at the piece's ends (phi is monotone
+      on a piece);
     * ``|v| <= |v(h/2)| + R max|a|``, ``a`` continued to the ellipse (the lag's
       exponential grows like ``e^((R - h/2)/tau)``), against ``max |v|`` at the ends,
       the middle and ``|a(0)| h / 2``;
     * ``|cos theta|, |sin theta| <= e^|Im theta|`` with ``|Im theta| <= B max|theta'|``.
 
-    The node count is the least ``n`` with ``(32/15) (M / M_piece) rho^(-2n) /
-    (rho^2 - 1) <= QUADRATURE_EPS`` over the ``rho`` tried (descending, stopping once
-    ``n`` grows again), at least :data:`MIN_NODES`.
+    The logarithms of these ratios are bounded from above (:func:`_ln_above`). The node
+    count is the least ``n`` with ``(32/15) (M / M_piece) rho^(-2n) / (rho^2 - 1) <=
+    QUADRATURE_EPS`` over the three points of :data:`RHO_GRID` below the pole around
+    where the growth of ``cos theta``, ``(h/4) rho |v| max(1, |tan phi|) / L``, balances
+    the bound (``rho (ln rho - 1)`` against ``ln(1 / QUADRATURE_EPS)``); at least
+    :data:`MIN_NODES`.
 
     Parameters
     ----------
@@ -198,6 +230,8 @@ def nodes_needed(h, v0, a_base, a_slope, a_gap, a_lag, p_base, p_slope, p_gap, p
         The applied steering angle, moving (``p_slope`` or ``p_gap`` not 0).
     wheelbase : float
         The car's L [m].
+    tan_start : float
+        ``tan(phi)`` at the piece's start.
 
     Returns
     -------
@@ -210,51 +244,100 @@ def nodes_needed(h, v0, a_base, a_slope, a_gap, a_lag, p_base, p_slope, p_gap, p
     v_piece = max(abs(v0), abs(v_mid), abs(v_end), a_start * half)
     if v_piece == 0.0:
         return MIN_NODES  # at rest: nothing moves
-    tan_piece = max(1.0, abs(math.tan(hold_value(p_base, p_slope, p_gap, p_lag, 0.0))),
-                    abs(math.tan(hold_value(p_base, p_slope, p_gap, p_lag, h))))
+    tan_end = _tan_ahead(tan_start, p_slope * h) if p_gap == 0.0 else math.nan
+    if tan_end != tan_end:
+        tan_end = math.tan(hold_value(p_base, p_slope, p_gap, p_lag, h))
+    tan_piece = max(1.0, abs(tan_start), abs(tan_end))  # phi is monotone on a piece
     rho_p, dphi = steer_pole(p_base, p_slope, p_gap, p_lag, h)
-    best = 0
-    for j in range(RHO_GRID.shape[0]):
-        rho = RHO_GRID[j]
-        if rho >= rho_p:
-            continue
-        major = half * RHO_MAJOR[j]
-        minor = half * RHO_MINOR[j]
-        distance = 0.5 * half * (rho_p - rho) * (1.0 - 1.0 / (rho * rho_p))
-        tan_bound = 1.0 + 1.0 / (dphi * distance)
-        a_bound = abs(a_base) + abs(a_slope) * (major + half)
-        if a_gap != 0.0:
-            a_bound += abs(a_gap) * math.exp(min((major - half) / a_lag, 700.0))
-        v_bound = abs(v_mid) + a_bound * major
-        ln_ratio = (math.log(v_bound / v_piece)
-                    + max(math.log(tan_bound / tan_piece),
-                          minor * v_bound * tan_bound / wheelbase))
-        if not ln_ratio < 1e3:
-            continue
-        n = int(math.ceil((LN_BOUND + ln_ratio - LN_RHO2M1[j]) / (2.0 * LN_RHO[j])))
-        if best == 0 or n < best:
-            best = n
-        elif n > best:
-            break
-    if best == 0 or best > MAX_NODES:
+    if not RHO_GRID[0] < rho_p:
         return 0
-    return max(best, MIN_NODES)
+    inv_v = 1.0 / v_piece
+    # the grid points around where the growth of cos theta, c rho with c = (h/4) |v|
+    # max(1, |tan phi|) / L, balances the bound: c rho (ln rho - 1) = LN_BOUND, with
+    # ln rho - 1 taken as 4; below the pole
+    balance = LN_BOUND * wheelbase / (h * v_piece * tan_piece)
+    top = int(math.ceil(2.0 * math.log2(min(rho_p, balance)))) - 4  # RHO_GRID[top] < it
+    top = min(max(top, 1), RHO_GRID.shape[0] - 2)
+    best = math.inf
+    for j in range(top - 1, top + 2):
+        if RHO_GRID[j] < rho_p:
+            best = min(best, _nodes_at(j, half, v_mid, inv_v, a_base, a_slope, a_gap, a_lag,
+                                       tan_piece, rho_p, dphi, wheelbase))
+    if not best <= MAX_NODES:
+        return 0
+    return max(int(math.ceil(best)), MIN_NODES)
+
+
+#: ``|delta|`` [rad] up to which :func:`spectral_piece` turns ``(cos theta0, sin
+#: theta0)`` by ``delta`` with Taylor polynomials (:func:`_turn`) instead of calling
+#: ``cos`` and ``sin``: the omitted terms are below ``delta^10 / 10!``, 2e-19 here.
+TURN_BELOW = 0.0625
+
+
+def _turn(c0, s0, d):
+    """``(cos(theta0 + d), sin(theta0 + d))`` from ``c0, s0 = cos theta0, sin theta0``,
+    for ``|d| <=`` :data:`TURN_BELOW`."""
+    d2 = d * d  # Horner in d^2, the constant ratios folded at compile time
+    sd = d * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0) * (
+        1.0 - d2 * (1.0 / 42.0) * (1.0 - d2 * (1.0 / 72.0)))))
+    cd = 1.0 - d2 * 0.5 * (1.0 - d2 * (1.0 / 12.0) * (1.0 - d2 * (1.0 / 30.0) * (
+        1.0 - d2 * (1.0 / 56.0))))
+    return c0 * cd - s0 * sd, s0 * cd + c0 * sd
+
+
+def _tan_ahead(t0, e):
+    """``tan(phi0 + e)`` from ``t0 = tan(phi0)`` for ``|e| <=`` :data:`TURN_BELOW` and
+    ``|t0 tan(e)| <= 1/2`` (else NaN): the addition theorem, with ``tan e`` a Taylor
+    polynomial (the omitted terms are below ``0.004 e^13``, 1e-17 relative here)."""
+    e2 = e * e
+    te = e * (1.0 + e2 * (1.0 / 3.0 + e2 * (2.0 / 15.0 + e2 * (17.0 / 315.0 + e2 * (
+        62.0 / 2835.0 + e2 * (1382.0 / 155925.0))))))
+    if abs(t0 * te) > 0.5:
+        return math.nan
+    return (t0 + te) / (1.0 - t0 * te)
+
+
+def _first(pair):
+    return pair[0]
+
+
+def _second(pair):
+    return pair[1]
+
+
+def _same(value):
+    return value
+
+
+def _rates(cos_sin, v, tan_phi, wheelbase):
+    """:func:`bikepark.plant.bicycle.bicycle_rates` (the one right-hand side) from
+    ``(cos theta, sin theta)`` and ``tan(phi)`` computed by the quadrature."""
+    return bicycle_rates(cos_sin, v, 0.0, tan_phi, wheelbase, _first, _second, _same)
 
 
 def spectral_piece(n, h, x0, y0, theta0, v0, a_base, a_slope, a_gap, a_lag, p_base,
-                   p_slope, p_gap, p_lag, wheelbase, work):
+                   p_slope, p_gap, p_lag, wheelbase, tan_start, work):
     """The pose after the piece ``[0, h]`` with moving steering, by ``n``-node
     Gauss-Legendre collocation (see the module docstring).
 
     ``work`` is scratch of shape (2, :data:`MAX_NODES`): the speed and ``theta'`` at the
-    nodes. Returns ``x, y, theta`` [m, m, rad].
+    nodes. On a ramp of the steering, ``tan(phi)`` at the nodes comes from ``tan(phi)`` at
+    the start by the addition theorem (:func:`_tan_ahead`), and ``cos theta, sin theta``
+    from their values at the start by a rotation (:func:`_turn`), where those are exact
+    to rounding (``tan_start``: ``tan(phi)`` at the start). Returns ``x, y, theta`` [m, m,
+    rad].
     """
+    t0 = tan_start if p_gap == 0.0 else math.nan
     for j in range(n):
         sigma = h * GAUSS_NODES[n, j]
         v = v0 + hold_integral(a_base, a_slope, a_gap, a_lag, sigma)
-        phi = hold_value(p_base, p_slope, p_gap, p_lag, sigma)
         work[0, j] = v
-        work[1, j] = bicycle_rates(0.0, v, 0.0, phi, wheelbase)[2]
+        e = p_slope * sigma
+        tan_phi = _tan_ahead(t0, e) if abs(e) <= TURN_BELOW else math.nan
+        if tan_phi != tan_phi:  # the addition theorem does not hold here
+            tan_phi = math.tan(hold_value(p_base, p_slope, p_gap, p_lag, sigma))
+        work[1, j] = _rates((1.0, 0.0), v, tan_phi, wheelbase)[2]
+    c0, s0, _, _ = bicycle_rates(theta0, 1.0, 0.0, 0.0, wheelbase)
     d_theta = 0.0
     dx = 0.0
     dy = 0.0
@@ -262,26 +345,31 @@ def spectral_piece(n, h, x0, y0, theta0, v0, a_base, a_slope, a_gap, a_lag, p_ba
         acc = 0.0
         for j in range(n):
             acc += GAUSS_COLLOCATION[n, i, j] * work[1, j]
-        rates = bicycle_rates(theta0 + h * acc, work[0, i], 0.0, 0.0, wheelbase)
+        d = h * acc  # theta at node i, from theta0
+        if abs(d) <= TURN_BELOW:
+            rate_x, rate_y, _, _ = _rates(_turn(c0, s0, d), work[0, i], 0.0, wheelbase)
+        else:
+            rate_x, rate_y, _, _ = bicycle_rates(theta0 + d, work[0, i], 0.0, 0.0, wheelbase)
         b = GAUSS_WEIGHTS[n, i]
         d_theta += b * work[1, i]
-        dx += b * rates[0]
-        dy += b * rates[1]
+        dx += b * rate_x
+        dy += b * rate_y
     return x0 + h * dx, y0 + h * dy, theta0 + h * d_theta
 
 
-def propagate(h, state, accel, steer, wheelbase, work):
-    """Propagate ``state = [x, y, theta, v]`` (in place) over a piece of length ``h`` [s]
-    with no event inside.
+def propagate(h, y, row, accel, steer, wheelbase, work):
+    """Propagate the state ``y[row] = x, y, theta, v`` (in place) over a piece of length
+    ``h`` [s] with no event inside.
 
     Parameters
     ----------
     h : float
         [s], > 0.
-    state : ndarray, shape (4,)
-        ``x, y, theta, v`` at the piece's start; at its end on return.
-    accel, steer : ndarray, shape (4,)
-        Each input's ``base, slope, gap, lag`` at the piece's start
+    y : ndarray, shape (k, 4)
+        States; row ``row`` at the piece's start, at its end on return.
+    row : int
+    accel, steer : tuple of float
+        Each input's ``(base, slope, gap, lag)`` at the piece's start
         (:func:`bikepark.plant.actuators.hold_piece` and the actuator's lag).
     wheelbase : float
         The car's L [m].
@@ -293,42 +381,42 @@ def propagate(h, state, accel, steer, wheelbase, work):
     int
         Sub-pieces integrated (1 for an arc).
     """
-    a_base, a_slope, a_gap, a_lag = accel[0], accel[1], accel[2], accel[3]
-    p_base, p_slope, p_gap, p_lag = steer[0], steer[1], steer[2], steer[3]
-    x, y, theta, v0 = state[0], state[1], state[2], state[3]
+    a_base, a_slope, a_gap, a_lag = accel
+    p_base, p_slope, p_gap, p_lag = steer
+    x, yy, theta, v0 = y[row, 0], y[row, 1], y[row, 2], y[row, 3]
     if p_slope == 0.0 and p_gap == 0.0:  # steering constant: an arc
         _, dv, ds = hold_integrals(a_base, a_slope, a_gap, a_lag, h)
         kappa = bicycle_rates(0.0, 1.0, 0.0, p_base, wheelbase)[2]
-        x, y, theta = arc(x, y, theta, v0 * h + ds, kappa)
-        state[0], state[1], state[2], state[3] = x, y, theta, v0 + dv
+        x, yy, theta = arc(x, yy, theta, v0 * h + ds, kappa)
+        y[row, 0], y[row, 1], y[row, 2], y[row, 3] = x, yy, theta, v0 + dv
         return 1
     done = 0.0  # [s] of the piece integrated
     count = 0
     while True:
-        remaining = h - done
-        sub = remaining
+        sub = h - done
         halvings = 0
+        tan_start = math.tan(hold_value(p_base, p_slope, p_gap, p_lag, 0.0))
         n = nodes_needed(sub, v0, a_base, a_slope, a_gap, a_lag, p_base, p_slope, p_gap,
-                         p_lag, wheelbase)
+                         p_lag, wheelbase, tan_start)
         while n == 0 and halvings < MAX_HALVINGS:
             sub *= 0.5
             halvings += 1
             n = nodes_needed(sub, v0, a_base, a_slope, a_gap, a_lag, p_base, p_slope,
-                             p_gap, p_lag, wheelbase)
+                             p_gap, p_lag, wheelbase, tan_start)
         if n == 0:
             n = MAX_NODES
-        x, y, theta = spectral_piece(n, sub, x, y, theta, v0, a_base, a_slope, a_gap,
-                                     a_lag, p_base, p_slope, p_gap, p_lag, wheelbase, work)
+        x, yy, theta = spectral_piece(n, sub, x, yy, theta, v0, a_base, a_slope, a_gap,
+                                      a_lag, p_base, p_slope, p_gap, p_lag, wheelbase,
+                                      tan_start, work)
         count += 1
+        v0 += hold_integral(a_base, a_slope, a_gap, a_lag, sub)
         if halvings == 0:
-            v0 += hold_integral(a_base, a_slope, a_gap, a_lag, sub)
             break
         # the rest of the piece: each input's shape moved on by ``sub``
-        v0 += hold_integral(a_base, a_slope, a_gap, a_lag, sub)
         a_base, a_slope, a_gap = _advance(a_base, a_slope, a_gap, a_lag, sub)
         p_base, p_slope, p_gap = _advance(p_base, p_slope, p_gap, p_lag, sub)
         done += sub
-    state[0], state[1], state[2], state[3] = x, y, theta, v0
+    y[row, 0], y[row, 1], y[row, 2], y[row, 3] = x, yy, theta, v0
     return count
 
 

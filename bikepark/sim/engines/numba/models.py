@@ -167,8 +167,9 @@ def _diverged(y, lane, p):
 
 
 def _record_common(i, jj, t, x, y, theta, v, accel, steer, accel_cmd, steer_cmd, lane, p, w,
-                   out):
-    """The twelve output columns of a Cartesian loop's sample."""
+                   out, cp):
+    """The twelve output columns of a Cartesian loop's sample (``cp``: the controller's
+    parameters, ``p[lane, P_CONTROLLER:]``)."""
     tx = p[lane, P_TARGET_X]
     ty = p[lane, P_TARGET_Y]
     tth = p[lane, P_TARGET_THETA]
@@ -189,7 +190,7 @@ def _record_common(i, jj, t, x, y, theta, v, accel, steer, accel_cmd, steer_cmd,
     out[8, i, jj] = rho
     out[9, i, jj] = delta
     out[10, i, jj] = gamma
-    out[11, i, jj] = CTRL_LYAPUNOV(rho, delta, gamma, v, p[lane, P_CONTROLLER:])
+    out[11, i, jj] = CTRL_LYAPUNOV(rho, delta, gamma, v, cp)
 
 
 def _load_case(i, lane, y0, P, p, y):
@@ -262,7 +263,7 @@ def _unit_weight(t, y, y_new, lane, p, ascale):
 def _continuous_record(i, jj, t, ys, lane, p, w, out):
     a_cmd, phi_cmd, a, phi, dxc = _continuous_inputs(t, ys, lane, p)
     _record_common(i, jj, t, ys[lane, 0], ys[lane, 1], ys[lane, 2], ys[lane, 3], a, phi,
-                   a_cmd, phi_cmd, lane, p, w, out)
+                   a_cmd, phi_cmd, lane, p, w, out, p[lane, P_CONTROLLER:])
 
 
 # -- sampled-data control ------------------------------------------------------------
@@ -329,9 +330,11 @@ def _arrive(t, tiny, lane, p, w):
         w[lane, W_NEXT_ARRIVAL] = k + 1
 
 
-def _sampled_event(i, lane, t, y, P, data, p, w):
+def _sampled_event(i, lane, t, y, P, data, p, w, cp):
     """Everything due at ``t``: ramps ending, commands arriving, the controller sampling,
-    and (without dead time) the command just computed arriving, in that order."""
+    and (without dead time) the command just computed arriving, in that order (``cp``:
+    the controller's parameters, ``p[lane, P_CONTROLLER:]``, a view made once per
+    case)."""
     tiny = EVENT_MERGE * (1.0 + abs(t))
     ts = p[lane, P_SAMPLE_TIME]
     queue = int(p[lane, P_QUEUE])
@@ -355,7 +358,6 @@ def _sampled_event(i, lane, t, y, P, data, p, w):
             v += data[i, 4 * k + 3]
         meas = (x, yy, theta, v)
         target = (p[lane, P_TARGET_X], p[lane, P_TARGET_Y], p[lane, P_TARGET_THETA])
-        cp = p[lane, P_CONTROLLER:]
         if k == 0:
             xc = CTRL_INITIAL(meas, target, cp)
         else:
@@ -377,10 +379,10 @@ def _sampled_event(i, lane, t, y, P, data, p, w):
     return CODE_OK, _next_event(lane, p, w)
 
 
-def _sampled_record(i, jj, t, ys, lane, p, w, out):
+def _sampled_record(i, jj, t, ys, lane, p, w, out, cp):
     a, phi = _applied(t, lane, p, w)
     _record_common(i, jj, t, ys[lane, 0], ys[lane, 1], ys[lane, 2], ys[lane, 3], a, phi,
-                   w[lane, W_ACCEL_CMD], w[lane, W_STEER_CMD], lane, p, w, out)
+                   w[lane, W_ACCEL_CMD], w[lane, W_STEER_CMD], lane, p, w, out, cp)
 
 
 # ---------------------------------------------------------------------------

@@ -31,6 +31,7 @@ from .models import (
     EVENT_MERGE,
     P_ACCEL_LAG,
     P_ACCEL_RATE,
+    P_CONTROLLER,
     P_STEER_LAG,
     P_STEER_RATE,
     P_WHEELBASE,
@@ -49,42 +50,42 @@ from .models import (
 _sampled_event = _sampled_record = None
 
 
-def _events_due(i, t, t_event, y, P, data, p, w):
+def _events_due(i, t, t_event, y, P, data, p, w, cp):
     """Apply every event due at ``t`` (within ``EVENT_MERGE``); the next event's time."""
     tiny = EVENT_MERGE * (1.0 + abs(t))
     code = CODE_OK
     while code == CODE_OK and t_event <= t + tiny:
-        code, t_event = _sampled_event(i, 0, t, y, P, data, p, w)
+        code, t_event = _sampled_event(i, 0, t, y, P, data, p, w, cp)
     return code, t_event
 
 
-def _piece_inputs(t, h, p, w, accel, steer):
-    """Each applied input over ``[t, t + h]``: ``base, slope, gap, lag``
-    (:func:`bikepark.plant.actuators.hold_piece`)."""
-    accel[0], accel[1], accel[2] = hold_piece(w[0, W_ACCEL_U0], w[0, W_ACCEL_TARGET],
-                                              p[0, P_ACCEL_LAG], p[0, P_ACCEL_RATE],
-                                              t - w[0, W_ACCEL_T0], h)
-    accel[3] = p[0, P_ACCEL_LAG]
-    steer[0], steer[1], steer[2] = hold_piece(w[0, W_STEER_U0], w[0, W_STEER_TARGET],
-                                              p[0, P_STEER_LAG], p[0, P_STEER_RATE],
-                                              t - w[0, W_STEER_T0], h)
-    steer[3] = p[0, P_STEER_LAG]
+def _piece_inputs(t, h, p, w):
+    """Each applied input over ``[t, t + h]``: ``(base, slope, gap, lag)``
+    (:func:`bikepark.plant.actuators.hold_piece`), acceleration then steering."""
+    a_base, a_slope, a_gap = hold_piece(w[0, W_ACCEL_U0], w[0, W_ACCEL_TARGET],
+                                        p[0, P_ACCEL_LAG], p[0, P_ACCEL_RATE],
+                                        t - w[0, W_ACCEL_T0], h)
+    p_base, p_slope, p_gap = hold_piece(w[0, W_STEER_U0], w[0, W_STEER_TARGET],
+                                        p[0, P_STEER_LAG], p[0, P_STEER_RATE],
+                                        t - w[0, W_STEER_T0], h)
+    return (a_base, a_slope, a_gap, p[0, P_ACCEL_LAG]), (p_base, p_slope, p_gap,
+                                                          p[0, P_STEER_LAG])
 
 
-def _run_case(i, inputs, p, w, y, scratch, results):
+def _run_case(i, inputs, p, w, y, work, results):
     """Case ``i`` from its start to the horizon or a divergence bound."""
     y0, P, data, t_samples = inputs
     out, status, t_reached, pieces, n_done = results
-    accel, steer, work = scratch
     m = t_samples.shape[0]
     code, t_event = _sampled_start(i, 0, y0, P, data, p, w, y)
+    cp = p[0, P_CONTROLLER:]  # the controller's parameters
     t = 0.0
     if code == CODE_OK:
-        code, t_event = _events_due(i, t, t_event, y, P, data, p, w)
+        code, t_event = _events_due(i, t, t_event, y, P, data, p, w, cp)
     if code != CODE_OK:
         finish_case(i, code, t, 0, 0, status, t_reached, pieces, n_done)
         return
-    _sampled_record(i, 0, t_samples[0], y, 0, p, w, out)
+    _sampled_record(i, 0, t_samples[0], y, 0, p, w, out, cp)
     if _diverged(y, 0, p):
         finish_case(i, CODE_DIVERGED, t, 0, 1, status, t_reached, pieces, n_done)
         return
@@ -95,19 +96,19 @@ def _run_case(i, inputs, p, w, y, scratch, results):
         tiny = EVENT_MERGE * (1.0 + abs(t_out))
         event = t_event <= t_out + tiny  # an output that close is recorded after it
         t_end = t_event if event else t_out
-        _piece_inputs(t, t_end - t, p, w, accel, steer)
-        count += propagate(t_end - t, y[0], accel, steer, p[0, P_WHEELBASE], work)
+        accel, steer = _piece_inputs(t, t_end - t, p, w)
+        count += propagate(t_end - t, y, 0, accel, steer, p[0, P_WHEELBASE], work)
         t = t_end
         if not math.isfinite(y[0, 0] + y[0, 1] + y[0, 2] + y[0, 3]):
             finish_case(i, CODE_NONFINITE, t, count, jj, status, t_reached, pieces, n_done)
             return
         if event:
-            code, t_event = _events_due(i, t, t_event, y, P, data, p, w)
+            code, t_event = _events_due(i, t, t_event, y, P, data, p, w, cp)
             if code != CODE_OK:
                 finish_case(i, code, t, count, jj, status, t_reached, pieces, n_done)
                 return
         if abs(t_out - t) <= tiny:
-            _sampled_record(i, jj, t_out, y, 0, p, w, out)
+            _sampled_record(i, jj, t_out, y, 0, p, w, out, cp)
             jj += 1
             if _diverged(y, 0, p):
                 finish_case(i, CODE_DIVERGED, t, count, jj, status, t_reached, pieces,
@@ -130,12 +131,12 @@ def _solve_sampled_py(inputs, active, nw, results):
     p = np.empty((1, P.shape[1]))
     w = np.zeros((1, nw))
     y = np.empty((1, 4))
-    scratch = (np.empty(4), np.empty(4), np.empty((2, MAX_NODES)))
+    work = np.empty((2, MAX_NODES))
     for i in range(y0.shape[0]):
         if not active[i]:
             status[i] = CODE_SKIP
             continue
-        _run_case(i, inputs, p, w, y, scratch, results)
+        _run_case(i, inputs, p, w, y, work, results)
 
 
 _KERNELS: dict[str, object] = {}
