@@ -91,6 +91,15 @@ def _gauss_tables(n_max: int):
 
 
 GAUSS_NODES, GAUSS_WEIGHTS, GAUSS_COLLOCATION = _gauss_tables(MAX_NODES)
+#: The same tables packed, as the kernels read them (row ``n`` contiguous: a few cache
+#: lines per piece): nodes and weights of ``n`` nodes from ``NODE_START[n]``, the
+#: collocation matrix row by row from ``COLLOCATION_START[n]``.
+NODE_START = np.array([n * (n - 1) // 2 for n in range(MAX_NODES + 2)])
+COLLOCATION_START = np.array([sum(m * m for m in range(n)) for n in range(MAX_NODES + 2)])
+PACKED_NODES = np.concatenate([GAUSS_NODES[n, :n] for n in range(MAX_NODES + 1)])
+PACKED_WEIGHTS = np.concatenate([GAUSS_WEIGHTS[n, :n] for n in range(MAX_NODES + 1)])
+PACKED_COLLOCATION = np.concatenate([GAUSS_COLLOCATION[n, :n, :n].ravel()
+                                     for n in range(MAX_NODES + 1)])
 
 #: The Bernstein-ellipse parameters :func:`nodes_needed` may try, ascending (ratio sqrt(2)
 #: from 2^(3/2) to 2^12), with their semi-axes and logarithms.
@@ -98,8 +107,9 @@ RHO_GRID = 2.0 ** (np.arange(3, 25) / 2.0)
 RHO_MAJOR = 0.5 * (RHO_GRID + 1.0 / RHO_GRID)
 RHO_MINOR = 0.5 * (RHO_GRID - 1.0 / RHO_GRID)
 INV_2LN_RHO = 0.5 / np.log(RHO_GRID)
+INV_RHO = 1.0 / RHO_GRID
 
-for _table in (GAUSS_NODES, GAUSS_WEIGHTS, GAUSS_COLLOCATION, RHO_GRID):
+for _table in (PACKED_NODES, PACKED_WEIGHTS, PACKED_COLLOCATION, RHO_GRID):
     add_to_stamp(_table.tobytes())  # compiled in as constants
 
 
@@ -174,30 +184,36 @@ def steer_pole(base, slope, gap, lag, h):
     return best, rate
 
 
-def _nodes_at(j, half, v_mid, inv_v, a_base, a_slope, a_gap, a_lag, tan_piece, rho_p,
-              dphi, wheelbase):
-    """The real-valued node count of Trefethen's bound on the ellipse ``RHO_GRID[j]``
-    (see :func:`nodes_needed`; ``inv_v = 1 / v_piece``); inf where the bounds overflow."""
+def _nodes_at(j, half, v_mid, inv_v, a_base, a_slope, a_gap, a_lag, inv_tan, rho_p,
+              inv_rho_p, inv_dphi, inv_wheelbase):
+    """The real-valued node count of the bound on the ellipse ``RHO_GRID[j]`` (see
+    :func:`nodes_needed`; ``inv_*`` are reciprocals); inf where the bounds overflow."""
     rho = RHO_GRID[j]
     major = half * RHO_MAJOR[j]
     minor = half * RHO_MINOR[j]
-    distance = 0.5 * half * (rho_p - rho) * (1.0 - 1.0 / (rho * rho_p))
-    tan_bound = 1.0 + 1.0 / (dphi * distance)
+    distance = 0.5 * half * (rho_p - rho) * (1.0 - INV_RHO[j] * inv_rho_p)
+    tan_bound = 1.0 + inv_dphi / distance
     a_bound = abs(a_base) + abs(a_slope) * (major + half)
     if a_gap != 0.0:
         a_bound += abs(a_gap) * math.exp(min((major - half) / a_lag, 700.0))
     v_bound = abs(v_mid) + a_bound * major
     ln_ratio = (_ln_above(v_bound * inv_v)
-                + max(_ln_above(tan_bound / tan_piece), minor * v_bound * tan_bound / wheelbase))
+                + max(_ln_above(tan_bound * inv_tan),
+                      minor * v_bound * tan_bound * inv_wheelbase))
     if not ln_ratio < 1e3:
         return math.inf
     return (LN_BOUND + ln_ratio) * INV_2LN_RHO[j]
 
 
+#: Where :func:`nodes_needed` starts its search on a case's first piece: ``rho = 2^7``.
+START_HINT = 11
+
+
 def nodes_needed(h, v0, a_base, a_slope, a_gap, a_lag, p_base, p_slope, p_gap, p_lag,
-                 wheelbase, tan_start):
+                 wheelbase, tan_start, hint):
     """Gauss-Legendre nodes that integrate the piece ``[0, h]`` to :data:`QUADRATURE_EPS`
-    by the a-priori bound, or 0 if that needs more than :data:`MAX_NODES`.
+    by the a-priori bound (0 if that needs more than :data:`MAX_NODES`), and the index of
+    :data:`RHO_GRID` that gave it.
 
     On the ellipse ``E_rho`` (semi-axes ``R, B`` in time) the integrands are bounded
     relative to their size on the piece:
@@ -211,12 +227,16 @@ def nodes_needed(h, v0, a_base, a_slope, a_gap, a_lag, p_base, p_slope, p_gap, p
       the middle and ``|a(0)| h / 2``;
     * ``|cos theta|, |sin theta| <= e^|Im theta|`` with ``|Im theta| <= B max|theta'|``.
 
-    The logarithms of these ratios are bounded from above (:func:`_ln_above`). The node
-    count is the least ``n`` with ``(32/15) (M / M_piece) rho^(-2n) / (rho^2 - 1) <=
-    QUADRATURE_EPS`` over the three points of :data:`RHO_GRID` below the pole around
-    where the growth of ``cos theta``, ``(h/4) rho |v| max(1, |tan phi|) / L``, balances
-    the bound (``rho (ln rho - 1)`` against ``ln(1 / QUADRATURE_EPS)``); at least
-    :data:`MIN_NODES`.
+    The logarithms of these ratios are bounded from above (:func:`_ln_above`). Gauss
+    quadrature of a function bounded by ``M`` on ``E_rho`` errs by at most
+    ``(64/15) M rho^(-2n) / (rho^2 - 1)``; the stage values of the collocation (theta at
+    the nodes, feeding x and y) err like the product of two interpolation errors, so the
+    node count is the least ``n`` with ``(32/15) (M / M_piece) rho^(-2n) <=
+    QUADRATURE_EPS``, without quadrature's ``1 / (rho^2 - 1)`` (measured: about one node
+    more than the least count that reaches rounding), at least :data:`MIN_NODES`. Every
+    ``rho`` below the pole gives a valid count; the least is searched among the grid
+    points next to ``hint`` (the previous piece's, :data:`START_HINT` at first), below
+    the pole.
 
     Parameters
     ----------
@@ -232,10 +252,13 @@ def nodes_needed(h, v0, a_base, a_slope, a_gap, a_lag, p_base, p_slope, p_gap, p
         The car's L [m].
     tan_start : float
         ``tan(phi)`` at the piece's start.
+    hint : int
+        Index of :data:`RHO_GRID` to search around.
 
     Returns
     -------
-    int
+    n : int
+    index : int
     """
     half = 0.5 * h
     v_mid = v0 + hold_integral(a_base, a_slope, a_gap, a_lag, half)
@@ -243,29 +266,34 @@ def nodes_needed(h, v0, a_base, a_slope, a_gap, a_lag, p_base, p_slope, p_gap, p
     a_start = abs(hold_value(a_base, a_slope, a_gap, a_lag, 0.0))
     v_piece = max(abs(v0), abs(v_mid), abs(v_end), a_start * half)
     if v_piece == 0.0:
-        return MIN_NODES  # at rest: nothing moves
+        return MIN_NODES, hint  # at rest: nothing moves
     tan_end = _tan_ahead(tan_start, p_slope * h) if p_gap == 0.0 else math.nan
     if tan_end != tan_end:
         tan_end = math.tan(hold_value(p_base, p_slope, p_gap, p_lag, h))
     tan_piece = max(1.0, abs(tan_start), abs(tan_end))  # phi is monotone on a piece
     rho_p, dphi = steer_pole(p_base, p_slope, p_gap, p_lag, h)
     if not RHO_GRID[0] < rho_p:
-        return 0
+        return 0, hint
+    center = min(max(hint, 1), RHO_GRID.shape[0] - 2)
+    if not RHO_GRID[center - 1] < rho_p:  # the pole came closer: start below it
+        center = max(int(math.ceil(2.0 * math.log2(rho_p))) - 5, 1)
     inv_v = 1.0 / v_piece
-    # the grid points around where the growth of cos theta, c rho with c = (h/4) |v|
-    # max(1, |tan phi|) / L, balances the bound: c rho (ln rho - 1) = LN_BOUND, with
-    # ln rho - 1 taken as 4; below the pole
-    balance = LN_BOUND * wheelbase / (h * v_piece * tan_piece)
-    top = int(math.ceil(2.0 * math.log2(min(rho_p, balance)))) - 4  # RHO_GRID[top] < it
-    top = min(max(top, 1), RHO_GRID.shape[0] - 2)
+    inv_tan = 1.0 / tan_piece
+    inv_rho_p = 1.0 / rho_p
+    inv_dphi = 1.0 / dphi
+    inv_wheelbase = 1.0 / wheelbase
     best = math.inf
-    for j in range(top - 1, top + 2):
+    index = center
+    for j in range(center - 1, center + 2):
         if RHO_GRID[j] < rho_p:
-            best = min(best, _nodes_at(j, half, v_mid, inv_v, a_base, a_slope, a_gap, a_lag,
-                                       tan_piece, rho_p, dphi, wheelbase))
+            n = _nodes_at(j, half, v_mid, inv_v, a_base, a_slope, a_gap, a_lag, inv_tan,
+                          rho_p, inv_rho_p, inv_dphi, inv_wheelbase)
+            if n < best:
+                best = n
+                index = j
     if not best <= MAX_NODES:
-        return 0
-    return max(int(math.ceil(best)), MIN_NODES)
+        return 0, index
+    return max(int(math.ceil(best)), MIN_NODES), index
 
 
 #: ``|delta|`` [rad] up to which :func:`spectral_piece` turns ``(cos theta0, sin
@@ -328,8 +356,10 @@ def spectral_piece(n, h, x0, y0, theta0, v0, a_base, a_slope, a_gap, a_lag, p_ba
     rad].
     """
     t0 = tan_start if p_gap == 0.0 else math.nan
+    nodes = NODE_START[n]
+    rows = COLLOCATION_START[n]
     for j in range(n):
-        sigma = h * GAUSS_NODES[n, j]
+        sigma = h * PACKED_NODES[nodes + j]
         v = v0 + hold_integral(a_base, a_slope, a_gap, a_lag, sigma)
         work[0, j] = v
         e = p_slope * sigma
@@ -344,20 +374,20 @@ def spectral_piece(n, h, x0, y0, theta0, v0, a_base, a_slope, a_gap, a_lag, p_ba
     for i in range(n):
         acc = 0.0
         for j in range(n):
-            acc += GAUSS_COLLOCATION[n, i, j] * work[1, j]
+            acc += PACKED_COLLOCATION[rows + i * n + j] * work[1, j]
         d = h * acc  # theta at node i, from theta0
         if abs(d) <= TURN_BELOW:
             rate_x, rate_y, _, _ = _rates(_turn(c0, s0, d), work[0, i], 0.0, wheelbase)
         else:
             rate_x, rate_y, _, _ = bicycle_rates(theta0 + d, work[0, i], 0.0, 0.0, wheelbase)
-        b = GAUSS_WEIGHTS[n, i]
+        b = PACKED_WEIGHTS[nodes + i]
         d_theta += b * work[1, i]
         dx += b * rate_x
         dy += b * rate_y
     return x0 + h * dx, y0 + h * dy, theta0 + h * d_theta
 
 
-def propagate(h, y, row, accel, steer, wheelbase, work):
+def propagate(h, y, row, accel, steer, wheelbase, work, hint):
     """Propagate the state ``y[row] = x, y, theta, v`` (in place) over a piece of length
     ``h`` [s] with no event inside.
 
@@ -375,11 +405,15 @@ def propagate(h, y, row, accel, steer, wheelbase, work):
         The car's L [m].
     work : ndarray, shape (2, MAX_NODES)
         Scratch.
+    hint : int
+        Where :func:`nodes_needed` starts its search (the previous piece's index).
 
     Returns
     -------
-    int
+    count : int
         Sub-pieces integrated (1 for an arc).
+    hint : int
+        The index for the next piece.
     """
     a_base, a_slope, a_gap, a_lag = accel
     p_base, p_slope, p_gap, p_lag = steer
@@ -389,20 +423,20 @@ def propagate(h, y, row, accel, steer, wheelbase, work):
         kappa = bicycle_rates(0.0, 1.0, 0.0, p_base, wheelbase)[2]
         x, yy, theta = arc(x, yy, theta, v0 * h + ds, kappa)
         y[row, 0], y[row, 1], y[row, 2], y[row, 3] = x, yy, theta, v0 + dv
-        return 1
+        return 1, hint
     done = 0.0  # [s] of the piece integrated
     count = 0
     while True:
         sub = h - done
         halvings = 0
         tan_start = math.tan(hold_value(p_base, p_slope, p_gap, p_lag, 0.0))
-        n = nodes_needed(sub, v0, a_base, a_slope, a_gap, a_lag, p_base, p_slope, p_gap,
-                         p_lag, wheelbase, tan_start)
+        n, hint = nodes_needed(sub, v0, a_base, a_slope, a_gap, a_lag, p_base, p_slope,
+                               p_gap, p_lag, wheelbase, tan_start, hint)
         while n == 0 and halvings < MAX_HALVINGS:
             sub *= 0.5
             halvings += 1
-            n = nodes_needed(sub, v0, a_base, a_slope, a_gap, a_lag, p_base, p_slope,
-                             p_gap, p_lag, wheelbase, tan_start)
+            n, hint = nodes_needed(sub, v0, a_base, a_slope, a_gap, a_lag, p_base, p_slope,
+                                   p_gap, p_lag, wheelbase, tan_start, hint)
         if n == 0:
             n = MAX_NODES
         x, yy, theta = spectral_piece(n, sub, x, yy, theta, v0, a_base, a_slope, a_gap,
@@ -417,7 +451,7 @@ def propagate(h, y, row, accel, steer, wheelbase, work):
         p_base, p_slope, p_gap = _advance(p_base, p_slope, p_gap, p_lag, sub)
         done += sub
     y[row, 0], y[row, 1], y[row, 2], y[row, 3] = x, yy, theta, v0
-    return count
+    return count, hint
 
 
 def _advance(base, slope, gap, lag, sigma):

@@ -450,14 +450,14 @@ def continuous_model(controller: str) -> Model:
 
 
 def sampled_bindings(controller: str) -> dict:
-    """The sampled loop's hooks with the controller type ``controller``, compiled as
-    calls: the bindings of :mod:`.sampled`'s kernel."""
+    """The sampled loop's hooks with the controller type ``controller``: the bindings of
+    :mod:`.sampled`'s kernel. They are inlined into it (the controller's functions stay
+    calls): each call with arrays costs reference counting, which at a few calls per
+    sample is a sixth of the kernel's time."""
     bindings = controller_bindings(controller)
-    record_common = compiled(_record_common, inline=False, bindings=bindings,
-                             tag=controller)
-    return {"_sampled_event": compiled(_sampled_event, inline=False, bindings=bindings,
-                                       tag=controller),
-            "_sampled_record": compiled(_sampled_record, inline=False,
+    record_common = compiled(_record_common, bindings=bindings, tag=controller)
+    return {"_sampled_event": compiled(_sampled_event, bindings=bindings, tag=controller),
+            "_sampled_record": compiled(_sampled_record,
                                         bindings={"_record_common": record_common},
                                         tag=controller)}
 

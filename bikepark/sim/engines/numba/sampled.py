@@ -26,7 +26,7 @@ import numpy as np
 from ....plant.actuators import hold_piece
 from .codes import CODE_DIVERGED, CODE_NONFINITE, CODE_OK, CODE_SKIP, finish_case
 from .compiler import compiled
-from .exact import MAX_NODES, propagate
+from .exact import MAX_NODES, START_HINT, propagate
 from .models import (
     EVENT_MERGE,
     P_ACCEL_LAG,
@@ -91,13 +91,16 @@ def _run_case(i, inputs, p, w, y, work, results):
         return
     jj = 1
     count = 0
+    hint = START_HINT
     while jj < m:
         t_out = t_samples[jj]
         tiny = EVENT_MERGE * (1.0 + abs(t_out))
         event = t_event <= t_out + tiny  # an output that close is recorded after it
         t_end = t_event if event else t_out
         accel, steer = _piece_inputs(t, t_end - t, p, w)
-        count += propagate(t_end - t, y, 0, accel, steer, p[0, P_WHEELBASE], work)
+        pieces_now, hint = propagate(t_end - t, y, 0, accel, steer, p[0, P_WHEELBASE], work,
+                                     hint)
+        count += pieces_now
         t = t_end
         if not math.isfinite(y[0, 0] + y[0, 1] + y[0, 2] + y[0, 3]):
             finish_case(i, CODE_NONFINITE, t, count, jj, status, t_reached, pieces, n_done)
@@ -149,10 +152,8 @@ def sampled_kernel(controller: str):
         hooks = sampled_bindings(controller)
         events = compiled(_events_due, bindings={"_sampled_event": hooks["_sampled_event"]},
                           tag=controller)
-        # the propagation is a call (one compiled copy for every controller type)
         run = compiled(_run_case, inline=False, tag=controller,
-                       bindings={"_events_due": events, "propagate": compiled(propagate,
-                                                                              inline=False),
+                       bindings={"_events_due": events, "propagate": compiled(propagate),
                                  "_sampled_record": hooks["_sampled_record"]})
         _KERNELS[controller] = compiled(_solve_sampled_py, inline=False,
                                         bindings={"_run_case": run}, tag=controller)
