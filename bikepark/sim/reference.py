@@ -438,100 +438,140 @@ def _propagate_piece(wheelbase, accel, steer, state, t, s, rtol, atol):
     return np.array([x0 + sol.y[1], y0 + sol.y[2], theta0 + sol.y[0], v])
 
 
-def _simulate_sampled(case: Case, rtol: float, atol: float,
-                      noise: np.ndarray | None) -> Trajectory:
-    """The Cartesian loop under sampled-data control, piece by piece.
+class _SampledLoop:
+    """The Cartesian loop under sampled-data control, piece by piece (:func:`_simulate_sampled`).
 
-    Events, in order at one instant: a rate-limited ramp ending (nothing changes but the
-    form of the input), the oldest command in flight arriving (a new hold segment per
-    input), the controller sampling (measure, update, command; with no dead time its
-    command arrives at once). Between two events the inputs are the actuators' closed
-    forms and the plant is propagated by :func:`_propagate_piece`: closed forms, and
-    DOP853 only where the steering moves; no evaluation cap (the pieces are at most
+    Events, in order at one instant (:meth:`events`): a rate-limited ramp ending (nothing
+    changes but the form of the input), the oldest command in flight arriving (a new hold
+    segment per input), the controller sampling (measure, update, command; with no dead
+    time its command arrives at once). Between two events the inputs are the actuators'
+    closed forms and the plant is propagated by :func:`_propagate_piece`: closed forms,
+    and DOP853 only where the steering moves; no evaluation cap (the pieces are at most
     ``Ts`` long and smooth).
     """
-    loop = _Loop(case)
-    funcs, p, target = loop.funcs, loop.p, loop.target
-    ts = case.sensing.sample_time
-    delay = case.plant.delay
-    n_control = control_samples(case)
-    t_out = case.times
-    horizon = t_out[-1]
-    tiny = 1e-12
-    inputs = {"accel": _Input(*loop.accel), "steer": _Input(*loop.steer)}
-    corner = {"accel": math.inf, "steer": math.inf}  # corners still ahead
-    state = np.array([case.x0, case.y0, case.theta0, case.v0], dtype=float)
-    xc = None
-    pending: list[tuple[float, float, float]] = []  # (arrival time, a_cmd, phi_cmd)
-    k_next = 0
-    cmd = (0.0, 0.0)
-    rows = {c: [] for c in ("t", "x", "y", "theta", "v", "accel", "steer", "accel_cmd",
-                            "steer_cmd")}
 
-    def record(tj, s):
-        rows["t"].append(tj)
-        for name, value in zip(("x", "y", "theta", "v"), s, strict=True):
-            rows[name].append(value)
-        rows["accel"].append(inputs["accel"].value(tj))
-        rows["steer"].append(inputs["steer"].value(tj))
-        rows["accel_cmd"].append(cmd[0])
-        rows["steer_cmd"].append(cmd[1])
-        return loop.diverged(s[0], s[1], s[3])
+    def __init__(self, case: Case, rtol: float, atol: float, noise: np.ndarray | None):
+        self.case, self.rtol, self.atol, self.noise = case, rtol, atol, noise
+        self.loop = _Loop(case)
+        self.inputs = {"accel": _Input(*self.loop.accel), "steer": _Input(*self.loop.steer)}
+        self.corner = {"accel": math.inf, "steer": math.inf}  # corners still ahead
+        self.state = np.array([case.x0, case.y0, case.theta0, case.v0], dtype=float)
+        self.xc = None
+        self.pending: list[tuple[float, float, float]] = []  # (arrival, a_cmd, phi_cmd)
+        self.k_next = 0
+        self.n_control = control_samples(case)
+        self.cmd = (0.0, 0.0)
+        self.t_out = case.times
+        self.j_out = 0
+        self.rows = {c: [] for c in ("t", "x", "y", "theta", "v", "accel", "steer",
+                                     "accel_cmd", "steer_cmd")}
 
-    t = 0.0
-    j_out = 0
-    while True:
-        # events due now, until none is left (a new hold segment may end at once)
+    def due(self, t_event: float, t: float) -> bool:
+        return t_event <= t + SAMPLED_MERGE * (1 + t)
+
+    def events(self, t: float) -> None:
+        """Everything due at ``t``, until nothing is left (a new segment may end at once)."""
+        funcs, p, target = self.loop.funcs, self.loop.p, self.loop.target
+        ts, delay = self.case.sensing.sample_time, self.case.plant.delay
         changed = True
         while changed:
             changed = False
-            for name in corner:
-                if corner[name] <= t + tiny * (1 + t):
-                    corner[name] = math.inf
-            while pending and pending[0][0] <= t + tiny * (1 + t):
-                _, a_c, phi_c = pending.pop(0)
-                corner["accel"] = inputs["accel"].hold(t, a_c)
-                corner["steer"] = inputs["steer"].hold(t, phi_c)
+            for name in self.corner:
+                if self.due(self.corner[name], t):
+                    self.corner[name] = math.inf
+            while self.pending and self.due(self.pending[0][0], t):
+                _, a_c, phi_c = self.pending.pop(0)
+                self.corner["accel"] = self.inputs["accel"].hold(t, a_c)
+                self.corner["steer"] = self.inputs["steer"].hold(t, phi_c)
                 changed = True
-            if k_next < n_control and k_next * ts <= t + tiny * (1 + t):
-                meas = tuple(state + (noise[k_next] if noise is not None else 0.0))
-                xc = (funcs.initial_state(meas, target, p) if k_next == 0
-                      else funcs.update(t, xc, meas, target, p))
-                cmd = funcs.output(t, xc, meas, target, p)
-                if not all(math.isfinite(c) for c in cmd):
+            k = self.k_next
+            if k < self.n_control and self.due(k * ts, t):
+                meas = tuple(self.state + (self.noise[k] if self.noise is not None else 0.0))
+                self.xc = (funcs.initial_state(meas, target, p) if k == 0
+                           else funcs.update(t, self.xc, meas, target, p))
+                self.cmd = funcs.output(t, self.xc, meas, target, p)
+                if not all(math.isfinite(c) for c in self.cmd):
                     raise SimulationError(f"controller returned a non-finite command at "
                                           f"t={t:g}")
-                pending.append((k_next * ts + delay, cmd[0], cmd[1]))
-                k_next += 1
+                self.pending.append((k * ts + delay, self.cmd[0], self.cmd[1]))
+                self.k_next = k + 1
                 changed = True
-        # outputs at the current instant (after its events)
-        stop = False
-        while j_out < len(t_out) and abs(t_out[j_out] - t) <= tiny * (1 + t):
-            stop = record(t_out[j_out], state)
-            j_out += 1
-        if stop or j_out >= len(t_out) or t >= horizon:
-            break
-        t_next = min(k_next * ts if k_next < n_control else math.inf,
-                     pending[0][0] if pending else math.inf, corner["accel"],
-                     corner["steer"], horizon)
-        inside = [tj for tj in t_out[j_out:] if tj < t_next - tiny * (1 + t_next)]
-        states = _propagate_piece(case.plant.wheelbase, inputs["accel"], inputs["steer"],
-                                  state, t, np.array([*inside, t_next]) - t, rtol, atol)
+
+    def record(self, tj: float, s) -> bool:
+        """Output sample ``tj`` of the state ``s``; True if it is past a bound."""
+        rows = self.rows
+        rows["t"].append(tj)
+        for name, value in zip(("x", "y", "theta", "v"), s, strict=True):
+            rows[name].append(value)
+        rows["accel"].append(self.inputs["accel"].value(tj))
+        rows["steer"].append(self.inputs["steer"].value(tj))
+        rows["accel_cmd"].append(self.cmd[0])
+        rows["steer_cmd"].append(self.cmd[1])
+        self.j_out += 1
+        return self.loop.diverged(s[0], s[1], s[3])
+
+    def piece(self, t: float) -> tuple[float, bool]:
+        """Propagate to the next event (or the horizon), recording the output samples
+        before it; returns its time and whether a sample was past a bound."""
+        ts = self.case.sensing.sample_time
+        t_next = min(self.k_next * ts if self.k_next < self.n_control else math.inf,
+                     self.pending[0][0] if self.pending else math.inf,
+                     self.corner["accel"], self.corner["steer"], self.t_out[-1])
+        inside = [tj for tj in self.t_out[self.j_out:]
+                  if tj < t_next - SAMPLED_MERGE * (1 + t_next)]
+        states = _propagate_piece(self.case.plant.wheelbase, self.inputs["accel"],
+                                  self.inputs["steer"], self.state, t,
+                                  np.array([*inside, t_next]) - t, self.rtol, self.atol)
         if not np.all(np.isfinite(states)):
             raise SimulationError(f"non-finite state at t={t:g}")
         for k, tj in enumerate(inside):
-            j_out += 1
-            if record(tj, states[:, k]):
-                stop = True
+            if self.record(tj, states[:, k]):
+                return t_next, True
+        self.state = states[:, -1].copy()
+        return t_next, False
+
+    def run(self) -> Trajectory:
+        """To the horizon or the first output sample past a bound; a case whose state
+        passed a bound at a piece's end and whose commands or state then blow up before
+        the next output sample stops there, diverged (as the compiled engine's)."""
+        t, past, blew_up = 0.0, False, False
+        t_out, horizon = self.t_out, self.t_out[-1]
+        while True:
+            try:
+                with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                    self.events(t)  # a non-finite command is caught below
+                stop = False
+                while self.j_out < len(t_out) and abs(t_out[self.j_out] - t) <= (
+                        SAMPLED_MERGE * (1 + t)):  # outputs now, after the events
+                    stop = self.record(t_out[self.j_out], self.state)
+                if stop or self.j_out >= len(t_out) or t >= horizon:
+                    break
+                t, stop = self.piece(t)
+            except SimulationError:
+                if not past:
+                    raise
+                blew_up = True
                 break
-        if stop:
-            break
-        state = states[:, -1].copy()
-        t = t_next
-    cols = {name: np.asarray(values, dtype=float) for name, values in rows.items()}
-    return _truncate_diverged(loop, loop.columns(
-        cols["t"], cols["x"], cols["y"], cols["theta"], cols["v"], cols["accel"],
-        cols["steer"], cols["accel_cmd"], cols["steer_cmd"]))
+            if stop:
+                break
+            past = past or self.loop.diverged(self.state[0], self.state[1], self.state[3])
+        cols = {name: np.asarray(values, dtype=float) for name, values in self.rows.items()}
+        traj = _truncate_diverged(self.loop, self.loop.columns(
+            cols["t"], cols["x"], cols["y"], cols["theta"], cols["v"], cols["accel"],
+            cols["steer"], cols["accel_cmd"], cols["steer_cmd"]))
+        traj.diverged = traj.diverged or blew_up
+        return traj
+
+
+#: Event times within ``SAMPLED_MERGE (1 + t)`` of ``t`` are due at ``t`` [-], and output
+#: samples that close are recorded after its events (the reference's own constant).
+SAMPLED_MERGE = 1e-12
+
+
+def _simulate_sampled(case: Case, rtol: float, atol: float,
+                      noise: np.ndarray | None) -> Trajectory:
+    """The Cartesian loop under sampled-data control (:class:`_SampledLoop`)."""
+    return _SampledLoop(case, rtol, atol, noise).run()
 
 
 def simulate(case: Case, method: str | None = None, rtol: float | None = None,

@@ -73,7 +73,13 @@ def _piece_inputs(t, h, p, w):
 
 
 def _run_case(i, inputs, p, w, y, work, results):
-    """Case ``i`` from its start to the horizon or a divergence bound."""
+    """Case ``i`` from its start to the horizon or a divergence bound.
+
+    A case stops at the first output sample past a bound (``docs/realism.md``). If its
+    state passed one between two output samples and the state or the controller's command
+    is no longer finite before the next (unbounded commands blow up within a few
+    samples), it stops there as diverged too, its trajectory ending at the last output
+    sample."""
     y0, P, data, t_samples = inputs
     out, status, t_reached, pieces, n_done = results
     m = t_samples.shape[0]
@@ -92,6 +98,7 @@ def _run_case(i, inputs, p, w, y, work, results):
     jj = 1
     count = 0
     hint = START_HINT
+    past = False  # the state passed a bound at some piece's end
     while jj < m:
         t_out = t_samples[jj]
         tiny = EVENT_MERGE * (1.0 + abs(t_out))
@@ -102,14 +109,18 @@ def _run_case(i, inputs, p, w, y, work, results):
                                      hint)
         count += pieces_now
         t = t_end
+        code = CODE_OK
         if not math.isfinite(y[0, 0] + y[0, 1] + y[0, 2] + y[0, 3]):
-            finish_case(i, CODE_NONFINITE, t, count, jj, status, t_reached, pieces, n_done)
+            code = CODE_NONFINITE
+        else:
+            past = past or _diverged(y, 0, p)
+            if event:
+                code, t_event = _events_due(i, t, t_event, y, P, data, p, w, cp)
+        if code != CODE_OK:
+            if past and code == CODE_NONFINITE:
+                code = CODE_DIVERGED
+            finish_case(i, code, t, count, jj, status, t_reached, pieces, n_done)
             return
-        if event:
-            code, t_event = _events_due(i, t, t_event, y, P, data, p, w, cp)
-            if code != CODE_OK:
-                finish_case(i, code, t, count, jj, status, t_reached, pieces, n_done)
-                return
         if abs(t_out - t) <= tiny:
             _sampled_record(i, jj, t_out, y, 0, p, w, out, cp)
             jj += 1
