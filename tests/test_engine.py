@@ -183,9 +183,12 @@ def test_numba_and_scipy_engines_agree(numba_result, sample):
         assert np.max(np.abs(ref.columns[name] - numba_result.columns[name])) <= BAR, name
 
 
-def test_dop853_option_meets_the_bar(sample):
-    out = en.simulate_chunk_numba(sample[:4], method="DOP853")
-    for i, c in enumerate(sample[:4]):
+def test_dop853_option_meets_the_bar():
+    """Three winding starts over 8 s (the start-up transient, where the pairs differ, is in
+    the first seconds)."""
+    cases = engine_sample(n=3, horizon=8.0)
+    out = en.simulate_chunk_numba(cases, method="DOP853")
+    for i, c in enumerate(cases):
         ref = reference.simulate(c, rtol=1e-12, atol=1e-14)
         for name in STATE:
             assert np.max(np.abs(out.columns[name][i] - ref[name])) <= BAR
@@ -263,18 +266,18 @@ def test_tableau_satisfies_the_order_conditions(method):
 
 
 @pytest.mark.parametrize("method", list(tableaus.METHOD_CODES))
-def test_results_do_not_depend_on_lanes_or_partners(sample, method):
+def test_results_do_not_depend_on_lanes_or_partners(method):
     """Cases share the kernel's lanes (N_LANES at a time, stages interleaved): alone, in
-    order, reversed or threaded, every case gets bit-identical states and nfev."""
-    cases = sample[:7]
+    order or reversed, every case gets bit-identical states and nfev (the threaded kernel:
+    test_parallel_kernel_gives_identical_results)."""
+    cases = engine_sample(n=5, horizon=5.0)
     y0, params, _, _, kind = en.prepare(cases)
     active = kind == KIND_RUN
     t = cases[0].times
 
-    def run(order, parallel=False):
+    def run(order):
         st, code, t_end, nfev = en.integrate_normalized(y0[order], params[order], t,
-                                                        active[order], method,
-                                                        parallel=parallel)
+                                                        active[order], method)
         back = np.argsort(order)
         return st[:, back], code[back], t_end[back], nfev[back]
 
@@ -282,8 +285,7 @@ def test_results_do_not_depend_on_lanes_or_partners(sample, method):
     alone = [run(np.array([i])) for i in range(len(cases))]
     one_by_one = (np.concatenate([r[0] for r in alone], axis=1),
                   *(np.concatenate([r[k] for r in alone]) for k in (1, 2, 3)))
-    for other in (run(np.arange(len(cases))[::-1]), run(np.arange(len(cases)), True),
-                  one_by_one):
+    for other in (run(np.arange(len(cases))[::-1]), one_by_one):
         for a, b in zip(together, other, strict=True):
             np.testing.assert_array_equal(a, b)
 

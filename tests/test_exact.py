@@ -247,6 +247,21 @@ def test_node_count_grows_as_the_pole_nears_and_halves_the_piece_at_last():
     assert moving == sorted(moving) and moving[-1] > moving[0], counts
 
 
+def test_a_ramp_onto_the_float_nearest_90_degrees_ends():
+    """A ramp whose end is the float nearest pi/2 has tan(phi) at 1.6e16 there and the
+    pole a rounding away: the piece ends all the same (at most MAX_SUBPIECES sub-pieces,
+    the last near the pole with MAX_NODES nodes), finite, having turned the car by the
+    integral of tan, about (v / L) ln(1 / cos(phi_end)) / rate (by hand: -ln cos)."""
+    rate, h = 0.5, 0.02
+    start = math.pi / 2 - rate * h
+    assert start + rate * h == math.pi / 2
+    end, count = _propagated(h, (0.0, 0.0, 0.0, 1.0), (0.0, 0.0, 0.0, 0.0),
+                             (start, rate, 0.0, 0.0))
+    assert np.all(np.isfinite(end)) and 1 < count <= exact.MAX_SUBPIECES
+    by_hand = (math.log(math.cos(start)) - math.log(math.cos(math.pi / 2))) / rate / 2.7
+    assert end[2] == pytest.approx(by_hand, rel=0.05)
+
+
 # ---------------------------------------------------------------------------
 # The sampled loop: random realistic cases
 # ---------------------------------------------------------------------------

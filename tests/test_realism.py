@@ -162,24 +162,15 @@ def test_delay_shifts_the_applied_inputs_by_the_dead_time():
 # ---------------------------------------------------------------------------
 
 
-def _insensitive_cases():
-    """Cases whose reference does not move with its own tolerance (checked below)."""
-    plant = Plant(2.7, steer_limit=60 * DEG, steer_rate_limit=40 * DEG, accel_limit=3.0,
-                  delay=0.02)
-    return [
-        real_case(0.0, 1.0, 0.0, 0.0, FORWARD, 2.7, plant=Plant(3.0), sensing=Sensing(0.02),
-                  horizon=8.0),
-        real_case(3.0, -1.0, 0.3, 0.0, REVERSE, 2.7, plant=plant, sensing=Sensing(0.02),
-                  horizon=8.0),
-        real_case(-2.0, 1.0, -0.2, 0.5, FORWARD, 2.7,
-                  plant=Plant(2.7, steer_limit=50 * DEG, steer_lag=0.1, accel_limit=3.0,
-                              accel_lag=0.2),
-                  horizon=8.0),
-    ]
-
-
-def test_compiled_cartesian_loops_meet_the_bar_against_a_tight_reference():
-    cases = _insensitive_cases()
+def test_compiled_continuous_loop_meets_the_bar_against_a_tight_reference():
+    """Continuous control with lagging actuators (the adaptive path; sampled control is
+    propagated exactly: tests/test_exact.py): 1e-6 in x, y, theta, v against the scipy
+    engine at tight tolerances, on a case whose reference does not move with its own
+    tolerance."""
+    cases = [real_case(-2.0, 1.0, -0.2, 0.5, FORWARD, 2.7,
+                       plant=Plant(2.7, steer_limit=50 * DEG, steer_lag=0.1, accel_limit=3.0,
+                                   accel_lag=0.2),
+                       horizon=8.0)]
     got = engines.simulate_chunk(cases, "numba")
     tight = engines.simulate_chunk(cases, "scipy", rtol=1e-12, atol=1e-14)
     tighter = engines.simulate_chunk(cases, "scipy", rtol=1e-13, atol=1e-15)

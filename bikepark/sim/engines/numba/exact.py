@@ -31,7 +31,7 @@ is no step-size control, no rejected step and no step cap.
 
 The node tables are built once, with numpy, at import (:data:`GAUSS_NODES`,
 :data:`GAUSS_WEIGHTS`, :data:`GAUSS_COLLOCATION`), and compiled into the kernels as
-constants.
+constants (a function of this file's source, which the compile cache's stamp covers).
 """
 
 from __future__ import annotations
@@ -43,16 +43,19 @@ from numpy.polynomial import legendre
 
 from ....plant.actuators import hold_integral, hold_integrals, hold_value
 from ....plant.bicycle import bicycle_rates
-from .cache import add_to_stamp
 
 #: Most Gauss-Legendre nodes on one piece; a piece whose bound needs more is halved.
 MAX_NODES = 20
 #: Fewest nodes on a piece with moving steering.
 MIN_NODES = 2
-#: Halvings of one piece in a row at most (a pole of tan(phi) within ``2^-48`` of the
-#: piece's length: the wheels a hair from 90 degrees and still turning); the last part
-#: then gets :data:`MAX_NODES` nodes.
+#: Halvings in a row at most, and sub-pieces at most, of one piece: the pole of tan(phi)
+#: within ``2^-48`` of the piece (the wheels a hair from 90 degrees and still turning; a
+#: ramp that ends on the float nearest 90 degrees has it there); the rest of the piece
+#: then gets :data:`MAX_NODES` nodes in one go. Near a pole the sub-pieces shrink
+#: geometrically towards it, so 48 halvings or 200 sub-pieces are reached only within a
+#: few ulps of 90 degrees.
 MAX_HALVINGS = 48
+MAX_SUBPIECES = 200
 #: Relative error per piece that the node count aims at [-]: the unit roundoff.
 QUADRATURE_EPS = 2.0 ** -53
 #: ``ln((32/15) / QUADRATURE_EPS)``: Trefethen's bound on ``[-1, 1]`` (64/15) relative to
@@ -108,9 +111,6 @@ RHO_MAJOR = 0.5 * (RHO_GRID + 1.0 / RHO_GRID)
 RHO_MINOR = 0.5 * (RHO_GRID - 1.0 / RHO_GRID)
 INV_2LN_RHO = 0.5 / np.log(RHO_GRID)
 INV_RHO = 1.0 / RHO_GRID
-
-for _table in (PACKED_NODES, PACKED_WEIGHTS, PACKED_COLLOCATION, RHO_GRID):
-    add_to_stamp(_table.tobytes())  # compiled in as constants
 
 
 def arc(x, y, theta, distance, curvature):
@@ -437,8 +437,10 @@ def propagate(h, y, row, accel, steer, wheelbase, work, hint):
             halvings += 1
             n, hint = nodes_needed(sub, v0, a_base, a_slope, a_gap, a_lag, p_base, p_slope,
                                    p_gap, p_lag, wheelbase, tan_start, hint)
-        if n == 0:
+        if n == 0 or count + 1 >= MAX_SUBPIECES:  # within ulps of the pole: the rest at once
             n = MAX_NODES
+            sub = h - done
+            halvings = 0
         x, yy, theta = spectral_piece(n, sub, x, yy, theta, v0, a_base, a_slope, a_gap,
                                       a_lag, p_base, p_slope, p_gap, p_lag, wheelbase,
                                       tan_start, work)
