@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import BikeparkError, ParameterError, check_finite
+from ..plant.bicycle import bicycle_rates
 
 #: The one line a caller sees when CasADi is not installed.
 MISSING_CASADI = "controller type 'optimal' needs CasADi: pip install 'bikepark[optimal]'"
@@ -234,8 +235,8 @@ def _nlp(n: int, substeps: int, jerk: bool, max_iter: int):
     h = ca.SX.sym("h")
     p = ca.SX.sym("p", 3)
     wheelbase, weight, jerk_max = p[0], p[1], p[2]
-    rhs = ca.vertcat(z[3] * ca.cos(z[2]), z[3] * ca.sin(z[2]),
-                     z[3] * ca.tan(z[4]) / wheelbase, u[0], u[1])      # eq. ocp_dynamics
+    rhs = ca.vertcat(*bicycle_rates(z[2], z[3], u[0], z[4], wheelbase, ca.cos, ca.sin,
+                                    ca.tan), u[1])                      # eq. ocp_dynamics
     f = ca.Function("f", [z, u, p], [rhs])
     zk = z
     hh = h / substeps
@@ -651,8 +652,10 @@ def _count(name: str, value, minimum: int) -> int:
 
 
 def _rhs(z, u, wheelbase):
-    return np.stack([z[3] * np.cos(z[2]), z[3] * np.sin(z[2]),
-                     z[3] * np.tan(z[4]) / wheelbase, u[0], u[1]])
+    """eq. ocp_dynamics on arrays: :func:`bikepark.plant.bicycle.bicycle_rates` and
+    ``phi' = omega``."""
+    return np.stack([*bicycle_rates(z[2], z[3], u[0], z[4], wheelbase, np.cos, np.sin,
+                                    np.tan), u[1]])
 
 
 def resample(plan: OptimalPlan, dt: float, steps: int = 8) -> OptimalPlan:

@@ -7,8 +7,9 @@ turns it into the summary metrics of :mod:`bikepark.sim.metrics`.
 ``scipy`` (:mod:`.scipy`)
     The reference: :func:`bikepark.sim.reference.simulate` (scipy's DOP853) case by case.
 ``numba`` (:mod:`.numba`)
-    The same closed loops through one compiled adaptive Runge-Kutta integrator, the law,
-    plant, controllers and metrics compiled from their own source
+    The same closed loops compiled: the paper's loop and continuous control through one
+    adaptive Runge-Kutta integrator, sampled control propagated exactly between its
+    events; the law, plant, controllers and metrics compiled from their own source
     (``benchmarks/RESULTS.md`` has the figures). numba is imported only when this engine
     runs.
 """
