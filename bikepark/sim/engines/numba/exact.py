@@ -24,10 +24,11 @@ The node count is chosen before the piece is integrated, from a bound on the int
 integrands are analytic inside the Bernstein ellipse ``E_rho`` through the nearest pole
 of ``tan(phi(s))`` (:func:`steer_pole`), and Gauss quadrature of a function bounded by
 ``M`` there errs by at most ``(64/15) M rho^(-2n) / (rho^2 - 1)`` (Trefethen, "Is
-Gauss quadrature better than Clenshaw-Curtis?", SIAM Review 50, 2008, Thm 4.5). A piece
-whose bound needs more than :data:`MAX_NODES` nodes is halved, at most
-:data:`MAX_HALVINGS` times in a row. The work per piece is therefore bounded, and there
-is no step-size control, no rejected step and no step cap.
+Gauss quadrature better than Clenshaw-Curtis?", SIAM Review 50, 2008, Thm 4.5; the count
+drops the ``1 / (rho^2 - 1)``, for the coupled stages). A piece whose bound needs more
+than :data:`MAX_NODES` nodes is halved, at most :data:`MAX_HALVINGS` times in a row and
+into :data:`MAX_SUBPIECES` sub-pieces at most. The work per piece is therefore bounded,
+and there is no step-size control, no rejected step and no step cap.
 
 The node tables are built once, with numpy, at import (:data:`GAUSS_NODES`,
 :data:`GAUSS_WEIGHTS`, :data:`GAUSS_COLLOCATION`), and compiled into the kernels as
