@@ -20,8 +20,9 @@ and CPU times are printed as well.
 
 The realistic workload (:func:`realistic_workload`: a car with steering, steering-rate
 and acceleration limits, sampled at 0.02 s, T = 30 s, summaries only) is timed on the
-numba engine against the scipy engine on a subset, and ``bikepark run
-experiments/realism.yaml`` end to end.
+numba engine against the scipy engine on a subset, against the previous engine (the
+commit :data:`PREVIOUS_ENGINE`, extracted by ``git archive`` and run in a child process
+beside this one, alternating), and ``bikepark run experiments/realism.yaml`` end to end.
 
 Usage: ``python benchmarks/bench.py [--quick] [--scipy-reference] [--no-e2e]
 [--realistic] [--tune-only] [--controllers-only]`` (each ``--*-only`` / ``--realistic``:
@@ -293,9 +294,9 @@ def bench_previous_engine(rounds: int, repeats: int = 2):
     for key, rs in runs.items():
         walls = [w for r in rs for w in r["walls"]]
         cpus = [x for r in rs for x in r["cpus"]]
-        out[key] = {"wall": statistics.median(walls), "cpu_per_case":
-                    statistics.median(cpus) / len(cases), "failed": rs[-1]["failed"],
-                    "n": len(cases)}
+        out[key] = {"wall": statistics.median(walls), "low": min(walls),
+                    "cpu_per_case": statistics.median(cpus) / len(cases),
+                    "failed": rs[-1]["failed"], "n": len(cases)}
     return out
 
 
@@ -1070,14 +1071,16 @@ def realistic_section(args, repeats: int) -> None:
          + f", failed {r['failed']}")
 
     try:
-        prev = bench_previous_engine(2 if args.quick else 3)
+        prev = bench_previous_engine(3 if args.quick else 5)
         p, q = prev["previous"], prev["current"]
         print(f"\n  against the previous engine (git {PREVIOUS_ENGINE}: Tsit5 per hold segment), "
-              f"same workload, 2 processes, summaries only:")
+              f"same workload, 2 processes, summaries only, alternating, medians:")
         for label, r in (("previous engine", p), ("this engine (exact propagation)", q)):
-            line(label, f"{r['n'] / r['wall']:8.0f} cases/s  wall {r['wall']:.2f} s, engine "
-                        f"time {1e3 * r['cpu_per_case']:.3f} ms/case, failed {r['failed']}")
-        line("ratio, this / previous", f"x{p['wall'] / q['wall']:.2f} cases/s, "
+            line(label, f"{r['n'] / r['wall']:8.0f} cases/s  [best {r['n'] / r['low']:.0f}/s]"
+                        f"  wall {r['wall']:.2f} s, engine time "
+                        f"{1e3 * r['cpu_per_case']:.3f} ms/case, failed {r['failed']}")
+        line("ratio, this / previous", f"x{p['wall'] / q['wall']:.2f} cases/s [best "
+                                       f"x{p['low'] / q['low']:.2f}], "
                                        f"x{p['cpu_per_case'] / q['cpu_per_case']:.2f} engine "
                                        "time  (goal 3, floor 2)")
     except (RuntimeError, OSError, subprocess.CalledProcessError) as exc:
