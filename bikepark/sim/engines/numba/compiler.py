@@ -48,7 +48,8 @@ def _is_bikepark_function(value) -> bool:
             and (value.__module__ or "").startswith("bikepark."))
 
 
-def compiled(func, inline: bool = True, bindings: dict | None = None, tag: str = ""):
+def compiled(func, inline: bool = True, bindings: dict | None = None, tag: str = "",
+             refcount: bool = True):
     """The numba dispatcher of ``func``, compiled from ``func``'s own bytecode.
 
     Parameters
@@ -66,6 +67,11 @@ def compiled(func, inline: bool = True, bindings: dict | None = None, tag: str =
     tag : str
         Appended to the compiled copy's name, so copies with different ``bindings`` keep
         apart in the compile cache (required with ``bindings``).
+    refcount : bool
+        False: compiled without numba's reference counting (NRT), for a function that
+        allocates nothing and keeps no array beyond its call (its callers own the
+        arrays). Each array passed to an inlined helper otherwise costs an atomic
+        increment and decrement: a tenth of the sampled kernel's per-case loop.
 
     Returns
     -------
@@ -74,7 +80,7 @@ def compiled(func, inline: bool = True, bindings: dict | None = None, tag: str =
     bindings = bindings or {}
     if bindings and not tag:
         raise ValueError("compiled(): bindings need a tag")
-    key = (func, inline, tag)
+    key = (func, inline, tag, refcount)
     if key in _COMPILED:
         return _COMPILED[key]
     code = func.__code__
@@ -103,9 +109,13 @@ def compiled(func, inline: bool = True, bindings: dict | None = None, tag: str =
     clone = types.FunctionType(code, namespace, func.__name__, func.__defaults__,
                                func.__closure__)
     clone.__qualname__ = f"{func.__qualname__}_{tag}" if tag else func.__qualname__
+    if not refcount:  # its own cache entry
+        clone.__qualname__ += "_norefcount"
     clone.__module__ = func.__module__
     clone.__doc__ = func.__doc__
-    dispatcher = jit(clone, inline="always") if inline else jit(clone)
+    options = {} if refcount else {"_nrt": False}
+    dispatcher = (jit(clone, inline="always", **options) if inline
+                  else jit(clone, **options))
     _COMPILED[key] = dispatcher
     return dispatcher
 

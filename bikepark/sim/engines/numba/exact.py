@@ -143,10 +143,13 @@ def _ellipse_parameter(re, im):
 
 
 def _ln_above(x):
-    """An upper bound of ``ln x`` for ``x > 0``: ``x - 1`` up to 2 (within 0.31 of it,
-    and no call), ``ln x`` above."""
+    """An upper bound of ``ln x`` for ``x > 0`` without a logarithm where it is cheap:
+    ``x - 1`` up to 2 (within 0.31), ``(x - 1) / sqrt(x)`` up to 16 (within 1.0), ``ln x``
+    above."""
     if x <= 2.0:
         return x - 1.0
+    if x <= 16.0:
+        return (x - 1.0) / math.sqrt(x)
     return math.log(x)
 
 

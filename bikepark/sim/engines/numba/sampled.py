@@ -98,7 +98,7 @@ def _run_case(i, inputs, p, w, y, work, results):
     jj = 1
     count = 0
     hint = START_HINT
-    past = False  # the state passed a bound at some piece's end
+    past = False  # the state passed a bound at an event
     while jj < m:
         t_out = t_samples[jj]
         tiny = EVENT_MERGE * (1.0 + abs(t_out))
@@ -112,10 +112,9 @@ def _run_case(i, inputs, p, w, y, work, results):
         code = CODE_OK
         if not math.isfinite(y[0, 0] + y[0, 1] + y[0, 2] + y[0, 3]):
             code = CODE_NONFINITE
-        else:
+        elif event:  # a piece ending at an output is recorded and checked below
             past = past or _diverged(y, 0, p)
-            if event:
-                code, t_event = _events_due(i, t, t_event, y, P, data, p, w, cp)
+            code, t_event = _events_due(i, t, t_event, y, P, data, p, w, cp)
         if code != CODE_OK:
             if past and code == CODE_NONFINITE:
                 code = CODE_DIVERGED
@@ -163,7 +162,8 @@ def sampled_kernel(controller: str):
         hooks = sampled_bindings(controller)
         events = compiled(_events_due, bindings={"_sampled_event": hooks["_sampled_event"]},
                           tag=controller)
-        run = compiled(_run_case, inline=False, tag=controller,
+        # the per-case loop allocates nothing: compiled without reference counting
+        run = compiled(_run_case, inline=False, tag=controller, refcount=False,
                        bindings={"_events_due": events, "propagate": compiled(propagate),
                                  "_sampled_record": hooks["_sampled_record"]})
         _KERNELS[controller] = compiled(_solve_sampled_py, inline=False,
