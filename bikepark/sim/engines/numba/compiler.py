@@ -3,7 +3,9 @@
 :func:`compiled` rebuilds a Python function of bikepark (the law, the plant, a
 controller, the metrics) from its own code object with :class:`types.FunctionType`, in
 a namespace where ``np`` and ``math`` are the modules, integer and float module
-constants keep their values, and every other global name that is a bikepark function is
+constants keep their values, numpy arrays among them are numba's global arrays (frozen
+into the machine code as constants: tables computed once at import), and every other
+global name that is a bikepark function is
 its compiled version (compiled first, recursively); then it wraps the clone in
 :func:`numba.njit`. What numba compiles is therefore the very bytecode that numpy runs.
 A global name that is none of these is an error: the kernels would no longer be
@@ -46,15 +48,16 @@ def _is_bikepark_function(value) -> bool:
             and (value.__module__ or "").startswith("bikepark."))
 
 
-def compiled(func, inline: bool = True, bindings: dict | None = None, tag: str = ""):
+def compiled(func, inline: bool = True, bindings: dict | None = None, tag: str = "",
+             refcount: bool = True):
     """The numba dispatcher of ``func``, compiled from ``func``'s own bytecode.
 
     Parameters
     ----------
     func : function
         A function of a bikepark module whose globals are numpy (``np``), ``math``,
-        numeric constants, builtins numba knows (``abs``, ``min``, ``range``, ...) and
-        other such functions.
+        numeric constants, numpy arrays (read-only tables), builtins numba knows
+        (``abs``, ``min``, ``range``, ...) and other such functions.
     inline : bool
         ``inline="always"``: numba inlines it into its callers at IR level, so LLVM
         shares the subexpressions of the law across functions.
@@ -64,6 +67,11 @@ def compiled(func, inline: bool = True, bindings: dict | None = None, tag: str =
     tag : str
         Appended to the compiled copy's name, so copies with different ``bindings`` keep
         apart in the compile cache (required with ``bindings``).
+    refcount : bool
+        False: compiled without numba's reference counting (NRT), for a function that
+        allocates nothing and keeps no array beyond its call (its callers own the
+        arrays). Each array passed to an inlined helper otherwise costs an atomic
+        increment and decrement: a tenth of the sampled kernel's per-case loop.
 
     Returns
     -------
@@ -72,7 +80,7 @@ def compiled(func, inline: bool = True, bindings: dict | None = None, tag: str =
     bindings = bindings or {}
     if bindings and not tag:
         raise ValueError("compiled(): bindings need a tag")
-    key = (func, inline, tag)
+    key = (func, inline, tag, refcount)
     if key in _COMPILED:
         return _COMPILED[key]
     code = func.__code__
@@ -87,6 +95,8 @@ def compiled(func, inline: bool = True, bindings: dict | None = None, tag: str =
             namespace[name] = compiled(value, inline=True)
         elif type(value) in (int, float, bool) or value is None:
             namespace[name] = value
+        elif isinstance(value, np.ndarray):  # a table: a compile-time constant
+            namespace[name] = value
         elif isinstance(value, types.BuiltinFunctionType) and name in __builtins__:
             continue  # abs, min, max, range, ...: numba's own
         elif name in ("range", "abs", "min", "max", "len", "float", "int", "bool"):
@@ -99,9 +109,13 @@ def compiled(func, inline: bool = True, bindings: dict | None = None, tag: str =
     clone = types.FunctionType(code, namespace, func.__name__, func.__defaults__,
                                func.__closure__)
     clone.__qualname__ = f"{func.__qualname__}_{tag}" if tag else func.__qualname__
+    if not refcount:  # its own cache entry
+        clone.__qualname__ += "_norefcount"
     clone.__module__ = func.__module__
     clone.__doc__ = func.__doc__
-    dispatcher = jit(clone, inline="always") if inline else jit(clone)
+    options = {} if refcount else {"_nrt": False}
+    dispatcher = (jit(clone, inline="always", **options) if inline
+                  else jit(clone, **options))
     _COMPILED[key] = dispatcher
     return dispatcher
 
