@@ -10,7 +10,8 @@ __version__ = "0.2.0"
 
 #: The layers, bottom first: subpackages or modules of ``bikepark`` per layer.
 LAYERS = (
-    ("errors", "params", "progress"),   # exceptions, parameter records, the progress protocol
+    ("errors", "params", "progress", "interrupts"),  # exceptions, parameter records, the
+                                        # progress protocol, the signals that stop work
     ("plant",),                         # the bicycle, its configuration, its actuators
     ("planning",),                      # open-loop plans (Reeds-Shepp, time-optimal) for trackers
     ("controllers",),                   # the controller interface and its implementations

@@ -19,8 +19,9 @@ from click.testing import CliRunner
 
 from bikepark.cli import main
 from bikepark.experiment import runner, spec
+from bikepark.experiment.workdir import identity
 from bikepark.iotools import rundir as store
-from bikepark.iotools.schema import MEASURED_COLUMNS, cases_schema, stored_columns
+from bikepark.iotools.schema import FORMAT, MEASURED_COLUMNS, cases_schema, stored_columns
 
 distributed = pytest.importorskip("distributed")
 
@@ -178,8 +179,9 @@ def test_chunk_key_deterministic_and_distinct(specs):
     schema = cases_schema([g.case_at(0) for g in s.groups])
 
     def task(i, out="/r", engine="scipy"):
-        return runner.ChunkTask(i, s.with_options(engine=engine), out, True,
-                                stored_columns(None, False), schema)
+        t = s.with_options(engine=engine)
+        return runner.ChunkTask(i, t, out, True, stored_columns(None, False), schema,
+                                identity(FORMAT, t.hash, t.options))
 
     keys = [executor_dask.chunk_key(task(i)) for i in range(n)]
     assert keys == [executor_dask.chunk_key(task(i)) for i in range(n)]

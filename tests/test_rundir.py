@@ -12,11 +12,14 @@ import pyarrow.parquet as pq
 import pytest
 
 from bikepark.experiment import runner, spec
+from bikepark.experiment.workdir import identity
 from bikepark.iotools import durable, lock, rundir, tunedir
 from bikepark.iotools.schema import (
+    FORMAT,
     MEASURED_COLUMNS,
     case_columns,
     cases_schema,
+    chunk_identity,
     concat_trajectory_tables,
     split_measured,
     trajectory_table,
@@ -166,30 +169,57 @@ def _ids(i):
     return [c.case_id for c in spec.loads_spec(SPEC).chunk(i)]
 
 
+def _identity(i):
+    """Chunk ``i``'s identity (the spec's chunks hold 2 cases each)."""
+    s = spec.loads_spec(SPEC)
+    return chunk_identity(identity(FORMAT, s.hash, s.options), i, 2)
+
+
 def test_chunk_done_requires_trajectory_part_when_wanted(run_dir, tmp_path):
     copy = tmp_path / "c"
     shutil.copytree(run_dir, copy)
-    assert rundir.chunk_done(copy, 0, True, _ids(0))
+    assert rundir.chunk_done(copy, 0, True, _identity(0))
     rundir.part_path(copy, 0).unlink()
-    assert not rundir.chunk_done(copy, 0, True, _ids(0))
-    assert rundir.chunk_done(copy, 0, False, _ids(0))
+    assert not rundir.chunk_done(copy, 0, True, _identity(0))
+    assert rundir.chunk_done(copy, 0, False, _identity(0))
     rundir.summary_path(copy, 1).unlink()
-    assert not rundir.chunk_done(copy, 1, False, _ids(1))
+    assert not rundir.chunk_done(copy, 1, False, _identity(1))
 
 
-def test_chunk_done_verifies_the_chunks_case_ids(run_dir, tmp_path):
-    """Two summary parts swapped (same row count) are not each other's chunk."""
+def test_chunk_done_verifies_the_chunks_identity(run_dir, tmp_path):
+    """Two summary parts swapped (same row count) are not each other's chunk, nor is
+    another chunk's trajectory part."""
     copy = tmp_path / "c"
     shutil.copytree(run_dir, copy)
     a, b = rundir.summary_path(copy, 0), rundir.summary_path(copy, 1)
     data_a, data_b = a.read_bytes(), b.read_bytes()
     a.write_bytes(data_b)
     b.write_bytes(data_a)
-    assert not rundir.chunk_done(copy, 0, False, _ids(0))
-    assert not rundir.chunk_done(copy, 1, False, _ids(1))
+    assert not rundir.chunk_done(copy, 0, False, _identity(0))
+    assert not rundir.chunk_done(copy, 1, False, _identity(1))
     a.write_bytes(data_a)
     shutil.copy(rundir.part_path(copy, 1), rundir.part_path(copy, 0))  # another chunk's rows
-    assert not rundir.chunk_done(copy, 0, True, _ids(0))
+    assert not rundir.chunk_done(copy, 0, True, _identity(0))
+
+
+def test_chunk_done_refuses_another_runs_parts_and_ignores_unmarked_ones(run_dir, tmp_path):
+    """A part computed for another spec, engine or tolerances is refused in one line
+    naming it and what differs; a part carrying no identity (an older bikepark's) is
+    not complete (the chunk is computed again)."""
+    copy = tmp_path / "c"
+    shutil.copytree(run_dir, copy)
+    for change, words in (({"rtol": 1e-3}, "computed with rtol default, not rtol 0.001;"),
+                          ({"engine": "numba", "method": "Tsit5"}, "engine scipy"),
+                          ({"spec_hash": "0" * 64}, "not spec_hash 000000000000")):
+        with pytest.raises(rundir.RunDirError, match="use --force") as info:
+            rundir.chunk_done(copy, 0, True, {**_identity(0), **change})
+        assert str(info.value).startswith(f"{rundir.summary_path(copy, 0)}: holds results "
+                                          "computed with ")
+        assert words in str(info.value)
+    summary = rundir.summary_path(copy, 0)
+    pq.write_table(pq.read_table(summary).replace_schema_metadata(None), summary)
+    assert pq.ParquetFile(summary).metadata.metadata.keys() == {b"ARROW:schema"}
+    assert not rundir.chunk_done(copy, 0, True, _identity(0))
 
 
 def test_page_checksums_catch_flipped_bytes(run_dir, tmp_path):
@@ -206,7 +236,7 @@ def test_page_checksums_catch_flipped_bytes(run_dir, tmp_path):
     pq.read_metadata(part)  # the footer is intact ...
     with pytest.raises(rundir.RunDirError, match="corrupt"):
         rundir.read_table(part)  # ... the page checksum is not
-    assert not rundir.chunk_done(copy, 0, True, _ids(0))
+    assert not rundir.chunk_done(copy, 0, True, _identity(0))
 
 
 @pytest.mark.parametrize("name", [rundir.CASES, rundir.TIMINGS, ".chunks/summary-000000.parquet"])

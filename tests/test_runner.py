@@ -12,8 +12,9 @@ from conftest import DATA
 from bikepark.errors import BikeparkError
 from bikepark.experiment import runner, spec
 from bikepark.experiment.executors import LocalPoolExecutor, SerialExecutor
+from bikepark.experiment.workdir import identity
 from bikepark.iotools import rundir as store
-from bikepark.iotools.schema import FORMAT
+from bikepark.iotools.schema import FORMAT, chunk_identity
 from bikepark.sim import metrics
 from bikepark.sim.reference import simulate
 
@@ -204,8 +205,9 @@ def test_resume_recomputes_torn_parts(serial, tmp_path, tear):
         shutil.copy(store.summary_path(copy, 4), summary)  # the last chunk has 1 case, not 3
     else:
         part.write_bytes(part.read_bytes()[: part.stat().st_size // 2])
-    assert not store.chunk_done(copy, 2, True,
-                                [c.case_id for c in spec.loads_spec(SPEC).chunk(2)])
+    s = spec.loads_spec(SPEC)
+    assert not store.chunk_done(copy, 2, True, chunk_identity(
+        identity(FORMAT, s.hash, s.options), 2, len(s.chunk(2))))
     r = runner.run(spec.loads_spec(SPEC), copy, workers=1)
     assert (r.chunks_computed, r.chunks_reused) == (1, 4)
     assert_same_run(out, copy)

@@ -192,7 +192,7 @@ def test_resumed_equals_uninterrupted(tmp_path):
     with pytest.raises(runner.RunInterrupted):
         tuning.tune(s, tmp_path / "cut", workers=1, progress=stop_after_one)
     assert rundir.read_manifest(tmp_path / "cut")["status"] == "running"
-    assert len(tunedir.read_generations(tmp_path / "cut")) == 2
+    assert tunedir.count_generations(tmp_path / "cut") == 2
     seen = []
     result = tuning.tune(s, tmp_path / "cut", workers=1, progress=seen.append)
     assert [(e.done, e.total, e.unit) for e in seen] == [(k, 4, "generations")

@@ -58,6 +58,45 @@ def controllers_cmd() -> None:
     click.echo(describe())
 
 
+def _chosen_executor(ctx, executor_kind: str, scheduler, workers: int, keep_alive: bool):
+    """The executor of ``--executor`` and ``--scheduler`` (None: the library's local pool
+    of ``--workers``); ``--workers`` sizes bikepark's own Dask cluster only if given."""
+    if executor_kind != "dask" and scheduler is None:
+        return None
+    if executor_kind != "dask":
+        raise _BadInput(f"--scheduler {scheduler}: needs --executor dask")
+    from ..experiment.executors import make_executor
+
+    given = ctx.get_parameter_source("workers") != click.core.ParameterSource.DEFAULT
+    return make_executor(workers if given else None, None, "dask", scheduler,
+                         keep_alive=keep_alive)
+
+
+def _interrupted_before(what: str) -> None:
+    """Ctrl-C (SIGTERM, SIGHUP) before the library took over: nothing was written."""
+    import sys
+
+    click.echo(f"interrupted: {what}; nothing was written", err=True)
+    sys.exit(130)
+
+
+_EXECUTOR_OPTIONS = (
+    click.option("--executor", "executor_kind", type=click.Choice(["local", "dask"]),
+                 default="local", show_default=True,
+                 help="local: a process pool; dask: Dask distributed (pip install "
+                      "'bikepark[dask]'), a local cluster of --workers processes [default: "
+                      "the core count] or the cluster at --scheduler."),
+    click.option("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                 help="Address of a running Dask scheduler (with --executor dask)."),
+)
+
+
+def _executor_options(command):
+    for option in reversed(_EXECUTOR_OPTIONS):
+        command = option(command)
+    return command
+
+
 @main.command("run")
 @click.argument("spec_file", metavar="SPEC", type=click.Path(dir_okay=True))
 @click.option("--out", "out_dir", type=click.Path(), default=None,
@@ -73,43 +112,35 @@ def controllers_cmd() -> None:
               envvar="BIKEPARK_START_METHOD", default=None,
               help="Multiprocessing start method [default: the platform's; "
                    "env BIKEPARK_START_METHOD].")
-@click.option("--executor", "executor_kind", type=click.Choice(["local", "dask"]),
-              default="local", show_default=True,
-              help="local: a process pool; dask: Dask distributed (pip install "
-                   "'bikepark[dask]'), a local cluster of --workers processes [default: the "
-                   "core count] or the cluster at --scheduler.")
-@click.option("--scheduler", default=None, metavar="tcp://HOST:PORT",
-              help="Address of a running Dask scheduler (with --executor dask).")
+@_executor_options
 @click.pass_context
 def run_cmd(ctx, spec_file, out_dir, workers, engine, force, no_trajectories, quiet,
             start_method, executor_kind, scheduler):
     """Simulate every case of the experiment spec SPEC into a run directory (resumable)."""
     import sys
 
+    from .. import interrupts
     from ..errors import BikeparkError, StorageError
     from ..experiment import runner
     from ..experiment.spec import load_spec
     from .progress import RunProgress
 
     try:
-        s = load_spec(spec_file)
-        if engine is not None:
-            s = s.with_options(engine=engine)
-        executor = None
-        if executor_kind == "dask" or scheduler is not None:
-            if executor_kind != "dask":
-                raise _BadInput(f"--scheduler {scheduler}: needs --executor dask")
-            given = ctx.get_parameter_source("workers") != click.core.ParameterSource.DEFAULT
-            executor = runner.make_executor(workers if given else None, None, "dask",
-                                            scheduler)
-        with RunProgress("bar" if sys.stderr.isatty() else "lines") as progress:
-            result = runner.run(s, out_dir or f"runs/{s.name}", workers, force=force,
-                                write_trajectories=not no_trajectories,
-                                progress=None if quiet else progress,
-                                start_method=start_method, executor=executor)
+        with interrupts.stopping_on_signals():
+            s = load_spec(spec_file)
+            if engine is not None:
+                s = s.with_options(engine=engine)
+            executor = _chosen_executor(ctx, executor_kind, scheduler, workers, False)
+            with RunProgress("bar" if sys.stderr.isatty() else "lines") as progress:
+                result = runner.run(s, out_dir or f"runs/{s.name}", workers, force=force,
+                                    write_trajectories=not no_trajectories,
+                                    progress=None if quiet else progress,
+                                    start_method=start_method, executor=executor)
     except runner.RunInterrupted as exc:
         click.echo(str(exc), err=True)
         sys.exit(130)
+    except KeyboardInterrupt:
+        _interrupted_before(f"before the run of {spec_file} started")
     except StorageError as exc:
         raise _EnvironmentFailure(str(exc)) from None
     except BikeparkError as exc:
@@ -128,26 +159,39 @@ def run_cmd(ctx, spec_file, out_dir, workers, engine, force, no_trajectories, qu
               help="Worker processes; 1 runs in-process.")
 @click.option("--force", is_flag=True, help="Overwrite another spec's tune or run in --out.")
 @click.option("--quiet", "-q", is_flag=True, help="No progress lines and no summary.")
-def tune_cmd(spec_file, out_dir, workers, force, quiet):
+@_executor_options
+@click.pass_context
+def tune_cmd(ctx, spec_file, out_dir, workers, force, quiet, executor_kind, scheduler):
     """Choose the controller parameters of the tune spec TUNE by differential evolution
     over its scenarios (resumable); one progress line per generation."""
     import sys
 
-    from ..errors import BikeparkError
+    from .. import interrupts
+    from ..errors import BikeparkError, StorageError
     from ..experiment.runner import RunInterrupted
     from ..experiment.spec import load_tune_spec
     from ..experiment.tuning import tune
     from .progress import TuneProgress
 
+    executor = None
     try:
-        s = load_tune_spec(spec_file)
-        result = tune(s, out_dir or f"runs/{s.name}", workers, force=force,
-                      progress=None if quiet else TuneProgress())
+        with interrupts.stopping_on_signals():
+            s = load_tune_spec(spec_file)
+            executor = _chosen_executor(ctx, executor_kind, scheduler, workers, True)
+            result = tune(s, out_dir or f"runs/{s.name}", workers, force=force,
+                          progress=None if quiet else TuneProgress(), executor=executor)
     except RunInterrupted as exc:
         click.echo(str(exc), err=True)
         sys.exit(130)
+    except KeyboardInterrupt:
+        _interrupted_before(f"before the tune of {spec_file} started")
+    except StorageError as exc:
+        raise _EnvironmentFailure(str(exc)) from None
     except BikeparkError as exc:
         raise _BadInput(str(exc)) from None
+    finally:
+        if executor is not None:
+            executor.close()
     if not quiet:
         click.echo(result.summary())
 

@@ -21,15 +21,15 @@ reported through :mod:`bikepark.progress` (the command line shows it).
 from __future__ import annotations
 
 import math
-import signal
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import BikeparkError, StorageError
+from .. import interrupts
+from ..errors import BikeparkError
 from ..iotools import durable, lock, rundir
 from ..iotools.rundir import RunDirError
 from ..iotools.schema import (
@@ -37,11 +37,13 @@ from ..iotools.schema import (
     case_columns,
     cases_schema,
     cases_table,
+    chunk_identity,
     concat_trajectory_tables,
     outcome_names,
     split_measured,
     stored_columns,
     trajectory_table,
+    with_identity,
 )
 from ..progress import Progress, ProgressEvent, check_progress, fmt_duration
 from ..sim import engines, metrics
@@ -55,7 +57,15 @@ from .executors import (
     make_executor,
 )
 from .spec import CaseSpec, Spec
-from .workdir import claim, make_dir, short_path, versions
+from .workdir import (
+    claim,
+    identity,
+    interrupted_message,
+    make_dir,
+    short_path,
+    storage_error,
+    versions,
+)
 
 #: Summary rows of chunks computed in this session kept in memory for the final
 #: ``cases.parquet`` (beyond, the parts are read back from disk): bounds the parent's
@@ -97,6 +107,7 @@ def _simulate_robust(cases: Sequence[Case], keys, engine, rtol, atol) -> engines
         pass
     out = engines.ChunkResult.empty(cases[0].times, len(cases))
     for i, case in enumerate(cases):
+        interrupts.check()  # a stop signal an engine's library swallowed
         try:
             r = engines.simulate_chunk([case], engine, rtol, atol, [keys[i]])
         except Exception as exc:  # noqa: BLE001
@@ -205,8 +216,9 @@ def run_chunk(task: ChunkTask, writer=None) -> ChunkReport:
 
     # The summary part is written only after the trajectory part, so a summary part
     # implies its trajectory part.
+    ident = chunk_identity(task.identity, task.index, n)
     if task.write_trajectories:
-        table = concat_trajectory_tables(batches, names)
+        table = with_identity(concat_trajectory_tables(batches, names), ident)
         (writer or durable.write_part)(table, rundir.part_path(task.out_dir, task.index))
 
     schema = task.cases_schema
@@ -232,7 +244,7 @@ def run_chunk(task: ChunkTask, writer=None) -> ChunkReport:
         else:
             rows[m.name] = list(values)
     summary_table = cases_table(rows, schema)
-    path = (writer or durable.write_part)(summary_table,
+    path = (writer or durable.write_part)(with_identity(summary_table, ident),
                                          rundir.summary_path(task.out_dir, task.index))
     with np.errstate(invalid="ignore"):
         flagged = int(np.sum(summary["bound_ratio"] > 1.0 + metrics.BOUND_TOLERANCE))
@@ -306,35 +318,8 @@ def _refuse_other(out_dir: Path, spec_hash: str):
     return refuse
 
 
-def _sigterm_as_interrupt() -> Callable[[], None]:
-    """Treat SIGTERM and SIGHUP like Ctrl-C while chunks run (workers stopped, chunks
-    kept); return a function restoring the previous handlers. No-op outside the main
-    thread."""
-    import threading
-
-    if threading.current_thread() is not threading.main_thread():
-        return lambda: None
-
-    def handler(signum, frame):
-        raise KeyboardInterrupt
-
-    signals = [signal.SIGTERM] + ([signal.SIGHUP] if hasattr(signal, "SIGHUP") else [])
-    previous = [(s, signal.signal(s, handler)) for s in signals]
-    return lambda: [signal.signal(s, p) for s, p in previous]
-
-
 def _utc_now() -> str:
     return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
-
-
-def _storage_error(exc: OSError, out_dir: Path, n_done: int, n_chunks: int) -> StorageError:
-    """A write the file system refused (disk full, file too large, read-only, I/O error)
-    as one line naming the file and saying that the complete chunks are kept."""
-    where = short_path(exc.filename or out_dir)
-    return StorageError(
-        f"{where}: cannot write ({exc.strerror or exc}); {n_done} of {n_chunks} chunks are "
-        f"complete and kept in {short_path(out_dir)}: make room (or fix the file system) "
-        "and run the same command again to resume")
 
 
 def run(spec: Spec, out_dir, workers: int = 2, *, force: bool = False,
@@ -381,42 +366,65 @@ def run(spec: Spec, out_dir, workers: int = 2, *, force: bool = False,
     t0 = time.monotonic()
     started = _utc_now()
     out_dir = Path(out_dir)
-    make_dir(out_dir, "run directory")
     notes = []
-    with lock.RunLock(out_dir):
-        spec_hash = spec.hash
+    n_chunks = spec.n_chunks()
+    with interrupts.stopping_on_signals():
+        # Ctrl-C (SIGTERM, SIGHUP) at any point, and a write the file system refuses
+        # (ENOSPC, EFBIG, EROFS, EIO) while results are written, keep every complete chunk
+        # and end in one line (docs/robustness.md).
         try:
-            old = claim(out_dir, spec_hash, force, FORMAT, "run",
-                        _refuse_other(out_dir, spec_hash))
-            rundir.remove_temporaries(out_dir)
-        except OSError as exc:
-            raise RunDirError(f"{short_path(exc.filename or out_dir)}: cannot use the run "
-                              f"directory ({exc.strerror or exc})") from None
-        own_executor = executor is None
-        if own_executor:
-            want = capped_workers(2 if workers is None else workers, notes)
-            # no more processes than chunks: a 4-case spec runs in-process
-            executor = make_executor(max(1, min(want, spec.n_chunks())), start_method,
-                                     warm_engine=spec.options.engine)
-            if not (old or {}).get("status") == "complete" and hasattr(executor, "start"):
-                executor.start()  # workers load the engine while the parts are checked
-        try:
-            result = _run(spec, out_dir, executor, old, t0, started, spec_hash, workers,
-                          write_trajectories, progress)
-        finally:
-            if own_executor and hasattr(executor, "close"):
-                executor.close()
+            make_dir(out_dir, "run directory")
+            with lock.RunLock(out_dir):
+                result = _locked_run(spec, out_dir, workers, force, write_trajectories,
+                                     progress, start_method, executor, t0, started, notes)
+        except KeyboardInterrupt:
+            n_done = _kept_chunks(out_dir, n_chunks)
+            raise RunInterrupted(interrupted_message(f"{n_done} of {n_chunks} chunks are",
+                                                     out_dir), n_done, n_chunks) from None
     result.notes = notes + result.notes
     return result
 
 
-def _todo(spec: Spec, out_dir: Path, write_trajectories: bool) -> list[int]:
-    n_chunks = spec.n_chunks()
-    if not rundir.summary_parts(out_dir):
-        return list(range(n_chunks))
-    return [i for i in range(n_chunks)
-            if not rundir.chunk_done(out_dir, i, write_trajectories,
-                                     [c.case_id for c in spec.chunk(i)])]
+def _locked_run(spec, out_dir, workers, force, write_trajectories, progress, start_method,
+                executor, t0, started, notes) -> RunResult:
+    spec_hash = spec.hash
+    try:
+        old = claim(out_dir, spec_hash, force, FORMAT, "run", _refuse_other(out_dir, spec_hash))
+        rundir.remove_temporaries(out_dir)
+    except OSError as exc:
+        raise RunDirError(f"{short_path(exc.filename or out_dir)}: cannot use the run "
+                          f"directory ({exc.strerror or exc})") from None
+    own_executor = executor is None
+    if own_executor:
+        want = capped_workers(2 if workers is None else workers, notes)
+        # no more processes than chunks: a 4-case spec runs in-process
+        executor = make_executor(max(1, min(want, spec.n_chunks())), start_method,
+                                 warm_engine=spec.options.engine)
+        if not (old or {}).get("status") == "complete" and hasattr(executor, "start"):
+            executor.start()  # workers load the engine while the parts are checked
+    stopped = True
+    try:
+        result = _run(spec, out_dir, executor, old, t0, started, spec_hash, workers,
+                      write_trajectories, progress)
+        stopped = False
+        return result
+    finally:
+        if own_executor and hasattr(executor, "close"):
+            executor.close(wait=not stopped)  # interrupted or failed: workers stop now
+
+
+def _chunk_cases(spec: Spec, index: int) -> int:
+    """The number of cases of chunk ``index`` (:meth:`Spec.chunk`), without building them."""
+    size = spec.options.chunk_size
+    return min(size, spec.n_cases - index * size)
+
+
+def _todo(spec: Spec, out_dir: Path, write_trajectories: bool, ident: dict) -> list[int]:
+    """The chunks to compute: those not complete on disk (:func:`rundir.scan_chunks`,
+    which reads only the parts present and builds no case)."""
+    complete = rundir.scan_chunks(out_dir, spec.n_chunks(), write_trajectories, ident,
+                                  lambda i: _chunk_cases(spec, i))
+    return [i for i in range(spec.n_chunks()) if i not in complete]
 
 
 def _write_cases(out_dir: Path, n_chunks: int, schema, fresh: dict) -> dict:
@@ -490,26 +498,26 @@ def _run(spec, out_dir, executor, old, t0, started, spec_hash, workers, write_tr
         "trajectory_columns": list(names) if write_trajectories else None,
         "sessions": list(old.get("sessions", [])) if old else [],
     }
+    ident = identity(FORMAT, spec_hash, spec.options)
+    try:
+        todo = _todo(spec, out_dir, write_trajectories, ident)  # may refuse: before writing
+    except OSError as exc:
+        raise RunDirError(f"{short_path(exc.filename or out_dir)}: cannot use the run "
+                          f"directory ({exc.strerror or exc})") from None
     try:
         durable.write_json({**base, "status": "running"}, out_dir / rundir.MANIFEST)
     except OSError as exc:
         raise RunDirError(f"{short_path(out_dir)}: cannot write the manifest "
                           f"({exc.strerror or exc})") from None
 
-    todo = _todo(spec, out_dir, write_trajectories)
-    size = spec.options.chunk_size
-    done_cases = spec.n_cases - sum(min(size, spec.n_cases - i * size) for i in todo)
+    done_cases = spec.n_cases - sum(_chunk_cases(spec, i) for i in todo)
     report_progress = progress or (lambda event: None)
     done, failed = done_cases, 0
-    tasks = (ChunkTask(i, spec, str(out_dir), write_trajectories, names, schema)
+    tasks = (ChunkTask(i, spec, str(out_dir), write_trajectories, names, schema, ident)
              for i in todo)
     computed = 0
     fresh = {}  # chunk index -> summary rows computed in this session (bounded)
     kept_rows = 0
-    restore = _sigterm_as_interrupt()
-    # Ctrl-C (SIGTERM, SIGHUP) while chunks run *or* while cases.parquet is written, and a
-    # write the file system refuses (ENOSPC, EFBIG, EROFS, EIO), keep every complete chunk
-    # and end in one line (docs/robustness.md).
     try:
         report_progress(ProgressEvent(done, spec.n_cases, "cases"))
         for report in executor.map_chunks(run_task, tasks):
@@ -519,19 +527,12 @@ def _run(spec, out_dir, executor, old, t0, started, spec_hash, workers, write_tr
                 kept_rows += report.n_cases
             done, failed = done + report.n_cases, failed + report.n_failed
             report_progress(ProgressEvent(done, spec.n_cases, "cases", failed, report))
+        interrupts.check()  # a stop signal a library swallowed in the last chunk
         rundir.sync_chunks(out_dir, n_chunks)  # every part durable before the run completes
         counts = _write_cases(out_dir, n_chunks, schema, fresh)
-    except KeyboardInterrupt:
-        n_done = _kept_chunks(spec, out_dir, write_trajectories)
-        raise RunInterrupted(
-            f"interrupted: {n_done} of {n_chunks} chunks are complete and kept in "
-            f"{out_dir}; run the same command again to resume", n_done, n_chunks
-        ) from None
     except OSError as exc:
-        n_done = _kept_chunks(spec, out_dir, write_trajectories)
-        raise _storage_error(exc, out_dir, n_done, n_chunks) from None
-    finally:
-        restore()
+        n_done = _kept_chunks(out_dir, n_chunks)
+        raise storage_error(exc, out_dir, f"{n_done} of {n_chunks} chunks are") from None
 
     has_traj = write_trajectories and all(rundir.part_path(out_dir, i).exists()
                                           for i in range(n_chunks))
@@ -566,14 +567,16 @@ def _run(spec, out_dir, executor, old, t0, started, spec_hash, workers, write_tr
         durable.write_json(manifest, out_dir / rundir.MANIFEST)
         rundir.sync_run_dirs(out_dir)
     except OSError as exc:  # cases.parquet is written: a rerun only rewrites it
-        raise _storage_error(exc, out_dir, n_chunks, n_chunks) from None
+        raise storage_error(exc, out_dir, f"{n_chunks} of {n_chunks} chunks are") from None
     return result
 
 
-def _kept_chunks(spec: Spec, out_dir: Path, write_trajectories: bool) -> int:
-    """fsync what is complete and count it (after an interrupt or a refused write)."""
+def _kept_chunks(out_dir: Path, n_chunks: int) -> int:
+    """fsync the parts on disk and count the chunks kept (after an interrupt or a refused
+    write): one listing, whatever the number of cases. A summary part is written last and
+    atomically, so each one present is a chunk computed whole (a resume verifies it)."""
     try:
-        rundir.sync_chunks(out_dir, spec.n_chunks())
+        rundir.sync_chunks(out_dir, n_chunks)
     except OSError:  # pragma: no cover (the file system failing further)
         pass
-    return spec.n_chunks() - len(_todo(spec, out_dir, write_trajectories))
+    return len({i for i in rundir.present_chunks(out_dir) if i < n_chunks})

@@ -3,7 +3,9 @@
 :func:`make_dir` creates it or refuses it in one line; :func:`claim` (called with the
 directory's lock held) keeps a directory of the same spec and format (a resume), clears
 bikepark's own files under ``force``, and refuses another spec's results or foreign
-files otherwise; :func:`versions` lists what a manifest records of the software.
+files otherwise; :func:`identity` is what every stored part carries of what shaped it;
+:func:`versions` lists what a manifest records of the software; :func:`interrupted_message`
+and :func:`storage_error` are the lines a stopped run or tune ends with.
 """
 
 from __future__ import annotations
@@ -12,8 +14,10 @@ from collections.abc import Callable
 from pathlib import Path
 
 from .. import __version__
-from ..iotools import rundir
+from ..errors import StorageError
+from ..iotools import rundir, schema
 from ..iotools.rundir import RunDirError
+from ..sim import engines
 
 
 def short_path(path) -> str:
@@ -67,6 +71,32 @@ def claim(out_dir: Path, spec_hash: str, force: bool, fmt: str, kind: str,
     return None
 
 
+def interrupted_message(kept: str, out_dir) -> str:
+    """The line of an interrupted run or tune (docs/robustness.md); ``kept`` says what is
+    kept: ``"3 of 50 chunks are"``, ``"2 generation(s) are"``."""
+    return (f"interrupted: {kept} complete and kept in {short_path(out_dir)}; run the same "
+            "command again to resume")
+
+
+def storage_error(exc: OSError, out_dir, kept: str) -> StorageError:
+    """A write the file system refused (disk full, file too large, read-only, I/O error)
+    as one line naming the file and saying what is kept (``kept`` as in
+    :func:`interrupted_message`)."""
+    where = short_path(exc.filename or out_dir)
+    return StorageError(
+        f"{where}: cannot write ({exc.strerror or exc}); {kept} complete and kept in "
+        f"{short_path(out_dir)}: make room (or fix the file system) and run the same "
+        "command again to resume")
+
+
+def identity(fmt: str, spec_hash: str, options) -> dict:
+    """What shapes the stored results of a run or a tune of format ``fmt`` whose spec has
+    the hash ``spec_hash`` and the options ``options`` (engine, tolerances):
+    :func:`bikepark.iotools.schema.identity`, which every stored part carries."""
+    return schema.identity(fmt, spec_hash, options.engine, engines.METHODS[options.engine],
+                           options.rtol, options.atol)
+
+
 def versions(engine: str) -> dict:
     """The versions a manifest records: bikepark, Python and the libraries the results
     depend on (numba only for the numba engine)."""
@@ -83,4 +113,5 @@ def versions(engine: str) -> dict:
     return out
 
 
-__all__ = ["claim", "make_dir", "short_path", "versions"]
+__all__ = ["claim", "identity", "interrupted_message", "make_dir", "short_path",
+           "storage_error", "versions"]

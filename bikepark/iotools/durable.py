@@ -179,8 +179,20 @@ def parquet_options(table: pa.Table) -> dict:
 
 def write_parquet(table: pa.Table, where) -> None:
     """Write ``table`` to ``where`` (a path or a writable binary file) with
-    :func:`parquet_options`; not atomic by itself (see :func:`write_table`)."""
-    pq.write_table(table, where, **parquet_options(table))
+    :func:`parquet_options`; not atomic by itself (see :func:`write_table`).
+
+    The schema's metadata (a part's identity,
+    :func:`bikepark.iotools.schema.with_identity`) becomes the file's key-value metadata,
+    also for a trajectory part, whose Arrow schema is not embedded."""
+    opts = parquet_options(table)
+    meta = table.schema.metadata
+    if opts.get("store_schema", True) or not meta:
+        pq.write_table(table, where, **opts)
+        return
+    rows = opts.pop("row_group_size")
+    with pq.ParquetWriter(where, table.schema, **opts) as writer:
+        writer.write_table(table, row_group_size=rows)
+        writer.add_key_value_metadata(meta)
 
 
 def write_table(table: pa.Table, path, durable: bool = True) -> Path:

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import json
 import shutil
-from collections.abc import Sequence
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -34,7 +34,15 @@ import pyarrow.parquet as pq
 
 from ..errors import BikeparkError
 from .durable import fsync_dir, fsync_file, remove_temporaries_in
-from .schema import FORMAT, MEASURED_COLUMNS, REQUIRED_CASE_COLUMNS, TUNE_FORMAT
+from .schema import (
+    FORMAT,
+    IDENTITY_KEY,
+    MEASURED_COLUMNS,
+    REQUIRED_CASE_COLUMNS,
+    SHAPING_KEYS,
+    TUNE_FORMAT,
+    chunk_identity,
+)
 
 # A run directory (`bikepark run`)
 MANIFEST = "manifest.json"
@@ -110,17 +118,20 @@ def sync_run_dirs(run_dir) -> None:
             fsync_dir(d)
 
 
-def sync_chunks(run_dir, n_chunks: int) -> int:
-    """fsync every existing part of chunks ``0 .. n_chunks-1`` and their directories.
+def sync_chunks(run_dir, n_chunks: int, only: Iterable[int] | None = None) -> int:
+    """fsync the parts present of chunks ``0 .. n_chunks-1`` (of ``only`` among them, if
+    given) and their directories; the parts are found by listing the directories, so the
+    cost grows with the parts on disk.
 
     Returns the number of files synced.
     """
+    wanted = None if only is None else set(only)
     n = 0
-    for i in range(n_chunks):
-        for path in (part_path(run_dir, i), summary_path(run_dir, i)):
-            if path.exists():
-                fsync_file(path)
-                n += 1
+    for path in (*trajectory_parts(run_dir), *summary_parts(run_dir)):
+        i = part_index(path)
+        if i is not None and i < n_chunks and (wanted is None or i in wanted):
+            fsync_file(path)
+            n += 1
     sync_run_dirs(run_dir)
     return n
 
@@ -254,33 +265,171 @@ def read_summaries(run_dir, n_chunks: int, schema: pa.Schema, known=None) -> pa.
     return pa.concat_tables(tables) if tables else schema.empty_table()
 
 
-def chunk_done(run_dir, index: int, trajectories: bool, case_ids: Sequence[str]) -> bool:
-    """Whether chunk ``index`` is complete and holds exactly the cases ``case_ids``.
+def part_index(path) -> int | None:
+    """The chunk index in a part's file name (``part-000012.parquet`` -> 12), None for a
+    name that is not a part's."""
+    stem = Path(path).name.split(".")[0]
+    head, _, digits = stem.rpartition("-")
+    if head not in ("part", "summary") or len(digits) != 6 or not digits.isdigit():
+        return None
+    return int(digits)
+
+
+def stored_identity(parquet_file: pq.ParquetFile) -> dict | None:
+    """The identity a part carries (:func:`bikepark.iotools.schema.identity`), None if it
+    carries none (written by an older bikepark) or a malformed one."""
+    meta = parquet_file.metadata.metadata or {}
+    raw = meta.get(IDENTITY_KEY.encode())
+    try:
+        value = json.loads(raw) if raw else None
+    except ValueError:
+        return None
+    return value if isinstance(value, dict) else None
+
+
+def _shown(ident: dict, keys) -> str:
+    def value(k):
+        v = ident.get(k)
+        if v is None:
+            return "default" if k in ("rtol", "atol") else "none"
+        return str(v)[:12] if k == "spec_hash" else f"{v:g}" if isinstance(v, float) else str(v)
+    return ", ".join(f"{k} {value(k)}" for k in keys)
+
+
+def check_shaping(path, stored: dict | None, expected: dict) -> bool:
+    """Whether a part's ``stored`` identity is ``expected`` (:func:`identity`), where it
+    belongs included.
+
+    Raises
+    ------
+    RunDirError
+        If the part's results were shaped by anything else (:data:`SHAPING_KEYS`: another
+        spec, engine, method, tolerances or format): the directory holds another run's
+        or tune's results, with or without a manifest saying so.
+    """
+    if stored is None:
+        return False
+    differ = [k for k in SHAPING_KEYS if stored.get(k) != expected.get(k)]
+    if differ:
+        raise RunDirError(
+            f"{path}: holds results computed with {_shown(stored, differ)}, not "
+            f"{_shown(expected, differ)}; use --force to overwrite the directory or --out "
+            "for another one")
+    return stored == expected
+
+
+def _verified(path, expected: dict, columns=None) -> pa.Table | None:
+    """The table of a part that carries ``expected`` and whose every page reads with a
+    valid checksum, else None (torn, unreadable, of another chunk or of no known
+    identity). Raises :class:`RunDirError` for another run's part (:func:`check_shaping`)."""
+    try:
+        pf = pq.ParquetFile(path, page_checksum_verification=True)
+        stored = stored_identity(pf)
+    except (OSError, pa.ArrowException, ValueError):
+        return None
+    if not check_shaping(path, stored, expected):
+        return None
+    try:
+        return read_table(path, columns)
+    except RunDirError:
+        return None
+
+
+def chunk_done(run_dir, index: int, trajectories: bool, expected: dict) -> bool:
+    """Whether chunk ``index`` is complete: its parts carry the identity ``expected``
+    (:func:`bikepark.iotools.schema.identity` with the chunk's ``chunk`` and ``n_cases``)
+    and are whole.
 
     The trajectory part is renamed into place before the summary part is written, so a
     summary part implies the chunk's trajectories were written if they were requested
-    then. Each part must read as a whole Parquet file with valid page checksums, the
-    summary must hold ``case_ids`` in order, and the trajectory part only rows of those
-    cases: after a power loss an unsynced part can be torn, and a part copied from
-    another chunk or run is not this chunk's. Then the chunk is computed again.
+    then. Each part must read as a whole Parquet file with valid page checksums (after a
+    power loss an unsynced part can be torn) and carry this chunk's identity (a part
+    copied from another chunk, or written by an older bikepark, is not this chunk's); the
+    summary must hold ``n_cases`` rows, the trajectory part only rows of those cases. The
+    chunk's cases are never rebuilt to tell: the check costs the same for any spec.
+    Without trajectories requested, a trajectory part present is only checked for its
+    identity.
+
+    Raises
+    ------
+    RunDirError
+        If a part holds another run's results (:func:`check_shaping`).
     """
-    summary = summary_path(run_dir, index)
-    if not summary.exists():
+    summary, traj = summary_path(run_dir, index), part_path(run_dir, index)
+    if not summary.exists() or (trajectories and not traj.exists()):
         return False
-    traj = part_path(run_dir, index)
-    if trajectories and not traj.exists():
+    table = _verified(summary, expected)
+    if table is None or table.num_rows != expected.get("n_cases"):
         return False
-    try:
-        ids = read_table(summary, columns=["case_id"]).column("case_id").to_pylist()
-        if ids != list(case_ids):
-            return False
-        if trajectories:
-            stored = read_table(traj).column("case_id")
-            if stored.num_chunks and not set(stored.unique().to_pylist()) <= set(ids):
+    if traj.exists():
+        if not trajectories:
+            try:
+                stored = stored_identity(pq.ParquetFile(traj))
+            except (OSError, pa.ArrowException, ValueError):
                 return False
-    except RunDirError:
-        return False
+            return check_shaping(traj, stored, expected)
+        stored = _verified(traj, expected)
+        if stored is None:
+            return False
+        ids = stored.column("case_id")
+        if ids.num_chunks and not set(ids.unique().to_pylist()) \
+                <= set(table.column("case_id").to_pylist()):
+            return False
     return True
+
+
+def present_chunks(run_dir) -> set[int]:
+    """Indices of the chunks with a summary part in ``run_dir`` (one directory listing)."""
+    return {i for i in map(part_index, summary_parts(run_dir)) if i is not None}
+
+
+def scan_chunks(run_dir, n_chunks: int, trajectories: bool, identity: dict,
+                chunk_cases: Callable[[int], int]) -> set[int]:
+    """The complete chunks of ``run_dir`` (:func:`chunk_done`), checking only the parts
+    present (one listing): the cost grows with the chunks on disk, not with the cases.
+
+    The parts of chunks that are not complete (torn, of another chunk, of an older
+    bikepark, beyond ``n_chunks``) are removed, so none is left where the chunk is
+    computed again without it. Call with the directory's lock held.
+
+    Parameters
+    ----------
+    run_dir : path-like
+    n_chunks : int
+    trajectories : bool
+        The run stores trajectories.
+    identity : dict
+        The run's :func:`bikepark.iotools.schema.identity` (without a chunk).
+    chunk_cases : callable
+        ``chunk_cases(index)``: the number of cases of chunk ``index``.
+
+    Raises
+    ------
+    RunDirError
+        If a part holds another run's results (:func:`check_shaping`); nothing is removed
+        then.
+    """
+    parts = [*summary_parts(run_dir), *trajectory_parts(run_dir)]
+    indices = sorted({i for i in map(part_index, parts) if i is not None})
+    complete, stale = set(), []
+    for i in indices:
+        if i < n_chunks and chunk_done(run_dir, i, trajectories,
+                                       chunk_identity(identity, i, chunk_cases(i))):
+            complete.add(i)
+            continue
+        for path in (summary_path(run_dir, i), part_path(run_dir, i)):
+            if not path.exists():
+                continue
+            try:
+                stored = stored_identity(pq.ParquetFile(path))
+            except (OSError, pa.ArrowException, ValueError):
+                stored = None
+            if stored is not None:  # another run's part is refused, not removed
+                check_shaping(path, stored, {**stored, **identity})
+            stale.append(path)
+    for path in stale:
+        path.unlink(missing_ok=True)
+    return complete
 
 
 # ---------------------------------------------------------------------------

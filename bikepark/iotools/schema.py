@@ -18,6 +18,7 @@ The tables of a chunk are built here from numpy buffers (:func:`trajectory_table
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Sequence
 
@@ -32,6 +33,44 @@ from ..sim.trajectory import IDEAL_COLUMNS, TRAJECTORY_COLUMNS
 FORMAT = "bikepark-run/2"
 #: Version of the tune-directory format (``bikepark tune``), in every tune's manifest.
 TUNE_FORMAT = "bikepark-tune/1"
+
+
+# ---------------------------------------------------------------------------
+# The identity a stored part carries
+# ---------------------------------------------------------------------------
+
+#: Key of the Parquet key-value metadata holding a stored part's identity (a chunk's
+#: summary and trajectory parts, a tune's generations): :func:`identity`, as JSON.
+IDENTITY_KEY = "bikepark.identity"
+#: What shapes the results of a run or a tune, in a part's identity (:func:`identity`).
+SHAPING_KEYS = ("format", "spec_hash", "engine", "method", "rtol", "atol")
+
+
+def identity(fmt: str, spec_hash: str, engine: str, method: str, rtol: float | None,
+             atol: float | None) -> dict:
+    """What shaped the results of a run or a tune (:data:`SHAPING_KEYS`): the directory's
+    format, the spec's hash, the engine, its integration method and the tolerances (None:
+    the engine's defaults).
+
+    Every stored part carries it with where it belongs (:func:`chunk_identity`, a tune's
+    ``generation``); a resume reuses a part only if both match
+    (:func:`bikepark.iotools.rundir.chunk_done`,
+    :func:`bikepark.iotools.tunedir.read_generations`), with or without a manifest.
+    """
+    return {"format": fmt, "spec_hash": spec_hash, "engine": engine, "method": method,
+            "rtol": rtol, "atol": atol}
+
+
+def chunk_identity(ident: dict, index: int, n_cases: int) -> dict:
+    """The identity of chunk ``index`` of ``n_cases`` cases of the run of ``ident``."""
+    return {**ident, "chunk": index, "n_cases": n_cases}
+
+
+def with_identity(table: pa.Table, ident: dict) -> pa.Table:
+    """``table`` carrying ``ident`` in its schema's metadata, which
+    :func:`bikepark.iotools.durable.write_parquet` writes into the file's key-value
+    metadata."""
+    return table.replace_schema_metadata({IDENTITY_KEY: json.dumps(ident, sort_keys=True)})
 
 
 # ---------------------------------------------------------------------------

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.parquet as pq
 
 from .durable import write_table
 from .rundir import (
@@ -28,11 +29,13 @@ from .rundir import (
     GENERATIONS,
     TUNING,
     RunDirError,
+    check_shaping,
     display_name,
     read_manifest,
     read_table,
+    stored_identity,
 )
-from .schema import TUNE_FORMAT
+from .schema import TUNE_FORMAT, with_identity
 
 
 def generation_path(run_dir, generation: int) -> Path:
@@ -52,23 +55,49 @@ def columns_table(columns: dict) -> pa.Table:
     return pa.table(arrays)
 
 
-def write_generation(table: pa.Table, run_dir, generation: int) -> Path:
-    """Write one generation's candidates (durable: a resume trusts every part it reads)."""
-    return write_table(table, generation_path(run_dir, generation))
+def write_generation(table: pa.Table, run_dir, generation: int, ident: dict) -> Path:
+    """Write one generation's candidates, carrying the tune's identity ``ident``
+    (:func:`bikepark.iotools.schema.identity`) and the generation (durable: a resume
+    trusts every part it reads)."""
+    return write_table(with_identity(table, {**ident, "generation": generation}),
+                       generation_path(run_dir, generation))
 
 
-def read_generations(run_dir) -> list[pa.Table]:
-    """The stored generations ``0, 1, ...`` up to the first missing or unreadable part
-    (what a resume replays)."""
+def read_generations(run_dir, ident: dict) -> list[pa.Table]:
+    """The stored generations ``0, 1, ...`` of the tune of identity ``ident``, up to the
+    first missing, unreadable or misplaced part (what a resume replays), without their
+    identity.
+
+    Raises
+    ------
+    RunDirError
+        If a generation was computed by another tune (another spec, engine, method,
+        tolerances or format: :func:`bikepark.iotools.rundir.check_shaping`).
+    """
     out = []
     while True:
-        path = generation_path(run_dir, len(out))
+        g = len(out)
+        path = generation_path(run_dir, g)
         if not path.is_file():
             return out
         try:
-            out.append(read_table(path))
+            stored = stored_identity(pq.ParquetFile(path))
+        except (OSError, pa.ArrowException, ValueError):
+            return out
+        if not check_shaping(path, stored, {**ident, "generation": g}):
+            return out
+        try:
+            out.append(read_table(path).replace_schema_metadata(None))
         except RunDirError:
             return out
+
+
+def count_generations(run_dir) -> int:
+    """How many generations ``0, 1, ...`` are stored in a row (a listing, no reading)."""
+    n = 0
+    while generation_path(run_dir, n).is_file():
+        n += 1
+    return n
 
 
 def write_tune_tables(run_dir, tuning: pa.Table, comparison: pa.Table) -> None:

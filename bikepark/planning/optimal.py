@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import interrupts
 from ..errors import BikeparkError, ParameterError, check_finite
 from .base import SOLVED
 from .limits import Limits
@@ -283,6 +284,10 @@ def _solve(n, substeps, max_iter, z0, theta_end, limits, phi_end, max_duration,
         cost = float(out["f"])
     except RuntimeError as exc:  # an evaluation error inside CasADi: an outcome, not a crash
         status, iterations, w, cost = f"error: {str(exc).splitlines()[0]}", 0, w0, math.inf
+    # CasADi runs Python's signal handlers inside IPOPT and swallows the KeyboardInterrupt
+    # they raise (the solve just fails): a stop signal that came meanwhile stops here
+    # (bikepark.interrupts).
+    interrupts.check()
     if not np.all(np.isfinite(w)):
         status, w, cost = "invalid_number", w0, math.inf
     return (status, iterations, cost, *_unpack(w, n))

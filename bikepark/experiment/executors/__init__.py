@@ -38,12 +38,13 @@ def make_executor(workers: int | None, start_method: str | None = None,
     """Serial executor for one worker, a local pool otherwise; with ``executor="dask"``
     a :class:`bikepark.experiment.executors.dask.DaskExecutor` (a LocalCluster of
     ``workers`` processes, default the core count, or the cluster at ``scheduler``). A
-    local pool's workers load ``warm_engine`` as they start and, with ``keep_alive``,
-    stay between calls of ``map_chunks`` until ``close()``."""
+    local pool's workers load ``warm_engine`` as they start; with ``keep_alive`` a pool's
+    workers, or a Dask connection, stay between calls of ``map_chunks`` until
+    ``close()``."""
     if executor == "dask":
         from .dask import DaskExecutor
 
-        return DaskExecutor(workers, scheduler)
+        return DaskExecutor(workers, scheduler, keep_alive=keep_alive)
     if executor != "local":
         raise BikeparkError(f"executor = {executor!r}: must be one of {', '.join(EXECUTORS)}")
     if scheduler is not None:

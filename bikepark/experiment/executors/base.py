@@ -45,6 +45,9 @@ class ChunkTask:
     write_trajectories: bool
     trajectory_columns: tuple[str, ...]
     cases_schema: object  # pyarrow.Schema of cases.parquet
+    #: What shaped the run's results (:func:`bikepark.iotools.schema.identity`, computed
+    #: once by the runner): every part of the chunk carries it, with the chunk's place.
+    identity: dict = field(compare=False)
 
 
 @dataclass(frozen=True)

@@ -27,8 +27,9 @@ chunk). Consequences:
 Tasks
 -----
 One :meth:`distributed.Client.submit` per chunk, with a deterministic key
-:func:`chunk_key` (a digest of the chunk's case ids, engine, tolerances and run
-directory, plus its index), ``retries`` for exceptions, and at most
+:func:`chunk_key` (a digest of the run's identity, the spec's hash, engine, method
+and tolerances, and of the run directory, plus the chunk's index), ``retries`` for
+exceptions, and at most
 ``max(4, 2 x cluster threads)`` chunks in flight (the case lists are not all
 shipped to the scheduler at once). Results are taken with
 :class:`distributed.as_completed` and released once written. When a worker dies
@@ -54,7 +55,7 @@ from pathlib import Path
 
 from ...errors import BikeparkError
 from ...iotools import durable, rundir
-from .base import ChunkReport, ChunkTask, WorkerError
+from .base import ChunkTask, WorkerError
 
 #: The one-line hint printed when dask.distributed is missing.
 INSTALL_HINT = "pip install 'bikepark[dask]'"
@@ -96,7 +97,7 @@ def chunk_key(task: ChunkTask) -> str:
     directory), different work a different one; the chunk index stays readable
     in the scheduler's task list.
     """
-    content = repr((task.out_dir, task.spec.hash, task.write_trajectories,
+    content = repr((task.out_dir, sorted(task.identity.items()), task.write_trajectories,
                     task.trajectory_columns, task.index))
     digest = hashlib.sha256(content.encode()).hexdigest()
     return f"bikepark-chunk-{digest[:12]}-{task.index:06d}"
@@ -121,9 +122,24 @@ class _InMemoryWriter:
         return Path(path)
 
 
-def compute_chunk(fn, task: ChunkTask) -> tuple[ChunkReport, list[tuple[str, bytes]]]:
+def task_key(task) -> str:
+    """Dask key of a task: :func:`chunk_key` for a run's chunk; for any other task (a
+    tune's candidate, which writes nothing) a digest of its pickled content, so equal
+    work gets an equal key."""
+    if isinstance(task, ChunkTask):
+        return chunk_key(task)
+    import pickle
+
+    digest = hashlib.sha256(pickle.dumps(task)).hexdigest()
+    return f"bikepark-task-{digest[:12]}-{task.index:06d}"
+
+
+def compute_chunk(fn, task) -> tuple[object, list[tuple[str, bytes]]]:
     """Worker side: run ``fn(task, writer=...)`` and return its report and the encoded
-    parts ``[(path relative to the run directory, Parquet bytes), ...]`` in write order."""
+    parts ``[(path relative to the run directory, Parquet bytes), ...]`` in write order
+    (none for a task that is not a run's chunk: it writes nothing)."""
+    if not isinstance(task, ChunkTask):
+        return fn(task, writer=None), []
     writer = _InMemoryWriter(task.out_dir)
     report = fn(task, writer=writer)
     return report, writer.parts
@@ -131,6 +147,8 @@ def compute_chunk(fn, task: ChunkTask) -> tuple[ChunkReport, list[tuple[str, byt
 
 def write_parts(task: ChunkTask, parts: list[tuple[str, bytes]]) -> None:
     """Client side: write a chunk's encoded parts atomically, in the order received."""
+    if not parts:
+        return
     out_dir = Path(task.out_dir)
     allowed = {f"{rundir.TRAJECTORIES}/{rundir.part_name(task.index)}",
                f"{rundir.CHUNKS}/{rundir.summary_name(task.index)}"}
@@ -156,6 +174,11 @@ class DaskExecutor:
         Use this client (not closed at the end) instead of either of the above.
     retries : int
         Retries of a chunk whose task raised an exception.
+    keep_alive : bool
+        Keep the connection (and bikepark's own LocalCluster) between calls of
+        :meth:`map_chunks`, until :meth:`close`, for a caller that maps many small
+        batches (the tuner maps one generation at a time); by default each call connects
+        and closes.
 
     Raises
     ------
@@ -168,7 +191,7 @@ class DaskExecutor:
     start_method = None
 
     def __init__(self, workers: int | None = None, scheduler: str | None = None, *,
-                 client=None, retries: int = RETRIES):
+                 client=None, retries: int = RETRIES, keep_alive: bool = False):
         self._distributed = import_distributed()
         if workers is not None and workers < 1:
             raise ValueError(f"workers = {workers} must be >= 1")
@@ -179,6 +202,8 @@ class DaskExecutor:
         self.scheduler = scheduler
         self.retries = retries
         self._client = client
+        self.keep_alive = keep_alive
+        self._kept = None  # (client, cluster, owned) between calls under keep_alive
         #: Threads of the cluster while running (recorded in the manifest's session).
         self.workers = workers
 
@@ -186,6 +211,20 @@ class DaskExecutor:
 
     def _connect(self):
         """Return ``(client, cluster or None, owned)``."""
+        if self._kept is not None:
+            return self._kept
+        connection = self._open()
+        if self.keep_alive:
+            self._kept = connection
+        return connection
+
+    def close(self, wait: bool = True) -> None:
+        """Close the connection kept under ``keep_alive`` (and bikepark's own cluster)."""
+        kept, self._kept = self._kept, None
+        if kept is not None:
+            _close(*kept)
+
+    def _open(self):
         dist = self._distributed
         if self._client is not None:
             return self._client, None, False
@@ -236,7 +275,7 @@ class DaskExecutor:
                 task = next(queue, None)
                 if task is None:
                     return
-                fut = client.submit(compute_chunk, fn, task, key=chunk_key(task),
+                fut = client.submit(compute_chunk, fn, task, key=task_key(task),
                                     retries=self.retries)
                 in_flight[fut.key] = (fut, task)
                 done.add(fut)
@@ -272,10 +311,17 @@ class DaskExecutor:
                 client.cancel([f for f, _ in in_flight.values()])
             done.clear()
             with _quiet_teardown(stopping):
-                if owned:
-                    client.close()
-                    if cluster is not None:
-                        cluster.close()
+                if self._kept is None or stopping:
+                    self._kept = None
+                    _close(client, cluster, owned)
+
+
+def _close(client, cluster, owned: bool) -> None:
+    """Close a connection of :meth:`DaskExecutor._connect` (a given client stays open)."""
+    if owned:
+        client.close()
+        if cluster is not None:
+            cluster.close()
 
 
 class _quiet_teardown:

@@ -9,6 +9,7 @@ import os
 import signal
 import sys
 
+from ... import interrupts
 from ...errors import BikeparkError
 from ...sim import engines
 from .base import WorkerError
@@ -25,6 +26,7 @@ class SerialExecutor:
 
     def map_chunks(self, fn, tasks):
         for task in tasks:
+            interrupts.check()  # a stop signal a library swallowed in the task before
             yield fn(task, writer=None)
 
 
@@ -130,11 +132,16 @@ class LocalPoolExecutor:
             for _ in range(self.workers):
                 self._pool.submit(_noop)
 
-    def close(self) -> None:
-        """Stop workers started by :meth:`start` that never got to :meth:`map_chunks`."""
-        if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
-            self._pool = None
+    def close(self, wait: bool = True) -> None:
+        """Stop the workers kept by :meth:`start` or ``keep_alive``: once they are idle, or
+        (``wait=False``, after an interrupt) now, killing them in whatever they do."""
+        pool, self._pool = self._pool, None
+        if pool is None:
+            return
+        if wait:
+            pool.shutdown(wait=True, cancel_futures=True)
+        else:
+            _terminate(pool)
 
     def map_chunks(self, fn, tasks):
         from concurrent.futures import FIRST_COMPLETED, wait
@@ -162,6 +169,8 @@ class LocalPoolExecutor:
         except BrokenProcessPool as exc:
             self._pool = None
             _terminate(pool)
+            if interrupts.received() is not None:  # SIGTERM to the group killed a worker
+                raise KeyboardInterrupt from None
             raise WorkerError(f"a worker process died ({exc}); completed chunks are kept, "
                               "run the same command again to resume") from None
         except BaseException:

@@ -52,7 +52,9 @@ nowhere still has a direction). ``TIE_WEIGHT`` (0.01) keeps that term below one 
 the success rate for up to 50 training scenarios.
 
 **Optimizer.** :func:`scipy.optimize.differential_evolution` over the tuned parameters
-(in ``log10`` where ``log: true``), seeded with ``seed``, ``polish=False`` (the objective
+(in ``log10`` where ``log: true``; an integer parameter, such as ``optimal``'s
+``n_intervals``, through scipy's ``integrality``, so every candidate holds an integer),
+seeded with ``seed``, ``polish=False`` (the objective
 is piecewise constant), ``updating="deferred"`` and a map over the worker pool as
 ``workers``, so each generation is one batch and the result does not depend on the
 worker count. Settings not in the spec are fixed here (:data:`DE_SETTINGS`):
@@ -125,12 +127,15 @@ DE_SETTINGS = {"strategy": "best1bin", "mutation": (0.5, 1.0), "recombination": 
 
 @dataclass(frozen=True)
 class Bound:
-    """One tuned parameter: ``low < value < high`` (``log``: searched in log10)."""
+    """One tuned parameter: ``low < value < high`` (``log``: searched in log10;
+    ``integer``: an integer parameter, which the optimizer proposes as integers, on a
+    linear scale)."""
 
     name: str
     low: float
     high: float
     log: bool
+    integer: bool = False
 
     @property
     def search(self) -> tuple[float, float]:
@@ -336,7 +341,10 @@ def _bound(ctx: Context, item, ppath: str, p) -> Bound:
         raise ctx.error(join(ppath, "log"), "must be true or false", log)
     if log and not low > 0:
         raise ctx.error(rpath, "a log-scale range needs low > 0", rng)
-    return Bound(p.name, low, high, log)
+    if log and p.integer:
+        raise ctx.error(join(ppath, "log"), f"{p.name} is an integer, searched on a linear "
+                        "scale: drop 'log'", log)
+    return Bound(p.name, low, high, log, p.integer)
 
 
 def _objective(ctx: Context, value, horizon) -> Objective:

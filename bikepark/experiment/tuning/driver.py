@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ... import interrupts
 from ...controllers import CONTROLLERS, DEFAULT_CONTROLLER
 from ...errors import BikeparkError
 from ...iotools import durable, lock, rundir, tunedir
@@ -35,7 +36,15 @@ from ..runner import RunInterrupted
 from ..spec.sections import GAIN_KEYS, INITIAL_KEYS
 from ..spec.toolkit import TARGET_KEYS
 from ..spec.tune import DE_SETTINGS, TuneSpec, scenario_name
-from ..workdir import claim, make_dir, versions
+from ..workdir import (
+    claim,
+    identity,
+    interrupted_message,
+    make_dir,
+    short_path,
+    storage_error,
+    versions,
+)
 from .evaluate import KEPT_METRICS, SCORE_COLUMNS, CandidateTask, evaluate_task, score
 
 
@@ -86,9 +95,10 @@ class _GenerationMap:
     executor and stored before the optimizer sees its energies.
     """
 
-    def __init__(self, spec, executor, out_dir, stored, progress):
+    def __init__(self, spec, executor, out_dir, stored, progress, ident):
         self.spec, self.executor, self.out_dir = spec, executor, Path(out_dir)
         self.stored = stored
+        self.identity = ident
         self.progress = progress
         self.generation = 0
         self.tables = []
@@ -109,7 +119,8 @@ class _GenerationMap:
                     "proposes now (another scipy version?); use --force to start over")
         else:
             table = self._evaluate(g, z)
-            tunedir.write_generation(table, self.out_dir, g)
+            interrupts.check()  # a stop signal a library swallowed while it was evaluated
+            tunedir.write_generation(table, self.out_dir, g, self.identity)
             self.computed += 1
         self.tables.append(table)
         self.generation += 1
@@ -357,52 +368,73 @@ def tune(spec: TuneSpec, out_dir, workers: int = 2, *, force: bool = False,
     RunInterrupted
         On Ctrl-C; the completed generations are kept for a resume.
     """
-    from scipy.optimize import differential_evolution
-
     check_progress(progress)
     t0 = time.monotonic()
     out_dir = Path(out_dir)
-    make_dir(out_dir, "tune directory")
-    notes = []
-    with lock.RunLock(out_dir):
-        spec_hash = spec.hash
-        claim(out_dir, spec_hash, force, TUNE_FORMAT, "tune", _refuse_other(out_dir))
-        rundir.remove_temporaries(out_dir)
-        stored = tunedir.read_generations(out_dir)
-        base = {"format": TUNE_FORMAT, "kind": "tune", "spec_hash": spec_hash,
-                "spec": spec.canonical(), "source": spec.source,
-                "versions": versions(spec.options.engine)}
-        durable.write_json(_json_safe({**base, "status": "running"}), out_dir / rundir.MANIFEST)
-        own = executor is None
-        if own:
-            executor = make_executor(capped_workers(workers, notes),
-                                     warm_engine=spec.options.engine, keep_alive=True)
-        mapper = _GenerationMap(spec, executor, out_dir, stored, progress or _ignore)
+    with interrupts.stopping_on_signals():
+        # Ctrl-C (SIGTERM, SIGHUP) at any point, and a write the file system refuses,
+        # keep every complete generation and end in one line (docs/robustness.md).
         try:
-            mapper.progress(ProgressEvent(0, spec.generations + 1, "generations"))
-            res = differential_evolution(
-                _not_called, [b.search for b in spec.bounds], maxiter=spec.generations,
-                popsize=spec.population, rng=spec.seed, workers=mapper, **DE_SETTINGS)
-            import pyarrow as pa
-
-            tuning = pa.concat_tables(mapper.tables)
-            best = int(np.argmin(tuning.column("energy").to_numpy()))
-            row = {c: tuning.column(c)[best].as_py() for c in tuning.column_names}
-            winner = {b.name: row[b.name] for b in spec.bounds}
-            comparison, stats = _comparison(spec, executor, winner)
+            make_dir(out_dir, "tune directory")
+            with lock.RunLock(out_dir):
+                return _locked_tune(spec, out_dir, workers, force, progress, executor, t0)
         except KeyboardInterrupt:
-            raise RunInterrupted(
-                f"interrupted: {len(mapper.tables)} generation(s) are complete and kept in "
-                f"{out_dir}; run the same command again to resume", len(mapper.tables),
-                spec.generations + 1) from None
-        finally:
-            if own and hasattr(executor, "close"):
-                executor.close()
-        result = TuneResult(out_dir, bool(row["feasible"]), winner,
-                            {c: row[c] for c in SCORE_COLUMNS}, stats["winner"].get("holdout"),
-                            len(mapper.tables), mapper.computed, tuning.num_rows,
-                            str(res.message), time.monotonic() - t0, notes)
-        _write_results(spec, out_dir, base, result, row, tuning, comparison, stats)
+            kept = tunedir.count_generations(out_dir)
+            raise RunInterrupted(interrupted_message(f"{kept} generation(s) are", out_dir),
+                                 kept, spec.generations + 1) from None
+        except OSError as exc:
+            kept = tunedir.count_generations(out_dir)
+            raise storage_error(exc, out_dir, f"{kept} generation(s) are") from None
+
+
+def _locked_tune(spec: TuneSpec, out_dir: Path, workers, force, progress, executor,
+                 t0) -> TuneResult:
+    from scipy.optimize import differential_evolution
+
+    notes = []
+    spec_hash = spec.hash
+    claim(out_dir, spec_hash, force, TUNE_FORMAT, "tune", _refuse_other(out_dir))
+    rundir.remove_temporaries(out_dir)
+    ident = identity(TUNE_FORMAT, spec_hash, spec.options)
+    stored = tunedir.read_generations(out_dir, ident)  # may refuse: before any write
+    base = {"format": TUNE_FORMAT, "kind": "tune", "spec_hash": spec_hash,
+            "spec": spec.canonical(), "source": spec.source,
+            "versions": versions(spec.options.engine)}
+    try:
+        durable.write_json(_json_safe({**base, "status": "running"}), out_dir / rundir.MANIFEST)
+    except OSError as exc:
+        raise RunDirError(f"{short_path(out_dir)}: cannot write the manifest "
+                          f"({exc.strerror or exc})") from None
+    own = executor is None
+    if own:
+        executor = make_executor(capped_workers(workers, notes),
+                                 warm_engine=spec.options.engine, keep_alive=True)
+    mapper = _GenerationMap(spec, executor, out_dir, stored, progress or _ignore, ident)
+    stopped = True
+    try:
+        mapper.progress(ProgressEvent(0, spec.generations + 1, "generations"))
+        integer = [b.integer for b in spec.bounds]
+        res = differential_evolution(
+            _not_called, [b.search for b in spec.bounds], maxiter=spec.generations,
+            popsize=spec.population, rng=spec.seed, workers=mapper, **DE_SETTINGS,
+            **({"integrality": integer} if any(integer) else {}))
+        import pyarrow as pa
+
+        tuning = pa.concat_tables(mapper.tables)
+        best = int(np.argmin(tuning.column("energy").to_numpy()))
+        row = {c: tuning.column(c)[best].as_py() for c in tuning.column_names}
+        winner = {b.name: row[b.name] for b in spec.bounds}
+        comparison, stats = _comparison(spec, executor, winner)
+        interrupts.check()
+        stopped = False
+    finally:
+        if own and hasattr(executor, "close"):
+            executor.close(wait=not stopped)  # interrupted or failed: workers stop now
+    result = TuneResult(out_dir, bool(row["feasible"]), winner,
+                        {c: row[c] for c in SCORE_COLUMNS}, stats["winner"].get("holdout"),
+                        len(mapper.tables), mapper.computed, tuning.num_rows,
+                        str(res.message), time.monotonic() - t0, notes)
+    _write_results(spec, out_dir, base, result, row, tuning, comparison, stats)
     return result
 
 

@@ -19,7 +19,15 @@ from collections.abc import Sequence
 
 from ...errors import ParameterError
 from ..case import Case
-from .base import STATUS_EXCLUDED, STATUS_FAILED, STATUS_OK, STATUSES, ChunkResult, check_chunk
+from .base import (
+    METHODS,
+    STATUS_EXCLUDED,
+    STATUS_FAILED,
+    STATUS_OK,
+    STATUSES,
+    ChunkResult,
+    check_chunk,
+)
 
 ENGINES = ("scipy", "numba")
 #: Engine used when none is named (the runner, the CLI and make bench read this).
@@ -96,6 +104,6 @@ def warm_up(engine: str = DEFAULT_ENGINE) -> None:
         summarize_chunk(simulate_chunk(cases, engine), cases, engine)
 
 
-__all__ = ["DEFAULT_ENGINE", "ENGINES", "STATUSES", "STATUS_EXCLUDED", "STATUS_FAILED",
+__all__ = ["DEFAULT_ENGINE", "ENGINES", "METHODS", "STATUSES", "STATUS_EXCLUDED", "STATUS_FAILED",
            "STATUS_OK", "ChunkResult", "check_chunk", "simulate_chunk", "summarize_chunk",
            "warm_up"]

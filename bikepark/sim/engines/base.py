@@ -28,6 +28,10 @@ STATUS_FAILED = "failed"
 #: rest), where the law is undefined.
 STATUS_EXCLUDED = "excluded"
 STATUSES = (STATUS_OK, STATUS_FAILED, STATUS_EXCLUDED)
+#: The integration method each engine runs, recorded with every stored result: scipy's
+#: DOP853 (:mod:`bikepark.sim.reference`) and the compiled integrator's default pair
+#: (:data:`bikepark.sim.engines.numba.engine.DEFAULT_METHOD` is this entry).
+METHODS = {"scipy": "DOP853", "numba": "Tsit5"}
 
 
 @dataclass

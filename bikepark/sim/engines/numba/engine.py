@@ -53,6 +53,7 @@ from ...case import (
 from ...reference import certificate_weight_end, certificate_weighted_rhs
 from ...trajectory import OUTPUT_COLUMNS, parked_columns
 from ..base import (
+    METHODS,
     STATUS_EXCLUDED,
     STATUS_FAILED,
     STATUS_OK,
@@ -86,7 +87,7 @@ DEFAULT_TOLERANCES = {"Tsit5": (8e-9, 8e-9), "RK45": (4e-9, 4e-9), "DOP853": (3e
 CONTINUOUS_TOLERANCES = {"Tsit5": (2e-10, 2e-10), "RK45": (1e-10, 1e-10),
                          "DOP853": (1e-12, 1e-12)}
 SAMPLED_TOLERANCES = {"Tsit5": (1e-8, 1e-8), "RK45": (5e-9, 5e-9), "DOP853": (1e-10, 1e-10)}
-DEFAULT_METHOD = "Tsit5"
+DEFAULT_METHOD = METHODS["numba"]
 #: Default cap on the number of steps (accepted and rejected) per case.
 DEFAULT_MAX_STEPS = MAX_STEPS
 #: Default cap on the first step [s]. scipy's initial-step heuristic picks a step that
