@@ -14,20 +14,24 @@ the solve with the status ``NonIpopt_Exception_Thrown`` and clears the Python er
 process-level handlers (``sigaction``) are untouched; it is the exception that is lost,
 and the run would go on as if no signal had come. :func:`check` raises
 ``KeyboardInterrupt`` again whenever a signal was recorded: the time-optimal planner
-calls it after each solve, the serial executor before each task, so the work stops
-within one solve or one task whatever runs inside. A recorded signal stays recorded until
-the outermost :func:`stopping_on_signals` ends: once asked to stop, everything stops.
+calls it after each solve (through :func:`native_call`), the serial executor before each
+task, so the work stops within one solve or one task whatever runs inside. A recorded
+signal stays recorded until the outermost :func:`stopping_on_signals` ends: once asked to
+stop, everything stops.
 
 Outside :func:`stopping_on_signals` nothing is recorded and :func:`check` does nothing
-(pool workers, which leave the signals to their parent, and library callers).
+(library callers, and pool workers, which leave the signals to their parent:
+:func:`leave_to_parent`).
 """
 
 from __future__ import annotations
 
+import io
 import signal
+import sys
 import threading
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, redirect_stderr
 
 #: The signals that stop a run or a tune: Ctrl-C, ``kill``'s default, a closed terminal.
 STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP")
@@ -54,6 +58,40 @@ def check() -> None:
         raise KeyboardInterrupt
 
 
+def leave_to_parent() -> None:
+    """In a worker process (a pool's, forked while :func:`stopping_on_signals` held):
+    Ctrl-C, which the terminal sends to the whole process group, is ignored, SIGTERM and
+    SIGHUP end the process as by default, and nothing is recorded. The parent decides
+    what a signal stops and stops the workers itself."""
+    global _depth
+    _depth = 0
+    _received.clear()
+    for s in STOP_SIGNALS:
+        signal.signal(s, signal.SIG_IGN if s == signal.SIGINT else signal.SIG_DFL)
+
+
+@contextmanager
+def native_call() -> Iterator[None]:
+    """Around a call into a native library that may swallow a stop signal: then
+    :func:`check`. In the main thread (the only one Python runs signal handlers in), what
+    the library writes to ``sys.stderr`` meanwhile is held and passed on at the end,
+    unless a stop signal came: then it is the library's note of the interrupt it
+    swallowed (CasADi's ``WARNING("KeyboardInterruptException")``), and the line the
+    interrupted command ends with stays the only one."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        check()
+        return
+    held = io.StringIO()
+    try:
+        with redirect_stderr(held):
+            yield
+    finally:
+        if not _received and held.getvalue():
+            sys.stderr.write(held.getvalue())
+    check()
+
+
 @contextmanager
 def stopping_on_signals() -> Iterator[None]:
     """Record :data:`STOP_SIGNALS` and raise ``KeyboardInterrupt`` on each, in the main
@@ -75,4 +113,5 @@ def stopping_on_signals() -> Iterator[None]:
             _received.clear()
 
 
-__all__ = ["STOP_SIGNALS", "check", "received", "stopping_on_signals"]
+__all__ = ["STOP_SIGNALS", "check", "leave_to_parent", "native_call", "received",
+           "stopping_on_signals"]

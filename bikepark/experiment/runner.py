@@ -490,7 +490,6 @@ def _run(spec, out_dir, executor, old, t0, started, spec_hash, workers, write_tr
     base = {
         "format": FORMAT,
         "spec_hash": spec_hash,
-        "spec": spec.canonical(),
         "source": spec.source,
         "versions": versions(spec.options.engine),
         "n_cases": spec.n_cases,
@@ -505,6 +504,8 @@ def _run(spec, out_dir, executor, old, t0, started, spec_hash, workers, write_tr
         raise RunDirError(f"{short_path(exc.filename or out_dir)}: cannot use the run "
                           f"directory ({exc.strerror or exc})") from None
     try:
+        # the running manifest names the spec by its hash; the complete one holds it too
+        # (a spec of a million swept values is seconds of JSON)
         durable.write_json({**base, "status": "running"}, out_dir / rundir.MANIFEST)
     except OSError as exc:
         raise RunDirError(f"{short_path(out_dir)}: cannot write the manifest "
@@ -550,6 +551,7 @@ def _run(spec, out_dir, executor, old, t0, started, spec_hash, workers, write_tr
                "start_method": getattr(executor, "start_method", None)}
     manifest = {
         **base,
+        "spec": spec.canonical(),
         "status": "complete",
         "counts": {**{k: status.get(k, 0) for k in engines.STATUSES},
                    "outcomes": dict(counts["outcome"]),

@@ -276,7 +276,11 @@ def _solve(n, substeps, max_iter, z0, theta_end, limits, phi_end, max_duration,
     p = [limits.wheelbase, energy_weight,
          0.0 if limits.accel_rate_limit is None else limits.accel_rate_limit]
     try:
-        out = solver(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        # CasADi runs Python's signal handlers inside IPOPT and swallows the
+        # KeyboardInterrupt they raise (the solve just fails): a stop signal that came
+        # meanwhile is raised again here (bikepark.interrupts).
+        with interrupts.native_call():
+            out = solver(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
         stats = solver.stats()
         status = STATUS.get(stats["return_status"], str(stats["return_status"]).lower())
         iterations = int(stats.get("iter_count", 0))
@@ -284,10 +288,6 @@ def _solve(n, substeps, max_iter, z0, theta_end, limits, phi_end, max_duration,
         cost = float(out["f"])
     except RuntimeError as exc:  # an evaluation error inside CasADi: an outcome, not a crash
         status, iterations, w, cost = f"error: {str(exc).splitlines()[0]}", 0, w0, math.inf
-    # CasADi runs Python's signal handlers inside IPOPT and swallows the KeyboardInterrupt
-    # they raise (the solve just fails): a stop signal that came meanwhile stops here
-    # (bikepark.interrupts).
-    interrupts.check()
     if not np.all(np.isfinite(w)):
         status, w, cost = "invalid_number", w0, math.inf
     return (status, iterations, cost, *_unpack(w, n))

@@ -62,8 +62,9 @@ def _die_with_parent(parent: int) -> None:
 
 def _worker_init(parent: int, warm_engine: str | None = None) -> None:
     _die_with_parent(parent)
-    # Ctrl-C goes to the whole foreground process group; only the parent handles it.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # Ctrl-C goes to the whole foreground process group; only the parent handles it (and
+    # a forked worker does not inherit the parent's handlers of SIGTERM and SIGHUP).
+    interrupts.leave_to_parent()
     if warm_engine is not None:
         try:
             engines.warm_up(warm_engine)
