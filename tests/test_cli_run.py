@@ -127,6 +127,19 @@ def test_run_refuses_other_spec(small, tmp_path):
     assert (pd.read_parquet(out / "cases.parquet").k4 == 3.0).all()
 
 
+def test_another_engine_without_a_manifest_is_one_line(small, tmp_path):
+    """The manifest deleted, --engine numba over the scipy run's chunks: exit 2, one line
+    naming a part and both engines (its chunks were reused as numba's before)."""
+    out = tmp_path / "out"
+    assert invoke("run", small, "--out", out, "-q", "--workers", "1").exit_code == 0
+    (out / store.MANIFEST).unlink()
+    line = one_error_line(invoke("run", small, "--out", out, "--workers", "1",
+                                 "--engine", "numba"))
+    assert line.startswith(f"Error: {out / store.CHUNKS}/summary-0000"), line
+    assert "engine scipy, method DOP853, not spec_hash" in line
+    assert "engine numba, method Tsit5; use --force" in line
+
+
 def test_engine_option(small, tmp_path):
     r = invoke("run", small, "--out", tmp_path / "o", "--engine", "nosuch")
     assert r.exit_code == 2 and "nosuch" in r.stderr

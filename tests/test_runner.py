@@ -282,6 +282,58 @@ def test_other_spec_refused_unless_force(serial, tmp_path):
     assert store.read_manifest(copy)["spec_hash"] == other.hash
 
 
+@pytest.mark.parametrize("change,shown", [
+    ({"rtol": 1e-3, "atol": 1e-3}, ("rtol default, atol default, not spec_hash",
+                                    "rtol 0.001, atol 0.001;")),
+    ({"engine": "numba"}, ("engine scipy, method DOP853, not spec_hash",
+                           "engine numba, method Tsit5;")),
+])
+def test_without_a_manifest_another_settings_chunks_are_refused(serial, tmp_path, change,
+                                                                shown):
+    """The manifest deleted, the same spec with other tolerances or another engine into
+    the directory: its chunks are not reused (they were, all of them, recording the new
+    settings over the old results); one line names a part and what differs, nothing is
+    touched, and --force recomputes every chunk."""
+    import shutil
+
+    out, _ = serial
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    (copy / store.MANIFEST).unlink()
+    before = {p: p.read_bytes() for p in copy.rglob("*.parquet") if p.is_file()}
+    other = spec.loads_spec(SPEC).with_options(**change)
+    with pytest.raises(runner.RunDirError) as info:
+        runner.run(other, copy, workers=1)
+    message = str(info.value)
+    assert message.startswith(f"{copy / store.CHUNKS}/summary-0000")
+    assert all(words in message for words in shown), message
+    assert message.endswith("; use --force to overwrite the directory or --out for another "
+                            "one")
+    assert {p: p.read_bytes() for p in copy.rglob("*.parquet") if p.is_file()} == before
+    assert not (copy / store.MANIFEST).exists()
+    r = runner.run(other, copy, workers=1, force=True)
+    assert (r.chunks_computed, r.chunks_reused) == (5, 0)
+
+
+def test_unmarked_and_stray_parts_are_computed_again(serial, tmp_path):
+    """A part without an identity (an older bikepark's) is computed again, a stray part
+    beyond the spec's chunks is removed; the tables equal the uninterrupted run's."""
+    import shutil
+
+    out, _ = serial
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    (copy / store.CASES).unlink()
+    summary = store.summary_path(copy, 1)
+    pq.write_table(pq.read_table(summary).replace_schema_metadata(None), summary)
+    stray = store.summary_path(copy, 9)
+    shutil.copy(store.summary_path(copy, 4), stray)
+    r = runner.run(spec.loads_spec(SPEC), copy, workers=1)
+    assert (r.chunks_computed, r.chunks_reused) == (1, 4)
+    assert not stray.exists()
+    assert_same_run(out, copy)
+
+
 def test_foreign_directory_refused(tmp_path):
     (tmp_path / "d").mkdir()
     (tmp_path / "d" / "thesis.tex").write_text("keep me")

@@ -63,6 +63,24 @@ tune:
 """
 
 
+#: An integer parameter (the optimal baseline's shooting intervals) over one scenario.
+INTEGER = """
+name: integer
+wheelbase: 2.7
+target: {x: 0.0, y: 0.0, theta: 0.0}
+horizon: 10.0
+dt: 0.1
+tune:
+  controller: optimal
+  parameters:
+    n_intervals: {range: [10, 20]}
+  starts: {x: -4.0, y: 1.0, theta: 0.0, v: 0.0}
+  objective: {minimize: t_park, statistic: mean}
+  budget: {generations: 1, population: 5}
+  seed: 2
+"""
+
+
 def _spec(text, **tune_changes):
     data = yaml.safe_load(text)
     data["tune"].update(tune_changes)
@@ -166,6 +184,33 @@ def test_infeasible_constraint_is_a_result(tmp_path):
     assert manifest["status"] == "complete" and manifest["result"]["feasible"] is False
 
 
+def test_an_integer_parameter_is_tuned_over_integers(tmp_path):
+    """Differential evolution proposes integers for n_intervals (scipy's integrality;
+    before, 14.29 failed the integer check and scipy re-raised it as a RuntimeError), and
+    best.yaml run by bikepark run gives the winner's objective."""
+    pytest.importorskip("casadi")
+    s = _spec(INTEGER)
+    assert [(b.name, b.integer) for b in s.bounds] == [("n_intervals", True)]
+    result = tuning.tune(s, tmp_path / "t", workers=1)
+    table = pd.read_parquet(tmp_path / "t" / rundir.TUNING)
+    n = table["n_intervals"].to_numpy()
+    assert len(n) == 10 and (n == np.round(n)).all() and n.min() >= 10 and n.max() <= 20
+    assert (table["z_n_intervals"].to_numpy() == n).all()
+    assert result.winner["n_intervals"] == round(result.winner["n_intervals"])
+    best = spec_mod.load_spec(tmp_path / "t" / rundir.BEST_SPEC)
+    runner.run(best, tmp_path / "best", workers=1, write_trajectories=False)
+    cases = pd.read_parquet(tmp_path / "best" / rundir.CASES)
+    assert cases["n_intervals"].tolist() == [result.winner["n_intervals"]]
+    assert cases["t_park"].mean() == result.winner_score["objective"]
+
+
+def test_an_integer_parameter_on_a_log_scale_is_one_line():
+    with pytest.raises(spec_mod.SpecError) as exc:
+        _spec(INTEGER, parameters={"n_intervals": {"range": [10, 20], "log": True}})
+    assert str(exc.value) == ("t.yaml: tune.parameters.n_intervals.log = True: n_intervals is "
+                              "an integer, searched on a linear scale: drop 'log'")
+
+
 # --- determinism and resume --------------------------------------------------------
 
 
@@ -225,6 +270,75 @@ def test_other_spec_in_the_directory_is_refused(tmp_path):
     tuning.tune(_spec(REAL), tmp_path / "t", workers=1)
     with pytest.raises(rundir.RunDirError, match="different spec"):
         tuning.tune(_spec(REAL, seed=4), tmp_path / "t", workers=1)
+
+
+def test_generations_of_another_tune_are_refused(tmp_path):
+    """The generations of a tune with another constraint, copied into a fresh directory:
+    the coordinates the optimizer proposes are the same (same seed and bounds), so they
+    were replayed and the report mixed the two specs; now one line, nothing written."""
+    import shutil
+
+    tuning.tune(_spec(REAL), tmp_path / "a", workers=1)
+    (tmp_path / "b").mkdir()
+    shutil.copytree(tmp_path / "a" / rundir.GENERATIONS, tmp_path / "b" / rundir.GENERATIONS)
+    other = _spec(REAL, constraints={"success_rate": 0.75})
+    with pytest.raises(rundir.RunDirError) as info:
+        tuning.tune(other, tmp_path / "b", workers=1)
+    message = str(info.value)
+    gen0 = tunedir.generation_path(tmp_path / "b", 0)
+    assert message == (f"{gen0}: holds results computed with spec_hash "
+                       f"{_spec(REAL).hash[:12]}, not spec_hash {other.hash[:12]}; use --force "
+                       "to overwrite the directory or --out for another one")
+    assert sorted(p.name for p in (tmp_path / "b").iterdir()) == [rundir.GENERATIONS,
+                                                                    rundir.LOCK]
+    result = tuning.tune(other, tmp_path / "b", workers=1, force=True)
+    assert result.generations_computed == result.generations_run
+
+
+@pytest.mark.parametrize("where", ["generation", "tables"])
+def test_a_full_disk_is_one_line_and_the_resume_is_identical(tmp_path, monkeypatch, where):
+    """ENOSPC while the second generation or the final tables are written: exit 1 (as
+    run's), one line naming the file, the complete generations kept; the resume (room
+    again) gives tuning.parquet byte for byte as an uninterrupted tune."""
+    import errno
+    import os
+
+    good = tmp_path / "tiny.yaml"
+    good.write_text(REAL)
+    tuning.tune(_spec(REAL), tmp_path / "full", workers=1)
+    out = tmp_path / "t"
+    write_generation, write_tune_tables = tunedir.write_generation, tunedir.write_tune_tables
+    refused = []
+
+    def full(path):
+        refused.append(path)
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+
+    def generation(table, run_dir, g, ident):
+        if g == 1:
+            full(tunedir.generation_path(run_dir, g))
+        return write_generation(table, run_dir, g, ident)
+
+    if where == "generation":
+        monkeypatch.setattr(tunedir, "write_generation", generation)
+    else:
+        monkeypatch.setattr(tunedir, "write_tune_tables",
+                            lambda run_dir, *tables: full(run_dir / rundir.TUNING))
+    res = CliRunner().invoke(main, ["tune", str(good), "--out", str(out), "--workers", "1",
+                                    "-q"])
+    assert res.exit_code == 1, res.output
+    kept = 1 if where == "generation" else 3
+    assert res.stderr.splitlines() == [
+        f"Error: {refused[0]}: cannot write (No space left on device); {kept} generation(s) "
+        f"are complete and kept in {out}: make room (or fix the file system) and run the "
+        "same command again to resume"]
+    assert tunedir.count_generations(out) == kept
+    monkeypatch.setattr(tunedir, "write_generation", write_generation)
+    monkeypatch.setattr(tunedir, "write_tune_tables", write_tune_tables)
+    res = CliRunner().invoke(main, ["tune", str(good), "--out", str(out), "--workers", "1"])
+    assert res.exit_code == 0, res.output
+    assert (out / rundir.TUNING).read_bytes() == \
+        (tmp_path / "full" / rundir.TUNING).read_bytes()
 
 
 # --- CLI ---------------------------------------------------------------------------
