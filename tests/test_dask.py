@@ -198,7 +198,7 @@ def test_chunk_key_deterministic_and_distinct(specs):
 
 def _bikepark_keys(client):
     def keys(dask_scheduler):
-        return [str(k) for k in dask_scheduler.tasks if str(k).startswith("bikepark-chunk")]
+        return [str(k) for k in dask_scheduler.tasks if str(k).startswith("bikepark-")]
 
     return client.run_on_scheduler(keys)
 
@@ -260,6 +260,51 @@ def test_ctrl_c_of_cli_exits_130_quietly_and_resumes(specs, serial, cluster, tmp
                    executor=executor_dask.DaskExecutor(client=cluster[1]))
     assert r.chunks_reused == done
     assert_same_files(serial[1], out)
+
+
+# A tune of k1 over two starts of the paper's loop (scipy engine): 3 generations of 5.
+TUNE = """\
+name: dasktune
+wheelbase: 4.5
+target: {x: 0.0, y: 0.0, theta: 0.0}
+horizon: 10.0
+dt: 0.1
+options: {engine: scipy}
+park_tolerance: {rho: 0.1, theta: {degrees: 2}, v: 0.1}
+tune:
+  parameters: {k1: {range: [0.2, 3.0], log: true}, k2: 1.4, k3: 1.0, k4: 2.0}
+  starts: {x: 0.0, y: [1.0, -1.0], theta: 0.0, v: 0.0}
+  objective: {minimize: t_park, statistic: mean}
+  budget: {generations: 2, population: 3}
+  seed: 5
+"""
+
+
+def test_cli_tune_on_the_cluster_equals_one_worker(cluster, tmp_path):
+    """``tune --executor dask --scheduler``: every generation's candidates on the cluster
+    (one connection for the whole tune), tuning.parquet and comparison.parquet byte for
+    byte those of ``--workers 1``, nothing left on the cluster."""
+    cl, client = cluster
+    path = tmp_path / "tune.yaml"
+    path.write_text(TUNE)
+    one = invoke("tune", path, "--out", tmp_path / "one", "--workers", "1", "-q")
+    assert one.exit_code == 0, one.output
+    r = invoke("tune", path, "--out", tmp_path / "dask", "--executor", "dask", "--scheduler",
+               cl.scheduler_address, "-q")
+    assert r.exit_code == 0, r.output
+    for name in (store.TUNING, store.COMPARISON):
+        assert (tmp_path / "dask" / name).read_bytes() == (tmp_path / "one" / name).read_bytes()
+    assert pq.read_table(tmp_path / "one" / store.TUNING).num_rows == 15
+
+    def candidates_run(dask_scheduler):
+        prefix = dask_scheduler.task_prefixes.get("bikepark-task")
+        return 0 if prefix is None else sum(prefix.state_counts.values())
+
+    assert client.run_on_scheduler(candidates_run) >= 15 + 3  # the candidates, the comparison
+    assert _bikepark_keys(client) == []
+    line = one_error_line(invoke("tune", path, "--out", tmp_path / "x", "--scheduler",
+                                 cl.scheduler_address))
+    assert line == f"Error: --scheduler {cl.scheduler_address}: needs --executor dask"
 
 
 def test_worker_killed_mid_run(specs, serial, cluster, tmp_path):
