@@ -13,7 +13,8 @@ floor, the max error against the tight reference, compile times (cold/warm, in
 a fresh cache directory), peak RSS, the end-to-end ``bikepark run`` figures, the
 seconds per frame of ``bikepark animate`` and the compute time per case of each
 controller type (polar_bicycle compiled, aicardi, reeds_shepp, optimal) on the same
-starts, as ratios against the compiled law.
+starts, as ratios against the compiled law, and the interrupt and resume times of a
+2,000,000-case spec against a 2-case one and against the code before they cost O(chunks).
 Times are medians over repeats (wall clock; CPU time of this process in
 brackets where it is meaningful): the machine is shared, so wall-clock minima
 and CPU times are printed as well.
@@ -24,8 +25,8 @@ numba engine against the scipy engine on a subset, and ``bikepark run
 experiments/realism.yaml`` end to end.
 
 Usage: ``python benchmarks/bench.py [--quick] [--scipy-reference] [--no-e2e]
-[--realistic] [--tune-only] [--controllers-only]`` (each ``--*-only`` / ``--realistic``:
-only that section).
+[--realistic] [--tune-only] [--controllers-only] [--resume-only]`` (each ``--*-only`` /
+``--realistic``: only that section).
 """
 
 from __future__ import annotations
@@ -954,6 +955,114 @@ def bench_spec_memory(workdir: Path, stream: int = 20_000):
     return rows
 
 
+#: The 2,000,000-case spec of the interrupt and resume figures: a million sample times on
+#: two starts (a spec of a million swept values, short cases: the cost is the spec's).
+RESUME_SPEC = """\
+name: resume2m
+wheelbase: 2.7
+target: {x: 0.0, y: 0.0, theta: 0.0}
+horizon: 1.0
+dt: 0.1
+sensing: {sample_time: {linspace: [0.01, 0.1, 1000000]}}
+cases:
+  g:
+    gains: {k1: 0.6, k2: 1.4, k3: 1.0, k4: 2.0}
+    initial: {x: 0.0, y: [1.0, -1.0], theta: 0.0, v: 0.0}
+"""
+
+
+def _stopped_run(tree: Path, spec_path: Path, out: Path, after: int, signum,
+                 cap: float) -> tuple[float, float]:
+    """``bikepark run`` (the code of ``tree``, 1 worker) until ``after`` summary parts are
+    on disk, then ``signum`` to its group: (seconds from the start to the first progress
+    line, from the signal to the exit); ``cap`` bounds each wait (inf: not within it)."""
+    import signal
+
+    t0 = time.monotonic()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "bikepark", "run", str(spec_path), "--out", str(out),
+         "--workers", "1"], env={**os.environ, "PYTHONPATH": str(tree)},
+        cwd=out.parent,  # not the checkout's directory, which `-m` would put first
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+        start_new_session=True)
+    first = []
+    threading.Thread(target=lambda: [first.append(time.monotonic()) for _ in proc.stderr],
+                     daemon=True).start()
+    chunks = out / ".chunks"
+    try:
+        while len(list(chunks.glob("summary-*.parquet"))) < after:
+            if time.monotonic() - t0 > cap or proc.poll() is not None:
+                return math.inf, math.inf
+            time.sleep(0.005)
+        t_sig = time.monotonic()
+        os.killpg(proc.pid, signum)
+        try:
+            proc.wait(timeout=cap)
+            t_exit = time.monotonic() - t_sig
+        except subprocess.TimeoutExpired:
+            t_exit = math.inf
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    return (first[0] - t0 if first else math.inf), t_exit
+
+
+def bench_resume(workdir: Path, old: str = "37a3809", cap: float = 60.0):
+    """Interrupt and resume :data:`RESUME_SPEC` (2,000,000 cases, 31,250 chunks) with this
+    checkout and with the commit ``old`` (before resume and interrupt cost O(chunks),
+    exported with ``git archive``), and the same with a 2-case spec as the baseline: a
+    fresh run interrupted with SIGINT once 2 chunks are stored (the baseline's one), then
+    its resume stopped with SIGTERM once it has stored one more. Times include the
+    interpreter's start and the spec's validation.
+
+    Returns ``[(label, first line of the fresh run, its exit after SIGINT, first line of
+    the resume, its exit after SIGTERM)]`` [s] (inf: not within ``cap``; None: no resume
+    of the baseline).
+    """
+    import signal
+
+    trees = [("this checkout", ROOT)]
+    old_tree = workdir / "old"
+    try:
+        old_tree.mkdir()
+        archive = subprocess.run(["git", "-C", str(ROOT), "archive", old, "bikepark"],
+                                 check=True, capture_output=True).stdout
+        subprocess.run(["tar", "-x", "-C", str(old_tree)], input=archive, check=True)
+        trees.append((f"commit {old}", old_tree))
+    except (OSError, subprocess.CalledProcessError) as exc:
+        print(f"  (commit {old} not available: {exc})")
+    small = RESUME_SPEC.replace("1000000]", "1]")
+    rows = []
+    for name, text in (("2 cases", small), ("2,000,000 cases", RESUME_SPEC)):
+        spec_path = workdir / f"{len(rows)}.yaml"
+        spec_path.write_text(text)
+        for label, tree in trees:
+            out = workdir / f"run-{len(rows)}"
+            after = 1 if name == "2 cases" else 2
+            fresh, stop = _stopped_run(tree, spec_path, out, after, signal.SIGINT, cap)
+            resumed, stop2 = ((None, None) if name == "2 cases" else
+                              _stopped_run(tree, spec_path, out, after + 1, signal.SIGTERM,
+                                           cap))
+            rows.append((f"{name}, {label}", fresh, stop, resumed, stop2))
+    return rows
+
+
+def print_resume() -> None:
+    print("\ninterrupt and resume (bikepark run, 1 worker; seconds from the start to the "
+          "first progress line, and from the signal to the exit):")
+    with tempfile.TemporaryDirectory(prefix="bikepark-bench-") as d:
+        rows = bench_resume(Path(d))
+
+    def sec(x):
+        return "  > 60 s" if math.isinf(x) else f"{x:6.2f} s"
+
+    for label, fresh, stop, resumed, stop2 in rows:
+        resume = ("" if resumed is None else
+                  f"; resume: first line {sec(resumed)}, exit {sec(stop2)} after SIGTERM")
+        line(label, f"first line {sec(fresh)}, exit {sec(stop)} after SIGINT{resume}")
+
+
 def realistic_section(args, repeats: int) -> None:
     """The realistic workload's lines and, unless ``--no-e2e``, experiments/realism.yaml
     end to end."""
@@ -999,7 +1108,12 @@ def main(argv=None) -> int:
                     help="only the realistic workload and experiments/realism.yaml")
     ap.add_argument("--controllers-only", action="store_true",
                     help="only the compute time per case of each controller type")
+    ap.add_argument("--resume-only", action="store_true",
+                    help="only the interrupt and resume times of a 2,000,000-case spec")
     args = ap.parse_args(argv)
+    if args.resume_only:
+        print_resume()
+        return 0
     if args.tune_only:
         print_tune(3 if args.quick else 7)
         return 0
@@ -1205,6 +1319,7 @@ def main(argv=None) -> int:
         line(label, f"{sec * 1e3:7.1f} ms/frame  x{base / sec:.2f} vs whole figure")
     print_tune(repeats)
     print_controllers(3 if args.quick else 5)
+    print_resume()
     print(f"\nload average at end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     return 0
 
