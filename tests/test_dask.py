@@ -234,9 +234,13 @@ def test_interrupt_cancels_and_keeps_completed_chunks(specs, serial, cluster, tm
     assert_same_files(serial[1], out)
 
 
-def test_ctrl_c_of_cli_exits_130_quietly_and_resumes(specs, serial, cluster, tmp_path):
-    """SIGINT to the whole process group (a terminal's Ctrl-C) once a chunk is on disk:
-    exit 130 with one message and no worker tracebacks; the resume equals the serial run."""
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGHUP])
+def test_ctrl_c_of_cli_exits_130_quietly_and_resumes(specs, serial, cluster, tmp_path,
+                                                     signum):
+    """SIGINT (a terminal's Ctrl-C) or SIGHUP (a closed terminal) to the whole process
+    group once a chunk is on disk: exit 130 with one message and no tracebacks, of the
+    workers or of multiprocessing's resource tracker (which SIGHUP killed); the resume
+    equals the serial run."""
     out = tmp_path / "ctrl-c"
     proc = subprocess.Popen(
         [sys.executable, "-m", "bikepark", "run", str(specs[1]), "--out", str(out),
@@ -249,7 +253,7 @@ def test_ctrl_c_of_cli_exits_130_quietly_and_resumes(specs, serial, cluster, tmp
         assert proc.poll() is None, proc.communicate()
         assert time.monotonic() < deadline, "no chunk completed"
         time.sleep(0.005)
-    os.killpg(proc.pid, signal.SIGINT)
+    os.killpg(proc.pid, signum)
     stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 130, stderr
     assert "Traceback" not in stderr and "KeyboardInterrupt" not in stderr, stderr

@@ -8,7 +8,10 @@ returns only a small :class:`~.executors.ChunkReport`: trajectories never travel
 through pipes.
 
 A chunk is complete when its summary part exists (it is written after the trajectory
-part) and holds the chunk's cases (:func:`bikepark.iotools.rundir.chunk_done`).
+part) and its parts carry the run's identity, what shaped them, and the chunk's place
+(:func:`bikepark.iotools.rundir.chunk_done`), checked without rebuilding its cases. The
+whole run answers Ctrl-C, SIGTERM and SIGHUP (:mod:`bikepark.interrupts`), whatever runs
+inside its chunks.
 Rerunning the same spec into the same directory computes only incomplete chunks, then
 assembles ``cases.parquet`` from all summary parts, streaming, so a resumed run and an
 uninterrupted one give equal tables and memory does not grow with the number of cases.

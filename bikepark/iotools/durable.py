@@ -10,9 +10,9 @@ Durability: the manifest and ``cases.parquet`` are fsynced before their rename. 
 per-chunk parts are fsynced all together (:func:`bikepark.iotools.rundir.sync_chunks`)
 when the run ends or is interrupted, not one by one as they are written; until then only
 a power loss or a kernel crash can tear one, and
-:func:`bikepark.iotools.rundir.chunk_done` detects that (footer, row count, the chunk's
-case ids and the Parquet page checksums every file carries), so a resume recomputes the
-chunk. See :func:`atomic_write`.
+:func:`bikepark.iotools.rundir.chunk_done` detects that (footer, identity, row count and
+the Parquet page checksums every file carries), so a resume recomputes the chunk. See
+:func:`atomic_write`.
 
 Parquet: :func:`parquet_options` is the one owner of how a table is encoded (codec
 :data:`COMPRESSION`, page checksums, the encodings of a trajectory part).

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import json
 import shutil
-from collections.abc import Callable, Iterable
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -118,18 +118,16 @@ def sync_run_dirs(run_dir) -> None:
             fsync_dir(d)
 
 
-def sync_chunks(run_dir, n_chunks: int, only: Iterable[int] | None = None) -> int:
-    """fsync the parts present of chunks ``0 .. n_chunks-1`` (of ``only`` among them, if
-    given) and their directories; the parts are found by listing the directories, so the
-    cost grows with the parts on disk.
+def sync_chunks(run_dir, n_chunks: int) -> int:
+    """fsync the parts present of chunks ``0 .. n_chunks-1`` and their directories; the
+    parts are found by listing the directories, so the cost grows with the parts on disk.
 
     Returns the number of files synced.
     """
-    wanted = None if only is None else set(only)
     n = 0
     for path in (*trajectory_parts(run_dir), *summary_parts(run_dir)):
         i = part_index(path)
-        if i is not None and i < n_chunks and (wanted is None or i in wanted):
+        if i is not None and i < n_chunks:
             fsync_file(path)
             n += 1
     sync_run_dirs(run_dir)

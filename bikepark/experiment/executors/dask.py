@@ -56,6 +56,7 @@ from pathlib import Path
 from ...errors import BikeparkError
 from ...iotools import durable, rundir
 from .base import ChunkTask, WorkerError
+from .local import start_resource_tracker
 
 #: The one-line hint printed when dask.distributed is missing.
 INSTALL_HINT = "pip install 'bikepark[dask]'"
@@ -237,6 +238,7 @@ class DaskExecutor:
                     from None
             return client, None, True
         n = self.requested_workers or os.cpu_count() or 1
+        start_resource_tracker()  # before the cluster's processes: it survives a SIGHUP
         cluster = dist.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                     host="127.0.0.1", dashboard_address=None,
                                     silence_logs=logging.ERROR, preload=[_IGNORE_SIGINT])

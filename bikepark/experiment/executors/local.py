@@ -60,6 +60,27 @@ def _die_with_parent(parent: int) -> None:
     threading.Thread(target=watch, daemon=True, name="bikepark-parent-watchdog").start()
 
 
+def start_resource_tracker() -> None:
+    """Start multiprocessing's resource tracker (the process that unlinks the semaphores
+    of spawned workers, started by the ``spawn`` and ``forkserver`` pools and by Dask's
+    LocalCluster) with SIGHUP ignored: it ignores SIGINT and SIGTERM itself, but a SIGHUP
+    to the process group (a closed terminal) killed it, and the tracker relaunched after
+    that printed a ``KeyError`` traceback per semaphore. An ignored signal stays ignored
+    across ``exec``."""
+    import threading
+    from multiprocessing import resource_tracker
+
+    if not hasattr(signal, "SIGHUP") or threading.current_thread() is not \
+            threading.main_thread():
+        resource_tracker.ensure_running()
+        return
+    previous = signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    try:
+        resource_tracker.ensure_running()
+    finally:
+        signal.signal(signal.SIGHUP, previous)
+
+
 def _worker_init(parent: int, warm_engine: str | None = None) -> None:
     _die_with_parent(parent)
     # Ctrl-C goes to the whole foreground process group; only the parent handles it (and
@@ -127,6 +148,8 @@ class LocalPoolExecutor:
         from concurrent.futures import ProcessPoolExecutor
 
         if self._pool is None:
+            if self.start_method != "fork":
+                start_resource_tracker()
             self._pool = ProcessPoolExecutor(self.workers, mp_context=self.context,
                                              initializer=_worker_init,
                                              initargs=(os.getpid(), self.warm_engine))
