@@ -22,6 +22,7 @@ from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
+from conftest import DATA
 
 from bikepark import interrupts
 from bikepark.cli import main
@@ -57,22 +58,8 @@ N_OPTIMAL = 16
 #: case's IPOPT solves, where CasADi swallowed it (the run then went on to the end).
 AIM = 0.05
 
-# An integer parameter of the optimal baseline tuned over one scenario.
-OPTIMAL_TUNE = """\
-name: opt_tune
-wheelbase: 2.7
-target: {x: 0.0, y: 0.0, theta: 0.0}
-horizon: 10.0
-dt: 0.1
-tune:
-  controller: optimal
-  parameters:
-    n_intervals: {range: [10, 20]}
-  starts: {x: -4.0, y: 1.0, theta: 0.0, v: 0.0}
-  objective: {minimize: t_park, statistic: mean}
-  budget: {generations: 1, population: 5}
-  seed: 2
-"""
+# An integer parameter of the optimal baseline tuned over one scenario (tests/data).
+OPTIMAL_TUNE = (DATA / "optimal_tune.yaml").read_text()
 
 # Two million cases (1000 x 1000 x 2 starts) of 3 samples each, in 31,250 chunks of 64.
 BIG = """\

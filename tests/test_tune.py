@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 import yaml
 from click.testing import CliRunner
-from conftest import artist
+from conftest import DATA, artist
 
 from bikepark.cli import main
 from bikepark.experiment import runner, tuning
@@ -64,21 +64,7 @@ tune:
 
 
 #: An integer parameter (the optimal baseline's shooting intervals) over one scenario.
-INTEGER = """
-name: integer
-wheelbase: 2.7
-target: {x: 0.0, y: 0.0, theta: 0.0}
-horizon: 10.0
-dt: 0.1
-tune:
-  controller: optimal
-  parameters:
-    n_intervals: {range: [10, 20]}
-  starts: {x: -4.0, y: 1.0, theta: 0.0, v: 0.0}
-  objective: {minimize: t_park, statistic: mean}
-  budget: {generations: 1, population: 5}
-  seed: 2
-"""
+INTEGER = (DATA / "optimal_tune.yaml").read_text()
 
 
 def _spec(text, **tune_changes):

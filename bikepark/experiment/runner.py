@@ -32,8 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import interrupts
-from ..errors import BikeparkError
-from ..iotools import durable, lock, rundir
+from ..iotools import durable, rundir
 from ..iotools.rundir import RunDirError
 from ..iotools.schema import (
     FORMAT,
@@ -60,15 +59,7 @@ from .executors import (
     make_executor,
 )
 from .spec import CaseSpec, Spec
-from .workdir import (
-    claim,
-    identity,
-    interrupted_message,
-    make_dir,
-    short_path,
-    storage_error,
-    versions,
-)
+from .workdir import RunInterrupted, claim, holding, identity, short_path, storage_error, versions
 
 #: Summary rows of chunks computed in this session kept in memory for the final
 #: ``cases.parquet`` (beyond, the parts are read back from disk): bounds the parent's
@@ -79,15 +70,6 @@ CASES_ROW_GROUP = 65_536
 
 __all__ = ["ChunkReport", "ChunkTask", "RunDirError", "RunInterrupted", "RunResult",
            "WorkerError", "make_executor", "run", "run_chunk"]
-
-
-class RunInterrupted(BikeparkError):
-    """The run was interrupted (Ctrl-C); completed chunks are kept for a resume."""
-
-    def __init__(self, message: str, done: int, total: int):
-        super().__init__(message)
-        self.done = done
-        self.total = total
 
 
 # ---------------------------------------------------------------------------
@@ -371,19 +353,17 @@ def run(spec: Spec, out_dir, workers: int = 2, *, force: bool = False,
     out_dir = Path(out_dir)
     notes = []
     n_chunks = spec.n_chunks()
-    with interrupts.stopping_on_signals():
-        # Ctrl-C (SIGTERM, SIGHUP) at any point, and a write the file system refuses
-        # (ENOSPC, EFBIG, EROFS, EIO) while results are written, keep every complete chunk
-        # and end in one line (docs/robustness.md).
-        try:
-            make_dir(out_dir, "run directory")
-            with lock.RunLock(out_dir):
-                result = _locked_run(spec, out_dir, workers, force, write_trajectories,
-                                     progress, start_method, executor, t0, started, notes)
-        except KeyboardInterrupt:
-            n_done = _kept_chunks(out_dir, n_chunks)
-            raise RunInterrupted(interrupted_message(f"{n_done} of {n_chunks} chunks are",
-                                                     out_dir), n_done, n_chunks) from None
+
+    def kept():
+        n_done = _kept_chunks(out_dir, n_chunks)
+        return n_done, n_chunks, f"{n_done} of {n_chunks} chunks are"
+
+    # Ctrl-C (SIGTERM, SIGHUP) at any point, and a write the file system refuses (ENOSPC,
+    # EFBIG, EROFS, EIO) while results are written, keep every complete chunk and end in
+    # one line (docs/robustness.md).
+    with holding(out_dir, "run directory", kept):
+        result = _locked_run(spec, out_dir, workers, force, write_trajectories, progress,
+                             start_method, executor, t0, started, notes)
     result.notes = notes + result.notes
     return result
 

@@ -4,18 +4,21 @@
 directory's lock held) keeps a directory of the same spec and format (a resume), clears
 bikepark's own files under ``force``, and refuses another spec's results or foreign
 files otherwise; :func:`identity` is what every stored part carries of what shaped it;
-:func:`versions` lists what a manifest records of the software; :func:`interrupted_message`
-and :func:`storage_error` are the lines a stopped run or tune ends with.
+:func:`versions` lists what a manifest records of the software; :func:`holding` holds the
+directory (created, locked, answering signals) while a run or a tune works in it;
+:func:`interrupted_message` and :func:`storage_error` are the lines a stopped run or tune
+ends with.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
-from .. import __version__
-from ..errors import StorageError
-from ..iotools import rundir, schema
+from .. import __version__, interrupts
+from ..errors import BikeparkError, StorageError
+from ..iotools import lock, rundir, schema
 from ..iotools.rundir import RunDirError
 from ..sim import engines
 
@@ -71,11 +74,40 @@ def claim(out_dir: Path, spec_hash: str, force: bool, fmt: str, kind: str,
     return None
 
 
+class RunInterrupted(BikeparkError):
+    """A run or a tune was interrupted (Ctrl-C, SIGTERM, SIGHUP); what is complete is kept
+    for a resume. ``done`` of ``total`` chunks (generations) are kept."""
+
+    def __init__(self, message: str, done: int, total: int):
+        super().__init__(message)
+        self.done = done
+        self.total = total
+
+
 def interrupted_message(kept: str, out_dir) -> str:
     """The line of an interrupted run or tune (docs/robustness.md); ``kept`` says what is
     kept: ``"3 of 50 chunks are"``, ``"2 generation(s) are"``."""
     return (f"interrupted: {kept} complete and kept in {short_path(out_dir)}; run the same "
             "command again to resume")
+
+
+@contextmanager
+def holding(out_dir: Path, what: str,
+            kept: Callable[[], tuple[int, int, str]]) -> Iterator[None]:
+    """The directory a run or a tune works in, from its creation to its last write:
+    created (:func:`make_dir`, ``what``: ``"run directory"``, ``"tune directory"``),
+    locked (:class:`bikepark.iotools.lock.RunLock`), and Ctrl-C, SIGTERM and SIGHUP,
+    whatever runs inside (:func:`bikepark.interrupts.stopping_on_signals`), ending the
+    work as :class:`RunInterrupted` with the line of what is kept: ``kept()`` gives
+    ``(done, total, "3 of 50 chunks are")``, cheaply (it runs after the signal)."""
+    with interrupts.stopping_on_signals():
+        try:
+            make_dir(out_dir, what)
+            with lock.RunLock(out_dir):
+                yield
+        except KeyboardInterrupt:
+            done, total, text = kept()
+            raise RunInterrupted(interrupted_message(text, out_dir), done, total) from None
 
 
 def storage_error(exc: OSError, out_dir, kept: str) -> StorageError:
@@ -113,5 +145,5 @@ def versions(engine: str) -> dict:
     return out
 
 
-__all__ = ["claim", "identity", "interrupted_message", "make_dir", "short_path",
-           "storage_error", "versions"]
+__all__ = ["RunInterrupted", "claim", "holding", "identity", "interrupted_message",
+           "make_dir", "short_path", "storage_error", "versions"]

@@ -25,26 +25,17 @@ import numpy as np
 from ... import interrupts
 from ...controllers import CONTROLLERS, DEFAULT_CONTROLLER
 from ...errors import BikeparkError
-from ...iotools import durable, lock, rundir, tunedir
+from ...iotools import durable, rundir, tunedir
 from ...iotools.rundir import RunDirError
 from ...iotools.schema import TUNE_FORMAT
 from ...progress import Progress, ProgressEvent, check_progress
 from ...sim import engines, metrics
 from ...sim.case import PAPER_GAINS
 from ..executors import capped_workers, make_executor
-from ..runner import RunInterrupted
 from ..spec.sections import GAIN_KEYS, INITIAL_KEYS
 from ..spec.toolkit import TARGET_KEYS
 from ..spec.tune import DE_SETTINGS, TuneSpec, scenario_name
-from ..workdir import (
-    claim,
-    identity,
-    interrupted_message,
-    make_dir,
-    short_path,
-    storage_error,
-    versions,
-)
+from ..workdir import claim, holding, identity, short_path, storage_error, versions
 from .evaluate import KEPT_METRICS, SCORE_COLUMNS, CandidateTask, evaluate_task, score
 
 
@@ -371,20 +362,18 @@ def tune(spec: TuneSpec, out_dir, workers: int = 2, *, force: bool = False,
     check_progress(progress)
     t0 = time.monotonic()
     out_dir = Path(out_dir)
-    with interrupts.stopping_on_signals():
-        # Ctrl-C (SIGTERM, SIGHUP) at any point, and a write the file system refuses,
-        # keep every complete generation and end in one line (docs/robustness.md).
-        try:
-            make_dir(out_dir, "tune directory")
-            with lock.RunLock(out_dir):
-                return _locked_tune(spec, out_dir, workers, force, progress, executor, t0)
-        except KeyboardInterrupt:
-            kept = tunedir.count_generations(out_dir)
-            raise RunInterrupted(interrupted_message(f"{kept} generation(s) are", out_dir),
-                                 kept, spec.generations + 1) from None
-        except OSError as exc:
-            kept = tunedir.count_generations(out_dir)
-            raise storage_error(exc, out_dir, f"{kept} generation(s) are") from None
+
+    def kept():
+        k = tunedir.count_generations(out_dir)
+        return k, spec.generations + 1, f"{k} generation(s) are"
+
+    # Ctrl-C (SIGTERM, SIGHUP) at any point, and a write the file system refuses, keep
+    # every complete generation and end in one line (docs/robustness.md).
+    try:
+        with holding(out_dir, "tune directory", kept):
+            return _locked_tune(spec, out_dir, workers, force, progress, executor, t0)
+    except OSError as exc:
+        raise storage_error(exc, out_dir, kept()[2]) from None
 
 
 def _locked_tune(spec: TuneSpec, out_dir: Path, workers, force, progress, executor,
