@@ -72,12 +72,20 @@ def _chosen_executor(ctx, executor_kind: str, scheduler, workers: int, keep_aliv
                          keep_alive=keep_alive)
 
 
-def _interrupted_before(what: str) -> None:
-    """Ctrl-C (SIGTERM, SIGHUP) before the library took over: nothing was written."""
+def _before_the_work(what: str, prepare):
+    """``prepare()`` (reading the spec, choosing the executor), Ctrl-C, SIGTERM and SIGHUP
+    ending the command in one line, exit 130: nothing is written yet. Once the library
+    works, it answers them itself (docs/robustness.md)."""
     import sys
 
-    click.echo(f"interrupted: {what}; nothing was written", err=True)
-    sys.exit(130)
+    from .. import interrupts
+
+    try:
+        with interrupts.stopping_on_signals():
+            return prepare()
+    except KeyboardInterrupt:
+        click.echo(f"interrupted: {what}; nothing was written", err=True)
+        sys.exit(130)
 
 
 _EXECUTOR_OPTIONS = (
@@ -119,28 +127,27 @@ def run_cmd(ctx, spec_file, out_dir, workers, engine, force, no_trajectories, qu
     """Simulate every case of the experiment spec SPEC into a run directory (resumable)."""
     import sys
 
-    from .. import interrupts
     from ..errors import BikeparkError, StorageError
     from ..experiment import runner
     from ..experiment.spec import load_spec
     from .progress import RunProgress
 
+    def prepare():
+        s = load_spec(spec_file)
+        if engine is not None:
+            s = s.with_options(engine=engine)
+        return s, _chosen_executor(ctx, executor_kind, scheduler, workers, False)
+
     try:
-        with interrupts.stopping_on_signals():
-            s = load_spec(spec_file)
-            if engine is not None:
-                s = s.with_options(engine=engine)
-            executor = _chosen_executor(ctx, executor_kind, scheduler, workers, False)
-            with RunProgress("bar" if sys.stderr.isatty() else "lines") as progress:
-                result = runner.run(s, out_dir or f"runs/{s.name}", workers, force=force,
-                                    write_trajectories=not no_trajectories,
-                                    progress=None if quiet else progress,
-                                    start_method=start_method, executor=executor)
+        s, executor = _before_the_work(f"before the run of {spec_file} started", prepare)
+        with RunProgress("bar" if sys.stderr.isatty() else "lines") as progress:
+            result = runner.run(s, out_dir or f"runs/{s.name}", workers, force=force,
+                                write_trajectories=not no_trajectories,
+                                progress=None if quiet else progress,
+                                start_method=start_method, executor=executor)
     except runner.RunInterrupted as exc:
         click.echo(str(exc), err=True)
         sys.exit(130)
-    except KeyboardInterrupt:
-        _interrupted_before(f"before the run of {spec_file} started")
     except StorageError as exc:
         raise _EnvironmentFailure(str(exc)) from None
     except BikeparkError as exc:
@@ -166,25 +173,24 @@ def tune_cmd(ctx, spec_file, out_dir, workers, force, quiet, executor_kind, sche
     over its scenarios (resumable); one progress line per generation."""
     import sys
 
-    from .. import interrupts
     from ..errors import BikeparkError, StorageError
     from ..experiment.runner import RunInterrupted
     from ..experiment.spec import load_tune_spec
     from ..experiment.tuning import tune
     from .progress import TuneProgress
 
+    def prepare():
+        s = load_tune_spec(spec_file)
+        return s, _chosen_executor(ctx, executor_kind, scheduler, workers, True)
+
     executor = None
     try:
-        with interrupts.stopping_on_signals():
-            s = load_tune_spec(spec_file)
-            executor = _chosen_executor(ctx, executor_kind, scheduler, workers, True)
-            result = tune(s, out_dir or f"runs/{s.name}", workers, force=force,
-                          progress=None if quiet else TuneProgress(), executor=executor)
+        s, executor = _before_the_work(f"before the tune of {spec_file} started", prepare)
+        result = tune(s, out_dir or f"runs/{s.name}", workers, force=force,
+                      progress=None if quiet else TuneProgress(), executor=executor)
     except RunInterrupted as exc:
         click.echo(str(exc), err=True)
         sys.exit(130)
-    except KeyboardInterrupt:
-        _interrupted_before(f"before the tune of {spec_file} started")
     except StorageError as exc:
         raise _EnvironmentFailure(str(exc)) from None
     except BikeparkError as exc:
