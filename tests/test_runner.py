@@ -13,8 +13,9 @@ from conftest import assert_equal_runs, read_run
 from bikepark.errors import BikeparkError
 from bikepark.experiment import runner, spec
 from bikepark.experiment.executors import LocalPoolExecutor, SerialExecutor
+from bikepark.experiment.workdir import identity
 from bikepark.iotools import rundir as store
-from bikepark.iotools.schema import FORMAT
+from bikepark.iotools.schema import FORMAT, chunk_identity
 from bikepark.sim import metrics
 from bikepark.sim.reference import simulate
 
@@ -184,8 +185,9 @@ def test_resume_recomputes_torn_parts(serial, tmp_path, tear):
         shutil.copy(store.summary_path(copy, 4), summary)  # the last chunk has 1 case, not 3
     else:
         part.write_bytes(part.read_bytes()[: part.stat().st_size // 2])
-    assert not store.chunk_done(copy, 2, True,
-                                [c.case_id for c in spec.loads_spec(SPEC).chunk(2)])
+    s = spec.loads_spec(SPEC)
+    assert not store.chunk_done(copy, 2, True, chunk_identity(
+        identity(FORMAT, s.hash, s.options), 2, len(s.chunk(2))))
     r = runner.run(spec.loads_spec(SPEC), copy, workers=1)
     assert (r.chunks_computed, r.chunks_reused) == (1, 4)
     assert_equal_runs(out, copy)
@@ -258,6 +260,58 @@ def test_other_spec_refused_unless_force(serial, tmp_path):
     r = runner.run(other, copy, workers=1, force=True)
     assert r.chunks_computed == r.chunks_total
     assert store.read_manifest(copy)["spec_hash"] == other.hash
+
+
+@pytest.mark.parametrize("change,shown", [
+    ({"rtol": 1e-3, "atol": 1e-3}, ("rtol default, atol default, not spec_hash",
+                                    "rtol 0.001, atol 0.001;")),
+    ({"engine": "numba"}, ("engine scipy, method DOP853, not spec_hash",
+                           "engine numba, method Tsit5;")),
+])
+def test_without_a_manifest_another_settings_chunks_are_refused(serial, tmp_path, change,
+                                                                shown):
+    """The manifest deleted, the same spec with other tolerances or another engine into
+    the directory: its chunks are not reused (they were, all of them, recording the new
+    settings over the old results); one line names a part and what differs, nothing is
+    touched, and --force recomputes every chunk."""
+    import shutil
+
+    out, _ = serial
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    (copy / store.MANIFEST).unlink()
+    before = {p: p.read_bytes() for p in copy.rglob("*.parquet") if p.is_file()}
+    other = spec.loads_spec(SPEC).with_options(**change)
+    with pytest.raises(runner.RunDirError) as info:
+        runner.run(other, copy, workers=1)
+    message = str(info.value)
+    assert message.startswith(f"{copy / store.CHUNKS}/summary-0000")
+    assert all(words in message for words in shown), message
+    assert message.endswith("; use --force to overwrite the directory or --out for another "
+                            "one")
+    assert {p: p.read_bytes() for p in copy.rglob("*.parquet") if p.is_file()} == before
+    assert not (copy / store.MANIFEST).exists()
+    r = runner.run(other, copy, workers=1, force=True)
+    assert (r.chunks_computed, r.chunks_reused) == (5, 0)
+
+
+def test_unmarked_and_stray_parts_are_computed_again(serial, tmp_path):
+    """A part without an identity (an older bikepark's) is computed again, a stray part
+    beyond the spec's chunks is removed; the tables equal the uninterrupted run's."""
+    import shutil
+
+    out, _ = serial
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    (copy / store.CASES).unlink()
+    summary = store.summary_path(copy, 1)
+    pq.write_table(pq.read_table(summary).replace_schema_metadata(None), summary)
+    stray = store.summary_path(copy, 9)
+    shutil.copy(store.summary_path(copy, 4), stray)
+    r = runner.run(spec.loads_spec(SPEC), copy, workers=1)
+    assert (r.chunks_computed, r.chunks_reused) == (1, 4)
+    assert not stray.exists()
+    assert_equal_runs(out, copy)
 
 
 def test_foreign_directory_refused(tmp_path):

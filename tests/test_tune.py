@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 import yaml
 from click.testing import CliRunner
-from conftest import artist, invoke, one_error_line
+from conftest import DATA, artist, invoke, one_error_line
 
 from bikepark.cli import main
 from bikepark.experiment import runner, tuning
@@ -61,6 +61,10 @@ tune:
   budget: {generations: 12, population: 8}
   seed: 1
 """
+
+
+#: An integer parameter (the optimal baseline's shooting intervals) over one scenario.
+INTEGER = (DATA / "optimal_tune.yaml").read_text()
 
 
 def _spec(text, **tune_changes):
@@ -181,6 +185,33 @@ def test_infeasible_constraint_is_a_result(infeasible_tune):
     assert manifest["status"] == "complete" and manifest["result"]["feasible"] is False
 
 
+def test_an_integer_parameter_is_tuned_over_integers(tmp_path):
+    """Differential evolution proposes integers for n_intervals (scipy's integrality;
+    before, 14.29 failed the integer check and scipy re-raised it as a RuntimeError), and
+    best.yaml run by bikepark run gives the winner's objective."""
+    pytest.importorskip("casadi")
+    s = _spec(INTEGER)
+    assert [(b.name, b.integer) for b in s.bounds] == [("n_intervals", True)]
+    result = tuning.tune(s, tmp_path / "t", workers=1)
+    table = pd.read_parquet(tmp_path / "t" / rundir.TUNING)
+    n = table["n_intervals"].to_numpy()
+    assert len(n) == 10 and (n == np.round(n)).all() and n.min() >= 10 and n.max() <= 20
+    assert (table["z_n_intervals"].to_numpy() == n).all()
+    assert result.winner["n_intervals"] == round(result.winner["n_intervals"])
+    best = spec_mod.load_spec(tmp_path / "t" / rundir.BEST_SPEC)
+    runner.run(best, tmp_path / "best", workers=1, write_trajectories=False)
+    cases = pd.read_parquet(tmp_path / "best" / rundir.CASES)
+    assert cases["n_intervals"].tolist() == [result.winner["n_intervals"]]
+    assert cases["t_park"].mean() == result.winner_score["objective"]
+
+
+def test_an_integer_parameter_on_a_log_scale_is_one_line():
+    with pytest.raises(spec_mod.SpecError) as exc:
+        _spec(INTEGER, parameters={"n_intervals": {"range": [10, 20], "log": True}})
+    assert str(exc.value) == ("t.yaml: tune.parameters.n_intervals.log = true: n_intervals is "
+                              "an integer, searched on a linear scale: drop 'log'")
+
+
 # --- determinism and resume --------------------------------------------------------
 
 
@@ -206,7 +237,7 @@ def test_resumed_equals_uninterrupted(tmp_path):
     with pytest.raises(runner.RunInterrupted):
         tuning.tune(s, tmp_path / "cut", workers=1, progress=stop_after_one)
     assert rundir.read_manifest(tmp_path / "cut")["status"] == "running"
-    assert len(tunedir.read_generations(tmp_path / "cut")) == 2
+    assert tunedir.count_generations(tmp_path / "cut") == 2
     seen = []
     result = tuning.tune(s, tmp_path / "cut", workers=1, progress=seen.append)
     assert [(e.done, e.total, e.unit) for e in seen] == [(k, 4, "generations")
@@ -240,6 +271,75 @@ def test_other_spec_in_the_directory_is_refused(real_tune, tmp_path):
     shutil.copytree(real_tune, tmp_path / "t")
     with pytest.raises(rundir.RunDirError, match="different spec"):
         tuning.tune(_spec(REAL, seed=4), tmp_path / "t", workers=1)
+
+
+def test_generations_of_another_tune_are_refused(tmp_path):
+    """The generations of a tune with another constraint, copied into a fresh directory:
+    the coordinates the optimizer proposes are the same (same seed and bounds), so they
+    were replayed and the report mixed the two specs; now one line, nothing written."""
+    import shutil
+
+    tuning.tune(_spec(REAL), tmp_path / "a", workers=1)
+    (tmp_path / "b").mkdir()
+    shutil.copytree(tmp_path / "a" / rundir.GENERATIONS, tmp_path / "b" / rundir.GENERATIONS)
+    other = _spec(REAL, constraints={"success_rate": 0.75})
+    with pytest.raises(rundir.RunDirError) as info:
+        tuning.tune(other, tmp_path / "b", workers=1)
+    message = str(info.value)
+    gen0 = tunedir.generation_path(tmp_path / "b", 0)
+    assert message == (f"{gen0}: holds results computed with spec_hash "
+                       f"{_spec(REAL).hash[:12]}, not spec_hash {other.hash[:12]}; use --force "
+                       "to overwrite the directory or --out for another one")
+    assert sorted(p.name for p in (tmp_path / "b").iterdir()) == [rundir.GENERATIONS,
+                                                                    rundir.LOCK]
+    result = tuning.tune(other, tmp_path / "b", workers=1, force=True)
+    assert result.generations_computed == result.generations_run
+
+
+@pytest.mark.parametrize("where", ["generation", "tables"])
+def test_a_full_disk_is_one_line_and_the_resume_is_identical(tmp_path, monkeypatch, where):
+    """ENOSPC while the second generation or the final tables are written: exit 1 (as
+    run's), one line naming the file, the complete generations kept; the resume (room
+    again) gives tuning.parquet byte for byte as an uninterrupted tune."""
+    import errno
+    import os
+
+    good = tmp_path / "tiny.yaml"
+    good.write_text(REAL)
+    tuning.tune(_spec(REAL), tmp_path / "full", workers=1)
+    out = tmp_path / "t"
+    write_generation, write_tune_tables = tunedir.write_generation, tunedir.write_tune_tables
+    refused = []
+
+    def full(path):
+        refused.append(path)
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+
+    def generation(table, run_dir, g, ident):
+        if g == 1:
+            full(tunedir.generation_path(run_dir, g))
+        return write_generation(table, run_dir, g, ident)
+
+    if where == "generation":
+        monkeypatch.setattr(tunedir, "write_generation", generation)
+    else:
+        monkeypatch.setattr(tunedir, "write_tune_tables",
+                            lambda run_dir, *tables: full(run_dir / rundir.TUNING))
+    res = CliRunner().invoke(main, ["tune", str(good), "--out", str(out), "--workers", "1",
+                                    "-q"])
+    assert res.exit_code == 1, res.output
+    kept = 1 if where == "generation" else 3
+    assert res.stderr.splitlines() == [
+        f"Error: {refused[0]}: cannot write (No space left on device); {kept} generation(s) "
+        f"are complete and kept in {out}: make room (or fix the file system) and run the "
+        "same command again to resume"]
+    assert tunedir.count_generations(out) == kept
+    monkeypatch.setattr(tunedir, "write_generation", write_generation)
+    monkeypatch.setattr(tunedir, "write_tune_tables", write_tune_tables)
+    res = CliRunner().invoke(main, ["tune", str(good), "--out", str(out), "--workers", "1"])
+    assert res.exit_code == 0, res.output
+    assert (out / rundir.TUNING).read_bytes() == \
+        (tmp_path / "full" / rundir.TUNING).read_bytes()
 
 
 # --- CLI ---------------------------------------------------------------------------

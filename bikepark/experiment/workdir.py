@@ -3,20 +3,26 @@
 :func:`make_dir` creates it or refuses it in one line; :func:`claim` (called with the
 directory's lock held) keeps a directory of the same spec and format (a resume), clears
 bikepark's own files under ``force``, and refuses another spec's results or foreign
-files otherwise; :func:`versions` lists what a manifest records of the software.
+files otherwise; :func:`identity` is what every stored part carries of what shaped it;
+:func:`versions` lists what a manifest records of the software; :func:`holding` holds the
+directory (created, locked, answering signals) while a run or a tune works in it;
+:func:`interrupted_message` and :func:`storage_error` are the lines a stopped run or tune
+ends with.
 """
 
 from __future__ import annotations
 
 import errno
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
-from .. import __version__
+from .. import __version__, interrupts
 from ..errors import BikeparkError, OutputError, StorageError
-from ..iotools import rundir
+from ..iotools import lock, rundir, schema
 from ..iotools.rundir import RunDirError
+from ..sim import engines
 
 #: The errno of a file system that failed while results were written (disk full, file
 #: too large, quota, I/O error): an environment failure, exit code 1; any other refused
@@ -125,6 +131,60 @@ def claim(out_dir: Path, spec_hash: str, force: bool, fmt: str, kind: str,
     return None
 
 
+class RunInterrupted(BikeparkError):
+    """A run or a tune was interrupted (Ctrl-C, SIGTERM, SIGHUP); what is complete is kept
+    for a resume. ``done`` of ``total`` chunks (generations) are kept."""
+
+    def __init__(self, message: str, done: int, total: int):
+        super().__init__(message)
+        self.done = done
+        self.total = total
+
+
+def interrupted_message(kept: str, out_dir) -> str:
+    """The line of an interrupted run or tune (docs/robustness.md); ``kept`` says what is
+    kept: ``"3 of 50 chunks are"``, ``"2 generation(s) are"``."""
+    return (f"interrupted: {kept} complete and kept in {short_path(out_dir)}; run the same "
+            "command again to resume")
+
+
+@contextmanager
+def holding(out_dir: Path, what: str,
+            kept: Callable[[], tuple[int, int, str]]) -> Iterator[None]:
+    """The directory a run or a tune works in, from its creation to its last write:
+    created (:func:`make_dir`, ``what``: ``"run directory"``, ``"tune directory"``),
+    locked (:class:`bikepark.iotools.lock.RunLock`), and Ctrl-C, SIGTERM and SIGHUP,
+    whatever runs inside (:func:`bikepark.interrupts.stopping_on_signals`), ending the
+    work as :class:`RunInterrupted` with the line of what is kept: ``kept()`` gives
+    ``(done, total, "3 of 50 chunks are")``, cheaply (it runs after the signal)."""
+    with interrupts.stopping_on_signals():
+        try:
+            make_dir(out_dir, what)
+            with lock.RunLock(out_dir):
+                yield
+        except KeyboardInterrupt:
+            done, total, text = kept()
+            raise RunInterrupted(interrupted_message(text, out_dir), done, total) from None
+
+
+def storage_error(exc: OSError, out_dir, kept: str) -> StorageError:
+    """A write the file system refused (disk full, file too large, read-only, I/O error)
+    as one line naming the file and saying what is kept (``kept`` as in
+    :func:`interrupted_message`)."""
+    return StorageError(
+        f"{cannot_write(exc, out_dir)}; {kept} complete and kept in "
+        f"{short_path(out_dir)}: make room (or fix the file system) and run the same "
+        "command again to resume")
+
+
+def identity(fmt: str, spec_hash: str, options) -> dict:
+    """What shapes the stored results of a run or a tune of format ``fmt`` whose spec has
+    the hash ``spec_hash`` and the options ``options`` (engine, tolerances):
+    :func:`bikepark.iotools.schema.identity`, which every stored part carries."""
+    return schema.identity(fmt, spec_hash, options.engine, engines.METHODS[options.engine],
+                           options.rtol, options.atol)
+
+
 def versions(engine: str) -> dict:
     """The versions a manifest records: bikepark, Python and the libraries the results
     depend on (numba only for the numba engine)."""
@@ -141,5 +201,6 @@ def versions(engine: str) -> dict:
     return out
 
 
-__all__ = ["FAILED_WRITE", "NAME_MAX", "cannot_write", "check_name", "check_output_dir",
-           "claim", "make_dir", "short_path", "versions", "write_error"]
+__all__ = ["FAILED_WRITE", "NAME_MAX", "RunInterrupted", "cannot_write", "check_name",
+           "check_output_dir", "claim", "holding", "identity", "interrupted_message",
+           "make_dir", "short_path", "storage_error", "versions", "write_error"]

@@ -10,9 +10,9 @@ Durability: the manifest and ``cases.parquet`` are fsynced before their rename. 
 per-chunk parts are fsynced all together (:func:`bikepark.iotools.rundir.sync_chunks`)
 when the run ends or is interrupted, not one by one as they are written; until then only
 a power loss or a kernel crash can tear one, and
-:func:`bikepark.iotools.rundir.chunk_done` detects that (footer, row count, the chunk's
-case ids and the Parquet page checksums every file carries), so a resume recomputes the
-chunk. See :func:`atomic_write`.
+:func:`bikepark.iotools.rundir.chunk_done` detects that (footer, identity, row count and
+the Parquet page checksums every file carries), so a resume recomputes the chunk. See
+:func:`atomic_write`.
 
 Parquet: :func:`parquet_options` is the one owner of how a table is encoded (codec
 :data:`COMPRESSION`, page checksums, the encodings of a trajectory part).
@@ -179,8 +179,20 @@ def parquet_options(table: pa.Table) -> dict:
 
 def write_parquet(table: pa.Table, where) -> None:
     """Write ``table`` to ``where`` (a path or a writable binary file) with
-    :func:`parquet_options`; not atomic by itself (see :func:`write_table`)."""
-    pq.write_table(table, where, **parquet_options(table))
+    :func:`parquet_options`; not atomic by itself (see :func:`write_table`).
+
+    The schema's metadata (a part's identity,
+    :func:`bikepark.iotools.schema.with_identity`) becomes the file's key-value metadata,
+    also for a trajectory part, whose Arrow schema is not embedded."""
+    opts = parquet_options(table)
+    meta = table.schema.metadata
+    if opts.get("store_schema", True) or not meta:
+        pq.write_table(table, where, **opts)
+        return
+    rows = opts.pop("row_group_size")
+    with pq.ParquetWriter(where, table.schema, **opts) as writer:
+        writer.write_table(table, row_group_size=rows)
+        writer.add_key_value_metadata(meta)
 
 
 def write_table(table: pa.Table, path, durable: bool = True) -> Path:

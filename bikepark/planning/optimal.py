@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import interrupts
 from ..errors import BikeparkError, ParameterError, check_finite
 from ..plant.bicycle import bicycle_rates
 from .base import SOLVED
@@ -279,7 +280,11 @@ def _solve(n, substeps, max_iter, z0, theta_end, limits, phi_end, max_duration,
     p = [limits.wheelbase, energy_weight,
          0.0 if limits.accel_rate_limit is None else limits.accel_rate_limit]
     try:
-        out = solver(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        # CasADi runs Python's signal handlers inside IPOPT and swallows the
+        # KeyboardInterrupt they raise (the solve just fails): a stop signal that came
+        # meanwhile is raised again here (bikepark.interrupts).
+        with interrupts.native_call():
+            out = solver(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
         stats = solver.stats()
         status = STATUS.get(stats["return_status"], str(stats["return_status"]).lower())
         iterations = int(stats.get("iter_count", 0))

@@ -9,6 +9,7 @@ import os
 import signal
 import sys
 
+from ... import interrupts
 from ...errors import BikeparkError
 from ...sim import engines
 from .base import WorkerError
@@ -25,6 +26,7 @@ class SerialExecutor:
 
     def map_chunks(self, fn, tasks):
         for task in tasks:
+            interrupts.check()  # a stop signal a library swallowed in the task before
             yield fn(task, writer=None)
 
 
@@ -58,10 +60,32 @@ def _die_with_parent(parent: int) -> None:
     threading.Thread(target=watch, daemon=True, name="bikepark-parent-watchdog").start()
 
 
+def start_resource_tracker() -> None:
+    """Start multiprocessing's resource tracker (the process that unlinks the semaphores
+    of spawned workers, started by the ``spawn`` and ``forkserver`` pools and by Dask's
+    LocalCluster) with SIGHUP ignored: it ignores SIGINT and SIGTERM itself, but a SIGHUP
+    to the process group (a closed terminal) killed it, and the tracker relaunched after
+    that printed a ``KeyError`` traceback per semaphore. An ignored signal stays ignored
+    across ``exec``."""
+    import threading
+    from multiprocessing import resource_tracker
+
+    if not hasattr(signal, "SIGHUP") or threading.current_thread() is not \
+            threading.main_thread():
+        resource_tracker.ensure_running()
+        return
+    previous = signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    try:
+        resource_tracker.ensure_running()
+    finally:
+        signal.signal(signal.SIGHUP, previous)
+
+
 def _worker_init(parent: int, warm_engine: str | None = None) -> None:
     _die_with_parent(parent)
-    # Ctrl-C goes to the whole foreground process group; only the parent handles it.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # Ctrl-C goes to the whole foreground process group; only the parent handles it (and
+    # a forked worker does not inherit the parent's handlers of SIGTERM and SIGHUP).
+    interrupts.leave_to_parent()
     if warm_engine is not None:
         try:
             engines.warm_up(warm_engine)
@@ -124,17 +148,24 @@ class LocalPoolExecutor:
         from concurrent.futures import ProcessPoolExecutor
 
         if self._pool is None:
+            if self.start_method != "fork":
+                start_resource_tracker()
             self._pool = ProcessPoolExecutor(self.workers, mp_context=self.context,
                                              initializer=_worker_init,
                                              initargs=(os.getpid(), self.warm_engine))
             for _ in range(self.workers):
                 self._pool.submit(_noop)
 
-    def close(self) -> None:
-        """Stop workers started by :meth:`start` that never got to :meth:`map_chunks`."""
-        if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
-            self._pool = None
+    def close(self, wait: bool = True) -> None:
+        """Stop the workers kept by :meth:`start` or ``keep_alive``: once they are idle, or
+        (``wait=False``, after an interrupt) now, killing them in whatever they do."""
+        pool, self._pool = self._pool, None
+        if pool is None:
+            return
+        if wait:
+            pool.shutdown(wait=True, cancel_futures=True)
+        else:
+            _terminate(pool)
 
     def map_chunks(self, fn, tasks):
         from concurrent.futures import FIRST_COMPLETED, wait
@@ -162,6 +193,8 @@ class LocalPoolExecutor:
         except BrokenProcessPool as exc:
             self._pool = None
             _terminate(pool)
+            if interrupts.received() is not None:  # SIGTERM to the group killed a worker
+                raise KeyboardInterrupt from None
             raise WorkerError(f"a worker process died ({exc}); completed chunks are kept, "
                               "run the same command again to resume") from None
         except BaseException:

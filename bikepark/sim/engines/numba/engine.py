@@ -56,7 +56,7 @@ from ...case import (
 )
 from ...reference import certificate_weight_end, certificate_weighted_rhs
 from ...trajectory import OUTPUT_COLUMNS, parked_columns
-from ..base import STATUS_FAILED, STATUS_OK, ChunkResult, check_chunk, summarize_with
+from ..base import METHODS, STATUS_FAILED, STATUS_OK, ChunkResult, check_chunk, summarize_with
 from . import models
 from .cache import compile_once
 from .codes import (
@@ -85,7 +85,7 @@ DEFAULT_TOLERANCES = {"Tsit5": (8e-9, 8e-9), "RK45": (4e-9, 4e-9), "DOP853": (3e
 #: (Sampled control has no tolerances: its pieces are propagated exactly.)
 CONTINUOUS_TOLERANCES = {"Tsit5": (2e-10, 2e-10), "RK45": (1e-10, 1e-10),
                          "DOP853": (1e-12, 1e-12)}
-DEFAULT_METHOD = "Tsit5"
+DEFAULT_METHOD = METHODS["numba"]
 #: Default cap on the number of steps (accepted and rejected) per case.
 DEFAULT_MAX_STEPS = MAX_STEPS
 #: Default cap on the first step [s]. scipy's initial-step heuristic picks a step that
