@@ -56,6 +56,14 @@ GUESS_SPEED = 1.5
 #: Chord speed of the straight-line warm start [m/s], and its shortest duration [s].
 GUESS_CHORD_SPEED = 1.0
 GUESS_MIN_DURATION = 2.0
+#: Clearance the plan keeps from a scene's obstacles and curb at its check points [m]
+#: (eq. ocp_separation), and the factor on it of the warm start's moves (eq. park_unpark).
+MARGIN = 0.05
+GUESS_MARGIN = 1.0
+#: The factor c of the travel term of the margin (eq. ocp_travel), and the smoothing
+#: [m/s and -] of |v| and |tan phi| in it.
+TRAVEL_FACTOR = 1.0
+TRAVEL_SMOOTHING = 1e-2
 #: Lower bound of the final time T [s] (T = 0 only for a start already parked).
 MIN_DURATION = 1e-3
 #: A start closer to the target than this (position [m], heading [rad]) and at rest is
@@ -218,46 +226,96 @@ class OptimalPlan:
 # ---------------------------------------------------------------------------
 
 _NX, _NU = 5, 2  # states (x, y, theta, v, phi), inputs (a, omega)
+_P_SCENE = 7  # parameters before the obstacles' corners: L, w, jerk, body (3), margin
 
 
-@functools.lru_cache(maxsize=8)
-def _nlp(n: int, substeps: int, jerk: bool, max_iter: int):
+@functools.lru_cache(maxsize=16)
+def _nlp(n: int, substeps: int, jerk: bool, max_iter: int, n_obstacles: int = 0,
+         curb: bool = False):
     """The IPOPT solver of the transcribed problem on ``n`` intervals, built once per process.
 
-    Decision vector ``w = (T, X[:, 0], ..., X[:, n], U[:, 0], ..., U[:, n-1])``; parameters
-    ``p = (L [m], energy_weight [s^4/m^2], accel_rate_limit [m/s^3])``. Bounds (limits,
-    start, target) are passed per call, so one solver serves every start and limit.
+    Decision vector ``w = (T, X[:, 0], ..., X[:, n], U[:, 0], ..., U[:, n-1], S)``, with
+    ``S`` the separating lines (eq. ocp_separation): ``(psi, c)`` per check point and
+    obstacle, check point-major. Parameters ``p = (L [m], energy_weight [s^4/m^2],
+    accel_rate_limit [m/s^3], length, width, rear_overhang, margin [m], the obstacles'
+    corners (8 numbers each) [m], the curb's normal and offset (3 numbers) [-, -, m])``.
+    Bounds (limits, start, target) are passed per call, so one solver serves every start,
+    limit and scene with as many obstacles.
     """
     ca = _casadi()
+    n_p = _P_SCENE + 8 * n_obstacles + (3 if curb else 0)
     z = ca.SX.sym("z", _NX)
     u = ca.SX.sym("u", _NU)
     h = ca.SX.sym("h")
-    p = ca.SX.sym("p", 3)
+    p = ca.SX.sym("p", n_p)
     wheelbase, weight, jerk_max = p[0], p[1], p[2]
     rhs = ca.vertcat(z[3] * ca.cos(z[2]), z[3] * ca.sin(z[2]),
                      z[3] * ca.tan(z[4]) / wheelbase, u[0], u[1])      # eq. ocp_dynamics
     f = ca.Function("f", [z, u, p], [rhs])
     zk = z
     hh = h / substeps
+    stages = []
     for _ in range(substeps):                                           # eq. ocp_rk4
         k1 = f(zk, u, p)
         k2 = f(zk + hh / 2 * k1, u, p)
         k3 = f(zk + hh / 2 * k2, u, p)
         k4 = f(zk + hh * k3, u, p)
         zk = zk + hh / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        stages.append(zk)
     step = ca.Function("F", [z, u, h, p], [zk])
+    inner = ca.Function("Fi", [z, u, h, p], [ca.horzcat(*stages[:-1])]) \
+        if substeps > 1 else None
 
     T = ca.SX.sym("T")
     X = ca.SX.sym("X", _NX, n + 1)
     U = ca.SX.sym("U", _NU, n)
     dt = T / n
     defects = [X[:, k + 1] - step(X[:, k], U[:, k], dt, p) for k in range(n)]  # eq. ocp_shooting
-    g = ca.vertcat(*defects)
+    g = [ca.vertcat(*defects)]
+    n_jerk = 0
     if jerk:                                                            # eq. ocp_jerk
         da = U[0, 1:] - U[0, :-1]
-        g = ca.vertcat(g, (da - jerk_max * dt).T, (da + jerk_max * dt).T)
+        g += [(da - jerk_max * dt).T, (da + jerk_max * dt).T]
+        n_jerk = n - 1
+    n_points = n * substeps if (n_obstacles or curb) else 0
+    S = ca.SX.sym("S", 2 * n_obstacles * n_points) if n_obstacles else ca.SX(0, 1)
+    if n_points:                                                        # eq. ocp_separation
+        length, width, rear, margin0 = p[3], p[4], p[5], p[6]
+        offsets = [(length - rear, width / 2), (-rear, width / 2), (-rear, -width / 2),
+                   (length - rear, -width / 2)]
+        radius = ca.sqrt(ca.fmax(rear, length - rear) ** 2 + width ** 2 / 4)
+        h_point = dt / substeps
+        eps = TRAVEL_SMOOTHING
+        points = []
+        for k in range(n):
+            if inner is not None:
+                mids = inner(X[:, k], U[:, k], dt, p)
+                points += [mids[:, j] for j in range(substeps - 1)]
+            points.append(X[:, k + 1])
+        rows = []
+        for j, zj in enumerate(points):
+            # eq. ocp_travel: the margin grows by the travel bound of a sub-step
+            speed = ca.sqrt(zj[3] ** 2 + eps ** 2)
+            turn = ca.sqrt(ca.tan(zj[4]) ** 2 + eps ** 2) / wheelbase
+            margin = margin0 + TRAVEL_FACTOR * h_point * speed * (1 + radius * turn)
+            c, s = ca.cos(zj[2]), ca.sin(zj[2])
+            corners = [(zj[0] + c * ox - s * oy, zj[1] + s * ox + c * oy) for ox, oy in offsets]
+            for m in range(n_obstacles):
+                psi = S[2 * (j * n_obstacles + m)]
+                off = S[2 * (j * n_obstacles + m) + 1]
+                nx, ny = ca.cos(psi), ca.sin(psi)
+                rows += [nx * bx + ny * by - off - margin / 2 for bx, by in corners]
+                base = _P_SCENE + 8 * m
+                rows += [off - nx * p[base + 2 * i] - ny * p[base + 2 * i + 1] - margin / 2
+                         for i in range(4)]
+            if curb:                                                    # eq. ocp_curb
+                base = _P_SCENE + 8 * n_obstacles
+                rows += [p[base] * bx + p[base + 1] * by - p[base + 2] - margin
+                         for bx, by in corners]
+        g.append(ca.vertcat(*rows))
+    g = ca.vertcat(*g)
     cost = T + weight * dt * ca.sumsqr(U[0, :])                         # eq. ocp_cost
-    w = ca.vertcat(T, ca.vec(X), ca.vec(U))
+    w = ca.vertcat(T, ca.vec(X), ca.vec(U), S)
     opts = {"expand": True, "print_time": False, "error_on_fail": False,
             "ipopt": {"print_level": 0, "sb": "yes", "max_iter": max_iter}}
     solver = ca.nlpsol("optimal", "ipopt", {"x": w, "f": cost, "g": g, "p": p}, opts)
@@ -265,27 +323,31 @@ def _nlp(n: int, substeps: int, jerk: bool, max_iter: int):
     lbg = np.zeros(g.shape[0])
     ubg = np.zeros(g.shape[0])
     if jerk:
-        ubg[n_defect:n_defect + n - 1] = 0.0
-        lbg[n_defect:n_defect + n - 1] = -np.inf
-        lbg[n_defect + n - 1:] = 0.0
-        ubg[n_defect + n - 1:] = np.inf
+        lbg[n_defect:n_defect + n_jerk] = -np.inf
+        lbg[n_defect + n_jerk:n_defect + 2 * n_jerk] = 0.0
+        ubg[n_defect + n_jerk:n_defect + 2 * n_jerk] = np.inf
+    ubg[n_defect + 2 * n_jerk:] = np.inf  # the separation and curb rows: >= 0
     return solver, lbg, ubg
 
 
-def _pack(T, X, U) -> np.ndarray:
-    """``w`` from T [s], X (n+1 x 5) and U (n x 2) (column-major ``vec`` of CasADi)."""
-    return np.concatenate(([T], np.asarray(X, float).ravel(), np.asarray(U, float).ravel()))
+def _pack(T, X, U, S=()) -> np.ndarray:
+    """``w`` from T [s], X (n+1 x 5), U (n x 2) and the separators S (column-major
+    ``vec`` of CasADi)."""
+    return np.concatenate(([T], np.asarray(X, float).ravel(), np.asarray(U, float).ravel(),
+                           np.asarray(S, float).ravel()))
 
 
 def _unpack(w: np.ndarray, n: int):
     w = np.asarray(w, float).ravel()
     X = w[1:1 + _NX * (n + 1)].reshape(n + 1, _NX)
-    U = w[1 + _NX * (n + 1):].reshape(n, _NU)
-    return float(w[0]), X, U
+    U = w[1 + _NX * (n + 1):1 + _NX * (n + 1) + _NU * n].reshape(n, _NU)
+    return float(w[0]), X, U, w[1 + _NX * (n + 1) + _NU * n:]
 
 
-def _bounds(n, z0, theta_end, limits: Limits, phi_end: str, max_duration: float):
-    """``lbx``, ``ubx`` of ``w``: limits (eq. ocp_limits), start and target (eq. ocp_terminal)."""
+def _bounds(n, z0, theta_end, limits: Limits, phi_end: str, max_duration: float,
+            n_separators: int = 0):
+    """``lbx``, ``ubx`` of ``w``: limits (eq. ocp_limits), start and target (eq.
+    ocp_terminal); the separators are free."""
     inf = math.inf
 
     def lim(value):
@@ -300,20 +362,30 @@ def _bounds(n, z0, theta_end, limits: Limits, phi_end: str, max_duration: float)
     if phi_end == "zero":
         lo_x[n, 4] = hi_x[n, 4] = 0.0
     lo_u = np.tile([-limits.accel_limit, -lim(limits.steer_rate_limit)], (n, 1))
-    lbx = _pack(MIN_DURATION, lo_x, lo_u)
-    ubx = _pack(max_duration, hi_x, -lo_u)
+    free = np.full(n_separators, inf)
+    lbx = _pack(MIN_DURATION, lo_x, lo_u, -free)
+    ubx = _pack(max_duration, hi_x, -lo_u, free)
     return lbx, ubx
 
 
 def _solve(n, substeps, max_iter, z0, theta_end, limits, phi_end, max_duration,
-           energy_weight, guess):
-    """One IPOPT solve from ``guess = (T, X, U)``: ``(status, iterations, cost, T, X, U)``."""
+           energy_weight, guess, world=None):
+    """One IPOPT solve from ``guess = (T, X, U)``: ``(status, iterations, cost, T, X, U)``.
+
+    ``world`` (a :class:`_World`, the scene in the target frame) adds the separation and
+    curb constraints; the separators start from the guess's separating axes.
+    """
     jerk = limits.accel_rate_limit is not None
-    solver, lbg, ubg = _nlp(n, substeps, jerk, max_iter)
-    lbx, ubx = _bounds(n, z0, theta_end, limits, phi_end, max_duration)
-    w0 = np.clip(_pack(*guess), lbx, ubx)
+    n_obstacles = 0 if world is None else len(world.obstacles)
+    curb = world is not None and world.curb is not None
+    solver, lbg, ubg = _nlp(n, substeps, jerk, max_iter, n_obstacles, curb)
+    S0 = () if not n_obstacles else world.separators(guess, substeps)
+    lbx, ubx = _bounds(n, z0, theta_end, limits, phi_end, max_duration, len(S0))
+    w0 = np.clip(_pack(*guess[:3], S0), lbx, ubx)
     p = [limits.wheelbase, energy_weight,
          0.0 if limits.accel_rate_limit is None else limits.accel_rate_limit]
+    if world is not None:
+        p += world.parameters()
     try:
         out = solver(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
         stats = solver.stats()
@@ -325,7 +397,53 @@ def _solve(n, substeps, max_iter, z0, theta_end, limits, phi_end, max_duration,
         status, iterations, w, cost = f"error: {str(exc).splitlines()[0]}", 0, w0, math.inf
     if not np.all(np.isfinite(w)):
         status, w, cost = "invalid_number", w0, math.inf
-    return (status, iterations, cost, *_unpack(w, n))
+    return (status, iterations, cost, *_unpack(w, n)[:3])
+
+
+class _World:
+    """The scene in the target frame for the NLP (eq. ocp_separation, ocp_curb): the
+    body, the margin, the obstacles' corners and the curb's normal and offset."""
+
+    def __init__(self, scene, body, margin: float):
+        from ..plant.geometry import rectangle_corners
+
+        self.body = body
+        self.margin = margin
+        self.scene = scene
+        self.obstacles = scene.obstacles
+        self.curb = scene.curb
+        self.corners = [rectangle_corners(*ob.as_tuple()) for ob in self.obstacles]
+
+    def parameters(self) -> list[float]:
+        b = self.body
+        out = [b.length, b.width, b.rear_overhang, self.margin]
+        for corners in self.corners:
+            out += [float(v) for v in corners.ravel()]
+        if self.curb is not None:
+            nx, ny = -math.sin(self.curb.psi), math.cos(self.curb.psi)
+            out += [nx, ny, nx * self.curb.x + ny * self.curb.y]
+        return out
+
+    def separators(self, guess, substeps: int) -> np.ndarray:
+        """``(psi, c)`` per check point and obstacle: the separating axis of the guess's
+        body and the obstacle (eq. geo_sat), its line midway between their projections."""
+        from ..plant.geometry import separating_axis
+
+        X = guess[1]
+        n = len(X) - 1
+        t_nodes = np.linspace(0.0, 1.0, n + 1)
+        t_points = (np.arange(n * substeps) + 1.0) / (n * substeps)
+        Xp = np.stack([np.interp(t_points, t_nodes, X[:, i]) for i in range(3)], axis=1)
+        out = np.zeros((len(Xp), len(self.obstacles), 2))
+        for j, (x, y, th) in enumerate(Xp):
+            body = self.body.rectangle(x, y, th)
+            mine = self.body.corners(x, y, th)
+            for m, ob in enumerate(self.obstacles):
+                ux, uy, _ = separating_axis(*body, *ob.as_tuple())
+                u = np.array([ux, uy])
+                out[j, m] = (math.atan2(uy, ux),
+                             0.5 * (np.max(self.corners[m] @ u) + np.min(mine @ u)))
+        return out.ravel()
 
 
 # ---------------------------------------------------------------------------
@@ -352,10 +470,9 @@ def _straight_guess(z0, n):
 def _arc(pose, signed_length, kappa):
     """Pose after ``signed_length`` [m] (negative: reversing) at curvature ``kappa`` [1/m]
     (eq. rs_geometry of :mod:`.reeds_shepp`, its one owner)."""
-    from .reeds_shepp import _pose_along
+    from .reeds_shepp import pose_after
 
-    x, y, th = _pose_along(*pose, kappa, signed_length)
-    return float(x), float(y), float(th)
+    return pose_after(pose, kappa, signed_length)
 
 
 @dataclass(frozen=True)
@@ -395,15 +512,22 @@ def reeds_shepp_segments(start, limits: Limits):
 
 
 def _reeds_shepp_guess(z0, n, limits: Limits):
-    """Reeds-Shepp warm start (eq. ocp_guess_rs), in the target frame; None at the target.
+    """Reeds-Shepp warm start (eq. ocp_guess_rs), in the target frame; None at the target
+    (:func:`_path_guess` along :func:`reeds_shepp_segments`)."""
+    return _path_guess(z0, n, limits, lambda stop: reeds_shepp_segments(stop, limits))
+
+
+def _path_guess(z0, n, limits: Limits, path):
+    """A warm start along a path of arcs and lines (eq. ocp_guess_rs), in the target
+    frame; None at the target, or where ``path`` finds none.
 
     A moving start first brakes at ``accel_limit`` with its steering held (for
-    ``|v0| / accel_limit`` [s]); the shortest Reeds-Shepp path runs from where it stops.
-    Each gear run of length ``l`` [m] is driven with ``s(tau) = l (tau - sin(2 pi tau) /
-    (2 pi))``, so the guess is at rest at every cusp and at the target; its duration is
-    ``max(2 l / v_g, sqrt(2 pi l / a_max), 1 s)`` with ``v_g`` = :data:`GUESS_SPEED`
-    (capped by ``speed_limit``), which keeps its speed and acceleration within the limits.
-    The controls are finite differences, clipped.
+    ``|v0| / accel_limit`` [s]); ``path(stop)`` gives the segments (:class:`Segment`) from
+    where it stops to the target. Each gear run of length ``l`` [m] is driven with
+    ``s(tau) = l (tau - sin(2 pi tau) / (2 pi))``, so the guess is at rest at every cusp
+    and at the target; its duration is ``max(2 l / v_g, sqrt(2 pi l / a_max), 1 s)`` with
+    ``v_g`` = :data:`GUESS_SPEED` (capped by ``speed_limit``), which keeps its speed and
+    acceleration within the limits. The controls are finite differences, clipped.
     """
     accel = limits.accel_limit
     v0, phi0 = float(z0[3]), float(z0[4])
@@ -411,8 +535,8 @@ def _reeds_shepp_guess(z0, n, limits: Limits):
     kappa0 = math.tan(phi0) / limits.wheelbase
     start = tuple(float(c) for c in z0[:3])
     stop = _arc(start, v0 * abs(v0) / (2 * accel), kappa0)
-    segments = reeds_shepp_segments(stop, limits)
-    if not segments and brake_T == 0.0:
+    segments = path(stop)
+    if segments is None or (not segments and brake_T == 0.0):
         return None
     runs = []
     for seg in segments:
@@ -499,7 +623,8 @@ def _wrap(angle: float) -> float:
 def plan_optimal(start, target=(0.0, 0.0, 0.0), *, limits: Limits, phi_start: float = 0.0,
                  phi_end: str = "free", energy_weight: float = 0.0, n_coarse: int = 40,
                  n_fine: int | None = 100, substeps: int = 2, max_iter: int = 3000,
-                 max_duration: float = 200.0) -> OptimalPlan:
+                 max_duration: float = 200.0, scene=None, body=None,
+                 margin: float = MARGIN) -> OptimalPlan:
     """A time-optimal (optionally energy-weighted) plan from ``start`` to ``target`` at rest.
 
     Solves eq. ocp_cost subject to eq. ocp_dynamics, ocp_limits, ocp_terminal and
@@ -534,6 +659,16 @@ def plan_optimal(start, target=(0.0, 0.0, 0.0), *, limits: Limits, phi_start: fl
         IPOPT iteration limit per solve, >= 1. Default 3000.
     max_duration : float
         Upper bound of the final time T [s], > 0. Default 200.
+    scene : bikepark.plant.scene.Scene or None
+        Obstacles and curb (world frame) the body keeps ``margin`` from at every check
+        point (eq. ocp_separation, ocp_curb); then the warm start is the multi-move path
+        into the slot (eq. park_unpark), or the Reeds-Shepp and straight ones where that
+        is not found. Default None: an empty plane.
+    body : bikepark.plant.body.Body or None
+        The car's body; required with a scene.
+    margin : float
+        Clearance [m] the plan keeps from the scene at the check points, >= 0. Default
+        :data:`MARGIN`.
 
     Returns
     -------
@@ -570,6 +705,7 @@ def plan_optimal(start, target=(0.0, 0.0, 0.0), *, limits: Limits, phi_start: fl
     n_fine = None if n_fine is None else _count("n_fine", n_fine, 2)
     substeps = _count("substeps", substeps, 1)
     max_iter = _count("max_iter", max_iter, 1)
+    world_scene = _check_scene(scene, body, margin)
     _casadi()
 
     # the target frame: target at the origin, heading 0 (eq. ocp_terminal)
@@ -598,33 +734,76 @@ def plan_optimal(start, target=(0.0, 0.0, 0.0), *, limits: Limits, phi_start: fl
         return world((0.0, z0[None, :], np.zeros((0, _NU))), "solved", 0, "parked", 0)
 
     guesses = []
-    rs = _reeds_shepp_guess(z0, n_coarse, limits)
-    if rs is not None:
-        guesses.append(("reeds_shepp", rs))
-    guesses.append(("straight", _straight_guess(z0, n_coarse)))
+    solve_in = None
+    n_first = n_coarse
+    if world_scene is not None:
+        # in a scene: one solve on the fine grid (a coarse grid's sparse check points,
+        # with their travel margins, make the slot look too small: eq. ocp_travel)
+        solve_in = _World(world_scene.in_frame(target), body, float(margin))
+        n_first = n_coarse if n_fine is None else n_fine
+        parking = _parking_guess(z0, n_first, limits, solve_in)
+        if parking is not None:
+            guesses.append(("parking", parking))
+    if not guesses:
+        rs = _reeds_shepp_guess(z0, n_first, limits)
+        if rs is not None:
+            guesses.append(("reeds_shepp", rs))
+        guesses.append(("straight", _straight_guess(z0, n_first)))
 
     iterations = 0
     candidates = []
     for name, guess in guesses:
         # the branch of the target heading: where the guess ends (eq. ocp_terminal)
         theta_end = 2 * math.pi * round(guess[1][-1, 2] / (2 * math.pi))
-        status, its, cost, *sol = _solve(n_coarse, substeps, max_iter, z0, theta_end, limits,
-                                         phi_end, max_duration, energy_weight, guess)
+        status, its, cost, *sol = _solve(n_first, substeps, max_iter, z0, theta_end, limits,
+                                         phi_end, max_duration, energy_weight, guess,
+                                         solve_in)
         iterations += its
         candidates.append((status not in SUCCESS, cost, name, status, theta_end, sol))
     # solved first, then least cost; ties keep the order of the guesses (stable sort)
     candidates.sort(key=lambda cand: (cand[0], cand[1]))
     _, _, name, status, theta_end, sol = candidates[0]
-    best = (sol, status, name, n_coarse)
-    if status in SUCCESS and n_fine is not None and n_fine != n_coarse:
+    best = (sol, status, name, n_first)
+    if (status in SUCCESS and n_fine is not None and n_fine != n_first):
         f_status, its, _, *f_sol = _solve(n_fine, substeps, max_iter, z0, theta_end, limits,
                                           phi_end, max_duration, energy_weight,
-                                          _resample_solution(sol, n_fine))
+                                          _resample_solution(sol, n_fine), solve_in)
         iterations += its
         if f_status in SUCCESS:
             best = (f_sol, f_status, name, n_fine)
     sol, status, name, n = best
     return world(sol, status, iterations, name, n)
+
+
+def _check_scene(scene, body, margin):
+    """``scene`` (None for an empty one), after checking ``body`` and ``margin``."""
+    from ..plant.body import Body
+    from ..plant.scene import Scene
+
+    if scene is None:
+        return None
+    if not isinstance(scene, Scene):
+        raise ParameterError("scene", scene, "a bikepark.plant.scene.Scene or None")
+    if not isinstance(body, Body):
+        raise ParameterError("body", body, "a bikepark.plant.body.Body (a scene needs one)")
+    margin = check_finite("margin", margin)
+    if not margin >= 0:
+        raise ParameterError("margin", margin, "margin >= 0")
+    return None if scene.empty else scene
+
+
+def _parking_guess(z0, n, limits: Limits, world: _World):
+    """The multi-move warm start into the slot (eq. park_unpark) from where a moving start
+    stops (:func:`_path_guess`); None where no way out of the slot is found. Its moves
+    keep :data:`GUESS_MARGIN` times the plan's margin."""
+    from .parking import parking_path
+
+    def path(stop):
+        segments = parking_path(stop, world.scene, world.body, limits.turning_radius,
+                                GUESS_MARGIN * world.margin)
+        return None if segments is None else [Segment(*seg) for seg in segments]
+
+    return _path_guess(z0, n, limits, path)
 
 
 def _vector(name: str, value, size: int) -> np.ndarray:

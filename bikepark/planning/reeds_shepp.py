@@ -135,6 +135,13 @@ def _pose_along(x0, y0, th0, kappa, sigma):
             y0 - (np.cos(th) - math.cos(th0)) / kappa, th)
 
 
+def pose_after(pose, kappa: float, sigma: float) -> tuple[float, float, float]:
+    """The pose ``(x [m], y [m], theta [rad])`` after the signed arc length ``sigma`` [m]
+    (negative: reversing) on curvature ``kappa`` [1/m] from ``pose`` (eq. rs_geometry)."""
+    x, y, th = _pose_along(*pose, kappa, sigma)
+    return float(x), float(y), float(th)
+
+
 def plan(start, goal, turning_radius: float, v_max: float, accel: float, dt: float,
          wheelbase: float, steer_rate: float | None = None) -> Plan:
     """The shortest Reeds-Shepp path from ``start`` to ``goal`` under the speed profile.
