@@ -60,6 +60,10 @@ GUESS_MIN_DURATION = 2.0
 #: (eq. ocp_separation), and the factor on it of the warm start's moves (eq. park_unpark).
 MARGIN = 0.05
 GUESS_MARGIN = 1.0
+#: IPOPT iterations of a scene-blind warm start in a scene (where the multi-move search
+#: finds no way out of the slot): it starts across the obstacles and, in the slots
+#: studied, did not converge in 3000 iterations either.
+FALLBACK_MAX_ITER = 300
 #: The factor c of the travel term of the margin (eq. ocp_travel), and the smoothing
 #: [m/s and -] of |v| and |tan phi| in it.
 TRAVEL_FACTOR = 1.0
@@ -237,13 +241,15 @@ def _nlp(n: int, substeps: int, jerk: bool, max_iter: int, n_obstacles: int = 0,
     Decision vector ``w = (T, X[:, 0], ..., X[:, n], U[:, 0], ..., U[:, n-1], S)``, with
     ``S`` the separating lines (eq. ocp_separation): ``(psi, c)`` per check point and
     obstacle, check point-major. Parameters ``p = (L [m], energy_weight [s^4/m^2],
-    accel_rate_limit [m/s^3], length, width, rear_overhang, margin [m], the obstacles'
-    corners (8 numbers each) [m], the curb's normal and offset (3 numbers) [-, -, m])``.
+    accel_rate_limit [m/s^3])``, in a scene followed by ``(length, width, rear_overhang,
+    margin [m], the obstacles' corners (8 numbers each) [m], the curb's unit normal and
+    offset (3 numbers) [-, -, m])``.
     Bounds (limits, start, target) are passed per call, so one solver serves every start,
     limit and scene with as many obstacles.
     """
     ca = _casadi()
-    n_p = _P_SCENE + 8 * n_obstacles + (3 if curb else 0)
+    scene = bool(n_obstacles or curb)
+    n_p = _P_SCENE + 8 * n_obstacles + (3 if curb else 0) if scene else 3
     z = ca.SX.sym("z", _NX)
     u = ca.SX.sym("u", _NU)
     h = ca.SX.sym("h")
@@ -277,7 +283,7 @@ def _nlp(n: int, substeps: int, jerk: bool, max_iter: int, n_obstacles: int = 0,
         da = U[0, 1:] - U[0, :-1]
         g += [(da - jerk_max * dt).T, (da + jerk_max * dt).T]
         n_jerk = n - 1
-    n_points = n * substeps if (n_obstacles or curb) else 0
+    n_points = n * substeps if scene else 0
     S = ca.SX.sym("S", 2 * n_obstacles * n_points) if n_obstacles else ca.SX(0, 1)
     if n_points:                                                        # eq. ocp_separation
         length, width, rear, margin0 = p[3], p[4], p[5], p[6]
@@ -755,7 +761,10 @@ def plan_optimal(start, target=(0.0, 0.0, 0.0), *, limits: Limits, phi_start: fl
     for name, guess in guesses:
         # the branch of the target heading: where the guess ends (eq. ocp_terminal)
         theta_end = 2 * math.pi * round(guess[1][-1, 2] / (2 * math.pi))
-        status, its, cost, *sol = _solve(n_first, substeps, max_iter, z0, theta_end, limits,
+        # in a scene, a scene-blind guess gets few iterations (it crosses the obstacles)
+        cap = max_iter if solve_in is None or name == "parking" else min(max_iter,
+                                                                         FALLBACK_MAX_ITER)
+        status, its, cost, *sol = _solve(n_first, substeps, cap, z0, theta_end, limits,
                                          phi_end, max_duration, energy_weight, guess,
                                          solve_in)
         iterations += its
