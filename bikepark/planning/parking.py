@@ -32,9 +32,10 @@ a slot is found by driving, and parking is leaving backwards. From the target, b
 straight until the clearance to the scene (eq. scene_clearance) reaches a margin; then,
 until a way out is free, drive forward at full lock away from the curb until the
 clearance reaches the margin and back at full lock towards the curb likewise (each move
-turns the car further out, as in Vlasak, Sojka and Hanzalek, "Parallel Parking: Optimal
-Entry and Minimum Slot Dimensions", VEHITS 2022, SciTePress, who find the entry
-positions by simulating the car's way out of the slot). The way out is a forward arc at
+turns the car further out; Vlasak, Sojka and Hanzalek, "Parallel Parking: Optimal Entry
+and Minimum Slot Dimensions", SciTePress 2022, arXiv:2205.02523, likewise compute their
+feasible paths by simulating the car's movement between the slot's entry and goal
+positions). The way out is a forward arc at
 full lock away from the curb, a straight stretch if needed and a full-lock arc back to
 the target's heading at the start's offset (or, where that shape does not fit, the
 shortest Reeds-Shepp path to the start), checked like the moves; the start is joined by
