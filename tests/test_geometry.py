@@ -175,6 +175,11 @@ def test_compiled_geometry_equals_the_python_geometry(sample):
         assert sd(*a, *b) == pytest.approx(_sd(a, b), rel=1e-12, abs=1e-12)
         assert hp(*a, 0.5, -0.2, 0.4) == pytest.approx(
             halfplane_signed_distance(*a, 0.5, -0.2, 0.4), rel=1e-12, abs=1e-12)
+    tb, stb = compiled(travel_bound, inline=False), compiled(step_travel_bound, inline=False)
+    assert tb(0.03, -0.04, 0.2, 3.0) == pytest.approx(travel_bound(0.03, -0.04, 0.2, 3.0),
+                                                     rel=1e-15)  # FMA contraction
+    assert stb(1.5, -0.3, 0.02, 3.0) == pytest.approx(step_travel_bound(1.5, -0.3, 0.02, 3.0),
+                                                      rel=1e-15)
     scene = slot_scene(BODY, (1.0, 2.0, 0.3), Slot(7.5, 0.25),
                        (Rectangle(12.0, 3.0, 0.0, 4.7, 1.85),))
     data = scene.to_array()

@@ -240,3 +240,6 @@ def test_a_scene_needs_a_body_and_a_good_margin():
     with pytest.raises(ParameterError, match="margin >= 0"):
         op.plan_optimal((10.0, 3.0, 0.0, 0.0), limits=limits, scene=_scene(1.6), body=BODY,
                         margin=-0.1)
+    # a slot shorter than the body: the car parked at the target overlaps its neighbours
+    with pytest.raises(ParameterError, match="the body parked at the target clear"):
+        op.plan_optimal((10.0, 3.0, 0.0, 0.0), limits=limits, scene=_scene(0.9), body=BODY)

@@ -673,8 +673,8 @@ def plan_optimal(start, target=(0.0, 0.0, 0.0), *, limits: Limits, phi_start: fl
     body : bikepark.plant.body.Body or None
         The car's body; required with a scene.
     margin : float
-        Clearance [m] the plan keeps from the scene at the check points, >= 0. Default
-        :data:`MARGIN`.
+        Clearance [m] the plan keeps from the scene at the check points, >= 0 (at most
+        half the body's clearance parked at the target). Default :data:`MARGIN`.
 
     Returns
     -------
@@ -687,7 +687,8 @@ def plan_optimal(start, target=(0.0, 0.0, 0.0), *, limits: Limits, phi_start: fl
     MissingDependencyError
         CasADi or rsplan is not installed.
     ParameterError
-        A bad argument (one line naming it and its rule).
+        A bad argument (one line naming it and its rule), or a scene that the body
+        parked at the target touches.
     """
     t_begin = time.perf_counter()
     if not isinstance(limits, Limits):
@@ -745,7 +746,13 @@ def plan_optimal(start, target=(0.0, 0.0, 0.0), *, limits: Limits, phi_start: fl
     if world_scene is not None:
         # in a scene: one solve on the fine grid (a coarse grid's sparse check points,
         # with their travel margins, make the slot look too small: eq. ocp_travel)
-        solve_in = _World(world_scene.in_frame(target), body, float(margin))
+        local = world_scene.in_frame(target)
+        parked_clearance = local.clearance(body, 0.0, 0.0, 0.0)
+        if not parked_clearance > 0:
+            raise ParameterError("scene", f"clearance {parked_clearance:.3g} m at the target",
+                                 "the body parked at the target clear of the scene")
+        # a target nearer the scene than the margin keeps half its own clearance
+        solve_in = _World(local, body, min(float(margin), 0.5 * parked_clearance))
         n_first = n_coarse if n_fine is None else n_fine
         parking = _parking_guess(z0, n_first, limits, solve_in)
         if parking is not None:
