@@ -40,10 +40,6 @@ import math
 
 import numpy as np
 
-#: Corner order of :func:`rectangle_corner`, counter-clockwise: front-left, rear-left,
-#: rear-right, front-right, as signs of (half-length, half-width).
-CORNER_SIGNS = ((1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0), (1.0, -1.0))
-
 
 def rectangle_corner(cx, cy, heading, length, width, i):
     """Corner ``i`` (0..3, counter-clockwise from the front-left) of a rectangle [m].
@@ -74,8 +70,8 @@ def rectangle_corner(cx, cy, heading, length, width, i):
 
 
 def rectangle_corners(cx, cy, heading, length, width) -> np.ndarray:
-    """The four corners of a rectangle, shape (4, 2) [m], in :data:`CORNER_SIGNS` order
-    (for drawing; the distances use :func:`rectangle_corner`)."""
+    """The four corners of a rectangle, shape (4, 2) [m], counter-clockwise from the
+    front-left (:func:`rectangle_corner`; for drawing and the planner's constraints)."""
     return np.array([rectangle_corner(cx, cy, heading, length, width, i) for i in range(4)])
 
 
@@ -164,22 +160,10 @@ def _corner_edge_distance(ax, ay, ath, al, aw, bx, by, bth, bl, bw):
 
 
 def rectangle_signed_distance(ax, ay, ath, al, aw, bx, by, bth, bl, bw):
-    """Signed distance [m] of two rectangles (eq. geo_signed_distance): the gap when
-    they are disjoint, 0 when they touch, minus the penetration depth (the length of the
-    shortest translation that separates their interiors) when they overlap.
-
-    Parameters
-    ----------
-    ax, ay, ath, al, aw : float
-        Rectangle A: centre [m], heading [rad], length and width [m].
-    bx, by, bth, bl, bw : float
-        Rectangle B, likewise.
-
-    Returns
-    -------
-    float
-        ``d(A, B) = d(B, A)`` [m].
-    """
+    """Signed distance ``d(A, B) = d(B, A)`` [m] of two rectangles, given as in
+    :func:`separating_axis` (eq. geo_signed_distance): the gap when they are disjoint, 0
+    when they touch, minus the penetration depth (the length of the shortest translation
+    that separates their interiors) when they overlap."""
     _, _, gap = separating_axis(ax, ay, ath, al, aw, bx, by, bth, bl, bw)
     if gap <= 0.0:
         return gap
