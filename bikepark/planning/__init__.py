@@ -6,8 +6,9 @@ arrays ``t, x, y, theta, v, a, kappa`` with signed speed, its cusps, its length 
 time it took; the ``reeds_shepp`` controller (:mod:`bikepark.controllers.reeds_shepp`)
 tracks any such plan. :mod:`.reeds_shepp` plans the shortest Reeds-Shepp path (``rsplan``)
 under a speed profile; :mod:`.optimal` solves a time-optimal problem with CasADi and IPOPT
-(``docs/optimal.md``). Numerical core: imports numpy and the plant only (``rsplan`` and
-``casadi`` lazily).
+(``docs/optimal.md``), in a scene too; :mod:`.parking` has the closed-form one-move
+minimum slot and the multi-move path into a slot that warm-starts it. Numerical core:
+imports numpy and the plant only (``rsplan`` and ``casadi`` lazily).
 """
 
 from .base import Plan

@@ -11,6 +11,13 @@ uniform grid over a free final time ``T``, warm-started from a Reeds-Shepp path 
 a straight-line guess at a coarse grid, and refined on a fine grid from the better of the
 two (``docs/optimal.md`` states the problem, the guesses and the refinement).
 
+In a scene (parked cars, obstacles and a curb, :mod:`bikepark.plant.scene`) the body keeps
+a margin from every obstacle at every check point, exactly: a separating line per check
+point and obstacle (eq. ocp_separation), the body's corners on the road side of the curb
+(eq. ocp_curb), the margin grown by the travel bound of a sub-step (eq. ocp_travel); the
+warm start is a multi-move path into the slot (:mod:`.parking`, eq. park_unpark), and the
+plan may change gear as often as it needs (``docs/optimal.md``, "parking in a scene").
+
 IPOPT is a local method: the plan is a locally optimal open-loop reference, not a
 certificate of the global minimum time. A solver failure is the plan's ``status``, never
 an exception. CasADi and rsplan are imported lazily (``pip install 'bikepark[optimal]'``);
@@ -483,8 +490,9 @@ def _arc(pose, signed_length, kappa):
 
 @dataclass(frozen=True)
 class Segment:
-    """One segment of a Reeds-Shepp path: curvature ``kappa`` (``+-1/R`` or 0) [1/m],
-    ``direction`` (+1 forward, -1 reverse) and ``length`` > 0 [m]."""
+    """One segment of a warm start's path (Reeds-Shepp, or the multi-move path into a
+    slot): curvature ``kappa`` (``+-1/R`` or 0) [1/m], ``direction`` (+1 forward, -1
+    reverse) and ``length`` > 0 [m]."""
 
     kappa: float
     direction: int
