@@ -41,16 +41,16 @@ def straight_guess(z0, n):
 def _arc(pose, signed_length, kappa):
     """Pose after ``signed_length`` [m] (negative: reversing) at curvature ``kappa`` [1/m]
     (eq. rs_geometry of :mod:`.reeds_shepp`, its one owner)."""
-    from .reeds_shepp import _pose_along
+    from .reeds_shepp import pose_after
 
-    x, y, th = _pose_along(*pose, kappa, signed_length)
-    return float(x), float(y), float(th)
+    return pose_after(pose, kappa, signed_length)
 
 
 @dataclass(frozen=True)
 class Segment:
-    """One segment of a Reeds-Shepp path: curvature ``kappa`` (``+-1/R`` or 0) [1/m],
-    ``direction`` (+1 forward, -1 reverse) and ``length`` > 0 [m]."""
+    """One segment of a warm start's path (Reeds-Shepp, or the multi-move path into a
+    slot): curvature ``kappa`` (``+-1/R`` or 0) [1/m], ``direction`` (+1 forward, -1
+    reverse) and ``length`` > 0 [m]."""
 
     kappa: float
     direction: int
@@ -83,12 +83,20 @@ def reeds_shepp_segments(start, limits: Limits):
 
 
 def reeds_shepp_guess(z0, n, limits: Limits):
-    """Reeds-Shepp warm start (eq. ocp_guess_rs), in the target frame; None at the target.
+    """Reeds-Shepp warm start (eq. ocp_guess_rs), in the target frame; None at the target
+    (:func:`path_guess` along :func:`reeds_shepp_segments`)."""
+    return path_guess(z0, n, limits, lambda stop: reeds_shepp_segments(stop, limits))
+
+
+def path_guess(z0, n, limits: Limits, path):
+    """A warm start along a path of arcs and lines (eq. ocp_guess_rs), in the target
+    frame; None at the target, or where ``path`` finds none.
 
     A moving start first brakes at ``accel_limit`` with its steering held (for
-    ``|v0| / accel_limit`` [s]); the shortest Reeds-Shepp path runs from where it stops.
-    Each gear run of length ``l`` [m] is driven with ``s(tau) = l (tau - sin(2 pi tau) /
-    (2 pi))``, so the guess is at rest at every cusp and at the target; its duration is
+    ``|v0| / accel_limit`` [s]); ``path(stop)`` gives the segments (:class:`Segment`) from
+    where it stops to the target. Each gear run of length ``l`` [m] is driven with
+    ``s(tau) = l (tau - sin(2 pi tau) / (2 pi))``, so the guess is at rest at every cusp
+    and at the target; its duration is
     ``max(2 l / v_g, sqrt(2 pi l / a_max), 1 s)`` with ``v_g`` = :data:`GUESS_SPEED`
     (capped by ``speed_limit``), which keeps its speed and acceleration within the limits.
     The controls are finite differences, clipped.
@@ -99,8 +107,8 @@ def reeds_shepp_guess(z0, n, limits: Limits):
     kappa0 = math.tan(phi0) / limits.wheelbase
     start = tuple(float(c) for c in z0[:3])
     stop = _arc(start, v0 * abs(v0) / (2 * accel), kappa0)
-    segments = reeds_shepp_segments(stop, limits)
-    if not segments and brake_T == 0.0:
+    segments = path(stop)
+    if segments is None or (not segments and brake_T == 0.0):
         return None
     runs = []
     for seg in segments:
