@@ -255,6 +255,18 @@ def test_bad_values(old, new, path, rule):
     assert rule in msg, msg
 
 
+@pytest.mark.parametrize("sweep, shown", [
+    ("{linspace: [0.2, 2.0, 1000]}", "0.2"),   # every value out of the rule: the first
+    ("[1.4, 0.75, 3.0, 1.2]", "0.75"),        # one value out, inside the list
+    ("{linspace: [3.0, 1.0, 5]}", "1"),       # the last value of a falling sweep
+])
+def test_the_first_value_of_a_sweep_out_of_its_rule_is_shown(sweep, shown):
+    """A long sweep is checked at its extremes first; one out of the rule is still named
+    exactly, as a per-value check names it."""
+    msg = error_of(with_line("k2: 1.4", f"k2: {sweep}"))
+    assert msg == f"s.yaml: cases.forward.gains.k2 = {shown}: must satisfy k2 > 1 (Theorem 1)"
+
+
 def test_value_is_shown():
     msg = error_of(with_line("k2: 1.4", "k2: 0.75"))
     assert msg == "s.yaml: cases.forward.gains.k2 = 0.75: must satisfy k2 > 1 (Theorem 1)"

@@ -232,6 +232,16 @@ class Context:
         an angle's bounds in degrees)."""
         values = self.sweep(value, path, angle=parameter.angle, nullable=parameter.nullable,
                             max_linspace=max_linspace)
+        numbers = [v for v in values if v is not None]
+        if parameter.kind == "float" and not parameter.integer and len(numbers) > 2:
+            # a float's rule is an interval: its extremes pass exactly when every value
+            # does (a million-value sweep is checked in two calls, not a million)
+            try:
+                parameter.check(min(numbers))
+                parameter.check(max(numbers))
+                return values
+            except ParameterError:
+                pass  # the loop below names the first value out of the rule
         for v in values:
             self.check_parameter(v, path, parameter)
         return values
