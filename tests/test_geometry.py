@@ -208,7 +208,7 @@ def test_body_corners_around_the_rear_axle():
     ({"length": 0.0, "width": 1.85, "rear_overhang": 0.0}, "body.length = 0 violates"),
     ({"length": 4.7, "width": -1.0, "rear_overhang": 1.0}, "body.width"),
     ({"length": 4.7, "width": 1.85, "rear_overhang": 4.7}, "rear_overhang in [0, length)"),
-    ({"length": 4.7, "width": 1.85, "rear_overhang": -0.1}, "rear_overhang in [0, length)"),
+    ({"length": 4.7, "width": 1.85, "rear_overhang": -0.1}, "rear_overhang >= 0"),
     ({"length": "long", "width": 1.85, "rear_overhang": 1.0}, "body.length"),
 ])
 def test_bad_bodies_are_one_line(kwargs, words):

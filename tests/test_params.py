@@ -20,6 +20,8 @@ from bikepark.experiment.spec.sections import GAIN_KEYS
 from bikepark.params import ParameterSet, by_name
 from bikepark.planning.limits import LIMITS_PARAMETERS, Limits
 from bikepark.plant import PLANT_FIELDS, PLANT_PARAMETERS, Plant
+from bikepark.plant.body import BODY_PARAMETERS, Body
+from bikepark.plant.scene import RECTANGLE_PARAMETERS, SLOT_PARAMETERS, Rectangle, Slot
 from bikepark.sim.case import (
     NOISE_PARAMETERS,
     PAPER_GAINS,
@@ -32,7 +34,8 @@ from bikepark.sim.case import (
 
 #: Every dataclass declared by records, with its records.
 DECLARED = [(Plant, PLANT_PARAMETERS), (ParkTolerance, PARK_TOLERANCE_PARAMETERS),
-            (Limits, LIMITS_PARAMETERS),
+            (Limits, LIMITS_PARAMETERS), (Body, BODY_PARAMETERS), (Slot, SLOT_PARAMETERS),
+            (Rectangle, RECTANGLE_PARAMETERS),
             *((c.params, c.parameters) for c in CONTROLLERS.values())]
 IDS = [cls.__name__ for cls, _ in DECLARED]
 
@@ -181,7 +184,8 @@ def test_the_spec_reports_the_records_rule(section, records):
 def test_the_spec_plant_keys_are_the_records():
     with pytest.raises(SpecError) as info:
         _spec(plant={"steer_limt": 0.5})
-    assert f"(allowed: {', '.join(p.name for p in PLANT_PARAMETERS)})" in str(info.value)
+    allowed = ", ".join([*(p.name for p in PLANT_PARAMETERS), "body"])
+    assert f"(allowed: {allowed})" in str(info.value)
     assert "did you mean 'steer_limit'" in str(info.value)
     assert PLANT_FIELDS == tuple(p.name for p in PLANT_PARAMETERS)
     s = _spec(plant={"steer_limit": {"degrees": [30, None]}})

@@ -44,6 +44,7 @@ a run get Theorem 1's columns. ``docs/architecture.md`` shows how to add one.
 
 from __future__ import annotations
 
+import inspect
 import math
 from dataclasses import dataclass
 from types import ModuleType
@@ -123,8 +124,8 @@ class ControllerType:
     def parameters(self) -> tuple[Parameter, ...]:
         return self.params.PARAMETERS
 
-    def case_parameters(self, params: ControllerParams, start, target,
-                        plant) -> tuple[np.ndarray, float]:
+    def case_parameters(self, params: ControllerParams, start, target, plant, scene=None,
+                        body=None) -> tuple[np.ndarray, float]:
         """``(p, seconds)`` of one case: the functions' ``case_parameters`` hook (a
         planner's per-case data and the wall time it took), else
         ``(params.as_array(), 0.0)``.
@@ -138,11 +139,20 @@ class ControllerType:
             ``(x*, y*, theta*)`` [m, m, rad].
         plant : bikepark.plant.Plant
             The car (its limits, for a planner).
+        scene : bikepark.plant.scene.Scene, optional
+            The obstacles and the curb (world frame), passed to a hook that takes
+            ``scene`` and ``body`` (a planner that knows the scene); the others never
+            see it.
+        body : bikepark.plant.body.Body, optional
+            The car's body, with ``scene``.
         """
         hook = getattr(self.functions, "case_parameters", None)
         if hook is None:
             return params.as_array(), 0.0
-        p, seconds = hook(params, tuple(start), tuple(target), plant)
+        extra = {}
+        if scene is not None and "scene" in inspect.signature(hook).parameters:
+            extra = {"scene": scene, "body": body}
+        p, seconds = hook(params, tuple(start), tuple(target), plant, **extra)
         return np.ascontiguousarray(p, dtype=float), float(seconds)
 
     def plan_bound(self, values: dict, plant: dict, distance: float):

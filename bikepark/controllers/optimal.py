@@ -83,9 +83,12 @@ def check_available() -> None:
     optimal.check_available()
 
 
-def make_plan(params: Optimal, start, target, plant):
+def make_plan(params: Optimal, start, target, plant, scene=None, body=None):
     """The case's plan as a :class:`bikepark.planning.Plan` (``status`` the solver's;
-    a failed solve is a plan that stays at rest at the start)."""
+    a failed solve is a plan that stays at rest at the start): with a ``scene``
+    (:class:`bikepark.plant.scene.Scene`, world frame) and the car's ``body``
+    (:class:`bikepark.plant.body.Body`), one that keeps the body out of the scene
+    (``docs/optimal.md``, "parking in a scene")."""
     from ..planning import optimal
 
     n = int(params.n_intervals)
@@ -95,7 +98,8 @@ def make_plan(params: Optimal, start, target, plant):
         limits = dataclasses.replace(limits, speed_limit=abs(v0))
     solution = optimal.plan_optimal((*start[:3], v0), target, limits=limits,
                                     energy_weight=params.energy_weight,
-                                    n_coarse=max(10, n // 2), n_fine=n)
+                                    n_coarse=max(10, n // 2), n_fine=n, scene=scene,
+                                    body=body)
     return optimal.as_plan(solution, params.plan_dt)
 
 
@@ -111,9 +115,10 @@ def plan_bound(values: dict, plant: dict, distance: float) -> tuple[float, str]:
             f"a plan of up to {MAX_DURATION:g} s every plan_dt {plan_dt:g} s")
 
 
-def case_parameters(params: Optimal, start, target, plant):
-    """``(p, planning time [s])``: the tracker's gains and the sampled plan."""
-    return plan_parameters(params, make_plan(params, start, target, plant))
+def case_parameters(params: Optimal, start, target, plant, scene=None, body=None):
+    """``(p, planning time [s])``: the tracker's gains and the sampled plan (in the
+    ``scene`` with the car's ``body``, if given: :func:`make_plan`)."""
+    return plan_parameters(params, make_plan(params, start, target, plant, scene, body))
 
 
 

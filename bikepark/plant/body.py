@@ -28,7 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ParameterError, check_finite
+from ..errors import ParameterError
+from ..params import Parameter, ParameterSet
 from .geometry import rectangle_corners
 
 
@@ -82,31 +83,32 @@ def step_travel_bound(speed, turn_rate, h, radius):
     return h * (abs(speed) + radius * abs(turn_rate))
 
 
-@dataclass(frozen=True)
-class Body:
-    """The car's body, a rectangle around the rear axle (eq. body_rectangle).
+#: The car's body: the fields of :class:`Body` and the keys of a spec's ``plant.body``
+#: (eq. body_rectangle).
+BODY_PARAMETERS = (
+    Parameter("length", "m", "bumper to bumper (eq. body_rectangle)", greater_than=0.0),
+    Parameter("width", "m", "side to side (eq. body_rectangle)", greater_than=0.0),
+    Parameter("rear_overhang", "m", "from the rear axle centre back to the rear bumper, "
+              "less than length (eq. body_rectangle)", at_least=0.0),
+)
+#: Field names of :class:`Body`, in order (the spec's ``plant.body`` keys).
+BODY_FIELDS = tuple(p.name for p in BODY_PARAMETERS)
 
-    Parameters
-    ----------
-    length : float
-        Bumper to bumper [m], > 0.
-    width : float
-        Side to side [m], > 0.
-    rear_overhang : float
-        From the rear axle centre back to the rear bumper [m], in ``[0, length)``.
-    """
+
+@dataclass(frozen=True)
+class Body(ParameterSet):
+    """The car's body, a rectangle around the rear axle (eq. body_rectangle)."""
+
+    PARAMETERS = BODY_PARAMETERS
+    ERROR_PREFIX = "body."
 
     length: float
     width: float
     rear_overhang: float
 
     def __post_init__(self) -> None:
-        for name in ("length", "width", "rear_overhang"):
-            object.__setattr__(self, name, check_finite(f"body.{name}", getattr(self, name)))
-        for name in ("length", "width"):
-            if not getattr(self, name) > 0:
-                raise ParameterError(f"body.{name}", getattr(self, name), f"{name} > 0")
-        if not 0.0 <= self.rear_overhang < self.length:
+        super().__post_init__()
+        if not self.rear_overhang < self.length:
             raise ParameterError("body.rear_overhang", self.rear_overhang,
                                  f"rear_overhang in [0, length) = [0, {self.length:g}) m")
 

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ParameterError, check_finite
+from ..params import Parameter, ParameterSet
 from .body import Body, body_centre
 from .geometry import halfplane_signed_distance, rectangle_signed_distance
 
@@ -46,31 +47,29 @@ def _finite(owner: str, obj, names) -> None:
         object.__setattr__(obj, name, check_finite(f"{owner}.{name}", getattr(obj, name)))
 
 
-@dataclass(frozen=True)
-class Rectangle:
-    """An obstacle: a rectangle in the world frame.
+#: An obstacle: the fields of :class:`Rectangle` and the keys of each entry of a spec's
+#: ``scene.obstacles``.
+RECTANGLE_PARAMETERS = (
+    Parameter("x", "m", "x of the centre"),
+    Parameter("y", "m", "y of the centre"),
+    Parameter("theta", "rad", "heading of its length", angle=True),
+    Parameter("length", "m", "side along theta", greater_than=0.0),
+    Parameter("width", "m", "side across theta", greater_than=0.0),
+)
 
-    Parameters
-    ----------
-    x, y : float
-        Centre [m].
-    theta : float
-        Heading of its length [rad].
-    length, width : float
-        Side lengths [m], > 0.
-    """
+
+@dataclass(frozen=True)
+class Rectangle(ParameterSet):
+    """An obstacle: a rectangle in the world frame."""
+
+    PARAMETERS = RECTANGLE_PARAMETERS
+    ERROR_PREFIX = "obstacle."
 
     x: float
     y: float
     theta: float
     length: float
     width: float
-
-    def __post_init__(self) -> None:
-        _finite("obstacle", self, RECTANGLE_FIELDS)
-        for name in ("length", "width"):
-            if not getattr(self, name) > 0:
-                raise ParameterError(f"obstacle.{name}", getattr(self, name), f"{name} > 0")
 
     def as_tuple(self) -> tuple[float, float, float, float, float]:
         """``(x, y, theta, length, width)``."""
@@ -91,27 +90,27 @@ class Curb:
         _finite("curb", self, ("x", "y", "psi"))
 
 
-@dataclass(frozen=True)
-class Slot:
-    """A parallel-parking slot around the target (eq. scene_slot).
+#: A parallel-parking slot: the fields of :class:`Slot` and the keys of a spec's
+#: ``scene.slot`` (eq. scene_slot).
+SLOT_PARAMETERS = (
+    Parameter("length", "m", "gap between the bumpers of the two parked cars "
+              "(eq. scene_slot)", greater_than=0.0),
+    Parameter("curb_gap", "m", "from the right side of the body parked at the target to "
+              "the curb (eq. scene_slot)", at_least=0.0),
+)
+#: Field names of :class:`Slot`, in order (the spec's ``scene.slot`` keys).
+SLOT_FIELDS = tuple(p.name for p in SLOT_PARAMETERS)
 
-    Parameters
-    ----------
-    length : float
-        Gap between the bumpers of the two parked cars [m], > 0.
-    curb_gap : float
-        From the right side of the body parked at the target to the curb [m], >= 0.
-    """
+
+@dataclass(frozen=True)
+class Slot(ParameterSet):
+    """A parallel-parking slot around the target (eq. scene_slot)."""
+
+    PARAMETERS = SLOT_PARAMETERS
+    ERROR_PREFIX = "slot."
 
     length: float
     curb_gap: float
-
-    def __post_init__(self) -> None:
-        _finite("slot", self, ("length", "curb_gap"))
-        if not self.length > 0:
-            raise ParameterError("slot.length", self.length, "length > 0")
-        if not self.curb_gap >= 0:
-            raise ParameterError("slot.curb_gap", self.curb_gap, "curb_gap >= 0")
 
 
 @dataclass(frozen=True)

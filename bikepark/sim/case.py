@@ -29,6 +29,8 @@ from ..controllers import ControllerParams
 from ..errors import ParameterError, check_finite
 from ..params import Parameter, ParameterSet
 from ..plant import Plant, bicycle
+from ..plant.body import Body
+from ..plant.scene import Rectangle, Scene, Slot, slot_scene
 
 LOOP_NORMALIZED = "normalized"
 LOOP_CARTESIAN = "cartesian"
@@ -163,6 +165,12 @@ class Case:
         Continuous (default) or sampled control, and measurement noise.
     park_tolerance : ParkTolerance
         What "parked" means.
+    body : Body, optional
+        The car's body (eq. body_rectangle); needed by a scene.
+    slot : Slot, optional
+        A parallel-parking slot around the target (eq. scene_slot).
+    obstacles : tuple of Rectangle
+        Extra obstacles (world frame).
     """
 
     x0: float
@@ -177,6 +185,9 @@ class Case:
     sensing: Sensing = field(default_factory=Sensing)
     park_tolerance: ParkTolerance = DEFAULT_PARK_TOLERANCE
     n_samples: int = field(init=False, repr=False, compare=False)
+    body: Body | None = None
+    slot: Slot | None = None
+    obstacles: tuple[Rectangle, ...] = ()
 
     def __post_init__(self) -> None:
         for name in ("x0", "y0", "theta0", "v0"):
@@ -217,7 +228,24 @@ class Case:
         object.__setattr__(self, "horizon", horizon)
         object.__setattr__(self, "dt", dt)
         object.__setattr__(self, "n_samples", steps + 1)
+        self._check_scene()
         self._check_loop()
+
+    def _check_scene(self) -> None:
+        """The body, the slot and the obstacles: their types, and a body under a scene."""
+        if self.body is not None and not isinstance(self.body, Body):
+            raise ParameterError("body", self.body, "must be a bikepark.plant.body.Body")
+        if self.slot is not None and not isinstance(self.slot, Slot):
+            raise ParameterError("slot", self.slot, "must be a bikepark.plant.scene.Slot")
+        obstacles = tuple(self.obstacles)
+        for ob in obstacles:
+            if not isinstance(ob, Rectangle):
+                raise ParameterError("obstacles", ob, "rectangles "
+                                     "(bikepark.plant.scene.Rectangle)")
+        object.__setattr__(self, "obstacles", obstacles)
+        if self.body is None and (self.slot is not None or obstacles):
+            raise ParameterError("body", None, "a scene (a slot or obstacles) needs the "
+                                 "car's body (plant.body: length, width, rear_overhang)")
 
     def _check_loop(self) -> None:
         """Refuse combinations that cannot be integrated faithfully."""
@@ -258,13 +286,24 @@ class Case:
         return LOOP_NORMALIZED if (has_normalized and ideal) else LOOP_CARTESIAN
 
     @property
+    def scene(self) -> Scene | None:
+        """The obstacles and the curb around the target (eq. scene_slot), in the world
+        frame; None without a slot and obstacles."""
+        if self.slot is not None:
+            return slot_scene(self.body, self.target, self.slot, self.obstacles)
+        if self.obstacles:
+            return Scene(self.obstacles)
+        return None
+
+    @property
     def lam(self) -> float | None:
         """Theorem 1's rate [1/s] where it applies (the normalized loop), else None."""
         return self.controller.lam if self.loop == LOOP_NORMALIZED else None
 
     def canonical(self) -> dict:
-        """Every parameter of the case by name: what ``case_id`` hashes."""
-        return {
+        """Every parameter of the case by name: what ``case_id`` hashes (the body and
+        the scene only where there are, so the ids of cases without them stay)."""
+        out = {
             "initial": {"x": self.x0, "y": self.y0, "theta": self.theta0, "v": self.v0},
             "controller": self.controller.canonical(),
             "plant": self.plant.canonical(),
@@ -273,6 +312,16 @@ class Case:
             "horizon": self.horizon, "dt": self.dt,
             "park_tolerance": self.park_tolerance.canonical(),
         }
+        if self.body is not None:
+            out["body"] = self.body.canonical()
+        scene = {}
+        if self.slot is not None:
+            scene["slot"] = self.slot.canonical()
+        for k, ob in enumerate(self.obstacles):
+            scene[f"obstacle{k}"] = ob.canonical()
+        if scene:
+            out["scene"] = scene
+        return out
 
 
 @dataclass(frozen=True)
@@ -361,7 +410,8 @@ def controller_parameters(case: Case) -> tuple[np.ndarray, float]:
     from ..controllers import controller_type
 
     return controller_type(case.controller).case_parameters(
-        case.controller, (case.x0, case.y0, case.theta0, case.v0), case.target, case.plant)
+        case.controller, (case.x0, case.y0, case.theta0, case.v0), case.target, case.plant,
+        scene=case.scene, body=case.body)
 
 
 def noise_key(case: Case) -> int:

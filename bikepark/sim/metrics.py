@@ -41,16 +41,18 @@ class Metric:
     measured: bool = False
 
 
-#: Outcome codes of :func:`summarize_case` and their names in ``cases.parquet``.
-OUTCOME_PARKED, OUTCOME_NOT_PARKED, OUTCOME_DIVERGED = 0, 1, 2
-OUTCOMES = ("parked", "not_parked", "diverged")
+#: Outcome codes of :func:`summarize_case` and their names in ``cases.parquet``
+#: (``collided``: set from the engines' contact checks, :func:`apply_contact`).
+OUTCOME_PARKED, OUTCOME_NOT_PARKED, OUTCOME_DIVERGED, OUTCOME_COLLIDED = 0, 1, 2, 3
+OUTCOMES = ("parked", "not_parked", "diverged", "collided")
 
 METRICS = (
     Metric("outcome", "-", "`parked` (within `park_tolerance` at the end and from `t_park` "
-           "on), `not_parked`, or `diverged` (stopped past a divergence bound, "
-           "docs/realism.md)", kind="outcome"),
-    Metric("t_end", "s", "time the case stopped: the horizon, or the first sample past a "
-           "divergence bound"),
+           "on), `not_parked`, `diverged` (stopped past a divergence bound, "
+           "docs/realism.md) or `collided` (the body touched the scene: `min_clearance < 0`; "
+           "stopped at the first sample from the contact on)", kind="outcome"),
+    Metric("t_end", "s", "time the case stopped: the horizon, the first sample past a "
+           "divergence bound, or the first sample at or after `t_contact`"),
     Metric("x_final", "m", "x at `t_end`"),
     Metric("y_final", "m", "y at `t_end`"),
     Metric("theta_final", "rad", "theta at `t_end` (continuous, not wrapped)"),
@@ -81,6 +83,13 @@ METRICS = (
     Metric("path_length", "m", "trapezoidal integral of `abs(v)` up to `t_end`"),
     Metric("cusps", "-", "direction reversals: sign changes of v with hysteresis "
            "`GEAR_HYSTERESIS` (from above +1 mm/s to below -1 mm/s or back)", kind="int"),
+    Metric("min_clearance", "m", "least signed distance of the car's body to the scene's "
+           "obstacles and curb up to `t_end` (the gap, or minus the overlap depth), over "
+           "the engines' contact checks: every output sample and between them at most "
+           "`CONTACT_TRAVEL` of travel of any body point apart (docs/controllers.md, \"the "
+           "car's body and the scene\"); null without a scene"),
+    Metric("t_contact", "s", "first time the clearance goes below 0 (interpolated between "
+           "the two checks around it); null without contact"),
     Metric("plan_time", "s", "wall time the controller spent planning the case in Python "
            "before the simulation (0 for a controller that does not plan)", measured=True),
     Metric("compute_time", "s", "wall time of the case: its planning plus an equal share of "
@@ -113,6 +122,7 @@ I_ACCEL, I_ACCEL_CMD = INDEX["peak_abs_accel"], INDEX["peak_abs_accel_cmd"]
 I_JERK, I_JERK_CMD = INDEX["peak_abs_jerk"], INDEX["peak_abs_jerk_cmd"]
 I_STEER_SAT, I_ACCEL_SAT = INDEX["steer_saturated"], INDEX["accel_saturated"]
 I_PATH, I_CUSPS = INDEX["path_length"], INDEX["cusps"]
+I_CLEARANCE, I_T_CONTACT = INDEX["min_clearance"], INDEX["t_contact"]
 I_V0, I_BOUND, I_CERTIFIED = INDEX["V0"], INDEX["bound_ratio"], INDEX["certified_until"]
 N_METRICS = len(METRICS)
 

@@ -56,6 +56,8 @@ from dataclasses import dataclass, field, replace
 from ...controllers import CONTROLLERS
 from ...errors import short_repr
 from ...plant import PLANT_FIELDS, PLANT_PARAMETERS, Plant
+from ...plant.body import Body
+from ...plant.scene import Rectangle, Slot
 from ...sim.case import NOISE_CHANNELS, Case, ParkTolerance, Sensing
 from .loading import parse_yaml, read_spec_text
 from .sections import (
@@ -78,7 +80,7 @@ TOP_KEYS = (*HEAD_KEYS, "cases")
 #: The axes of a swept park tolerance key: ``park_tolerance.<key>``.
 PARK_PREFIX = "park_tolerance."
 GROUP_KEYS = ("controller", "gains", "initial", "wheelbase", "target", "horizon", "dt",
-              "plant", "sensing", "park_tolerance")
+              "plant", "sensing", "park_tolerance", "scene")
 
 
 @dataclass(frozen=True)
@@ -162,7 +164,7 @@ class Group:
             park = replace(park, **swept)
         return Case(chosen["initial.x"], chosen["initial.y"], chosen["initial.theta"],
                     chosen["initial.v"], controller, Plant(**plant), self.target,
-                    self.horizon, self.dt, sensing, park)
+                    self.horizon, self.dt, sensing, park, **scene_of(chosen))
 
     def cases(self) -> Iterator[Case]:
         """Every case of the product, in product order."""
@@ -177,6 +179,31 @@ class Group:
             "park_tolerance": self.park_tolerance.canonical(),
             "sweeps": {a.path: list(a.values) for a in self.axes},
         }
+
+
+def scene_of(chosen: dict) -> dict:
+    """The ``body``, ``slot`` and ``obstacles`` of a :class:`~bikepark.sim.Case` from
+    ``{axis path: value}`` (``plant.body.<key>``, ``scene.slot.<key>``,
+    ``scene.obstacles.<k>.<key>``); empty where there are none."""
+    def record(prefix):
+        n = len(prefix)
+        return {path[n:]: v for path, v in chosen.items() if path.startswith(prefix)}
+
+    out = {}
+    body = record("plant.body.")
+    if body:
+        out["body"] = Body(**body)
+    slot = record("scene.slot.")
+    if slot:
+        out["slot"] = Slot(**slot)
+    obstacles = record("scene.obstacles.")
+    if obstacles:
+        rows: dict[int, dict] = {}
+        for key, v in obstacles.items():
+            k, name = key.split(".")
+            rows.setdefault(int(k), {})[name] = v
+        out["obstacles"] = tuple(Rectangle(**rows[k]) for k in sorted(rows))
+    return out
 
 
 @dataclass(frozen=True)
@@ -242,7 +269,8 @@ class Spec:
         the applied ones."""
         defaults = {p.name: p.default for p in PLANT_PARAMETERS if p.name != "wheelbase"}
         for g in self.groups:
-            plant = g.values("plant")
+            plant = {k: v for k, v in g.values("plant").items() if k in defaults
+                     or k == "wheelbase"}  # not the body
             if any(v != defaults[name] for name, values in plant.items()
                    if name != "wheelbase" for v in values):
                 return True

@@ -18,6 +18,8 @@ from dataclasses import dataclass, field
 from ...controllers import CONTROLLERS, DEFAULT_CONTROLLER
 from ...errors import BikeparkError, ParameterError
 from ...plant import PLANT_FIELDS, PLANT_PARAMETERS
+from ...plant.body import BODY_PARAMETERS
+from ...plant.scene import RECTANGLE_PARAMETERS, SLOT_PARAMETERS
 from ...sim import engines
 from ...sim.case import (
     DEFAULT_PARK_TOLERANCE,
@@ -51,7 +53,7 @@ MAX_CHUNK_SAMPLES = 5_000_000
 #: Keys a group may override (each given at the top level or in every group).
 OVERRIDABLE = ("wheelbase", "target", "horizon", "dt")
 #: Sections given at the top level or per group (a group's replaces the top level's).
-SECTIONS = ("plant", "sensing", "park_tolerance")
+SECTIONS = ("plant", "sensing", "park_tolerance", "scene")
 #: The top-level keys every spec language has (a run spec adds ``cases``, a tune spec
 #: ``tune``).
 HEAD_KEYS = ("name", "description", *OVERRIDABLE, *SECTIONS, "options")
@@ -62,6 +64,12 @@ SENSING_KEYS = (SAMPLE_TIME.name, "noise", SEED.name)
 #: deviations of ``x`` and ``y`` together, which then take the same value in every case).
 NOISE_KEYS = (*NOISE_CHANNELS, "position")
 PARK_KEYS = tuple(p.name for p in PARK_TOLERANCE_PARAMETERS)
+#: The keys of a ``plant`` section: the car's fields and its ``body``.
+PLANT_KEYS = (*PLANT_FIELDS, "body")
+#: The keys of a ``scene`` section (docs/controllers.md, "the car's body and the scene").
+SCENE_KEYS = ("slot", "obstacles")
+#: Obstacles a scene may hold.
+MAX_OBSTACLES = 64
 #: The options besides the limits (:data:`RUN_LIMITS`, :data:`TUNE_LIMITS`).
 OPTION_KEYS = ("engine", "rtol", "atol", "chunk_size", "trajectory_columns")
 #: Trajectory columns a spec may choose to store (``t`` is always stored).
@@ -290,13 +298,65 @@ def controller_axes(ctx: Context, value, path: str, wheelbase,
 
 
 def plant_axes(ctx: Context, value, path: str, max_linspace: int) -> list[Axis]:
-    """The sweeps of a ``plant`` section (its keys: :data:`PLANT_FIELDS`)."""
+    """The sweeps of a ``plant`` section (its keys: :data:`PLANT_KEYS`; ``body`` holds
+    the records of :data:`bikepark.plant.body.BODY_PARAMETERS`, all required)."""
     if value is None:
         return []
-    ctx.check_keys(value, path, PLANT_FIELDS)
-    return [Axis(f"plant.{p.name}",
+    ctx.check_keys(value, path, PLANT_KEYS)
+    axes = [Axis(f"plant.{p.name}",
                  ctx.parameter_sweep(value[p.name], join(path, p.name), p, max_linspace))
             for p in PLANT_PARAMETERS if p.name in value]
+    if "body" in value:
+        axes += _record_axes(ctx, value["body"], join(path, "body"), "plant.body",
+                             BODY_PARAMETERS, max_linspace)
+    return axes
+
+
+def _record_axes(ctx: Context, value, path: str, prefix: str, records,
+                 max_linspace: int) -> list[Axis]:
+    """The sweeps of a mapping holding every record of ``records`` (axes
+    ``<prefix>.<name>``)."""
+    names = tuple(p.name for p in records)
+    ctx.check_keys(value, path, names, required=tuple(p.name for p in records if p.required))
+    return [Axis(f"{prefix}.{p.name}",
+                 ctx.parameter_sweep(value[p.name], join(path, p.name), p, max_linspace))
+            for p in records if p.name in value]
+
+
+def scene_axes(ctx: Context, value, path: str, max_linspace: int) -> list[Axis]:
+    """The sweeps of a ``scene`` section: ``slot`` (:data:`SLOT_PARAMETERS`, axes
+    ``scene.slot.<key>``) and ``obstacles``, a list of rectangles
+    (:data:`RECTANGLE_PARAMETERS`, axes ``scene.obstacles.<k>.<key>``)."""
+    if value is None:
+        return []
+    ctx.check_keys(value, path, SCENE_KEYS)
+    if not value:
+        raise ctx.error(path, "an empty scene: give slot or obstacles", value)
+    axes = []
+    if "slot" in value:
+        axes += _record_axes(ctx, value["slot"], join(path, "slot"), "scene.slot",
+                             SLOT_PARAMETERS, max_linspace)
+    if "obstacles" in value:
+        obstacles = value["obstacles"]
+        opath = join(path, "obstacles")
+        if not isinstance(obstacles, list) or not 0 < len(obstacles) <= MAX_OBSTACLES:
+            raise ctx.error(opath, f"must be a list of 1 to {MAX_OBSTACLES} rectangles "
+                            "{x, y, theta, length, width}", obstacles)
+        for k, ob in enumerate(obstacles):
+            axes += _record_axes(ctx, ob, f"{opath}[{k}]", f"scene.obstacles.{k}",
+                                 RECTANGLE_PARAMETERS, max_linspace)
+    return axes
+
+
+def check_scene(ctx: Context, axes, scene_path: str) -> None:
+    """A scene needs the car's body: one line naming ``scene_path`` if the axes hold a
+    scene and no ``plant.body``."""
+    paths = [a.path for a in axes]
+    if any(p.startswith("scene.") for p in paths) and not any(
+            p.startswith("plant.body.") for p in paths):
+        raise ctx.error(scene_path, "a scene needs the car's body: give plant.body "
+                        "{length, width, rear_overhang} [m] where the scene is given",
+                        show_value=False)
 
 
 def sensing_axes(ctx: Context, value, path: str, max_linspace: int) -> list[Axis]:
@@ -359,14 +419,16 @@ def park_tolerance(ctx: Context, value, path: str, max_linspace: int,
 
 def realism(ctx: Context, sections: dict, max_linspace: int,
             park_sweeps: bool = True) -> tuple[list[Axis], ParkTolerance]:
-    """The sweeps of the ``plant``, ``sensing`` and ``park_tolerance`` sections (in that
-    product order) and the park tolerance of the first values, each section given as
+    """The sweeps of the ``plant``, ``sensing``, ``park_tolerance`` and ``scene`` sections
+    (in that product order) and the park tolerance of the first values, each section given as
     ``(value, key path)`` in ``sections``."""
     axes = plant_axes(ctx, *sections["plant"], max_linspace)
     axes += sensing_axes(ctx, *sections["sensing"], max_linspace)
     park, park_axes = park_tolerance(ctx, *sections["park_tolerance"], max_linspace,
                                      park_sweeps)
-    return axes + park_axes, park
+    scene = scene_axes(ctx, *sections["scene"], max_linspace)
+    check_scene(ctx, axes + scene, sections["scene"][1])
+    return axes + park_axes + scene, park
 
 
 def check_combinations(ctx: Context, group, plant_path: str, sensing_path: str) -> None:
@@ -393,7 +455,8 @@ def check_combinations(ctx: Context, group, plant_path: str, sensing_path: str) 
 
 __all__ = ["DEFAULT_CHUNK_SIZE", "GAIN_KEYS", "HEAD_KEYS", "INITIAL_KEYS", "LIMITS",
            "MAX_CHUNK_SAMPLES", "NOISE_KEYS", "OPTION_KEYS", "OVERRIDABLE", "PARK_KEYS",
+           "PLANT_KEYS", "SCENE_KEYS",
            "RUN_LIMITS", "SECTIONS", "SENSING_KEYS", "STORABLE_COLUMNS", "TUNE_LIMITS",
            "Axis", "Options", "check_combinations", "check_plans", "controller_axes",
            "controller_type", "park_tolerance", "parse_head", "parse_options", "plant_axes",
-           "realism", "sensing_axes", "time_grid"]
+           "realism", "scene_axes", "sensing_axes", "time_grid"]

@@ -20,6 +20,7 @@ from collections.abc import Sequence
 
 from ...errors import ParameterError
 from ..case import Case
+from ..contact import simulate_with_contact
 from .base import (
     METHODS,
     STATUS_EXCLUDED,
@@ -59,15 +60,22 @@ def simulate_chunk(cases: Sequence[Case], engine: str = DEFAULT_ENGINE,
     Returns
     -------
     ChunkResult
+        Cases with a scene are checked for contact (:mod:`bikepark.sim.contact`).
     """
     _check(engine)
     if engine == "scipy":
-        from .scipy import simulate_chunk_scipy
+        from .scipy import scan_contact, simulate_chunk_scipy
 
-        return simulate_chunk_scipy(cases, rtol, atol, keys)
-    from .numba.engine import simulate_chunk_numba
+        def run(sub, sub_keys):
+            return simulate_chunk_scipy(sub, rtol, atol, sub_keys)
+    else:
+        from .numba.engine import scan_contact, simulate_chunk_numba
 
-    return simulate_chunk_numba(cases, rtol, atol, keys=keys)
+        def run(sub, sub_keys):
+            return simulate_chunk_numba(sub, rtol, atol, keys=sub_keys)
+    if all(c.scene is None for c in cases):
+        return run(cases, keys)
+    return simulate_with_contact(run, cases, keys, scan_contact)
 
 
 def summarize_chunk(result: ChunkResult, cases: Sequence[Case], engine: str = DEFAULT_ENGINE):

@@ -57,6 +57,11 @@ class ChunkResult:
         Wall time of the controller's planning per case [s] (None: not measured).
     compute_time : ndarray, shape (n_cases,) or None
         Wall time per case: its planning and its share of the simulation [s].
+    min_clearance, t_contact : ndarray, shape (n_cases,) or None
+        The contact checks' least clearance [m] and first contact [s] per case (NaN: no
+        scene, no contact; :mod:`bikepark.sim.contact`); None: not checked.
+    collided : ndarray of bool, shape (n_cases,) or None
+        The case stopped at its first contact (``min_clearance < 0``).
     """
 
     t: np.ndarray
@@ -67,6 +72,9 @@ class ChunkResult:
     diverged: np.ndarray
     plan_time: np.ndarray | None = None
     compute_time: np.ndarray | None = None
+    min_clearance: np.ndarray | None = None
+    t_contact: np.ndarray | None = None
+    collided: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.status)
@@ -108,9 +116,16 @@ def summarize_with(kernel, result: ChunkResult, cases: Sequence[Case]):
     rows = np.array([s == STATUS_OK for s in result.status], dtype=np.bool_)
     out = np.empty((metrics.N_METRICS, n))
     finite = np.zeros(n, dtype=np.bool_)
+    collided = (np.zeros(n, dtype=np.bool_) if result.collided is None
+                else np.asarray(result.collided, dtype=np.bool_))
+    stopped = np.ascontiguousarray(result.diverged | collided)  # neither is parked
     kernel(np.ascontiguousarray(result.t), np.ascontiguousarray(result.n_valid), *cols, lam,
-           target_theta, tol, limits, np.ascontiguousarray(result.diverged), rows, out,
-           finite)
+           target_theta, tol, limits, stopped, rows, out, finite)
+    if result.min_clearance is not None:  # the engines' contact checks
+        out[metrics.I_CLEARANCE] = np.where(finite, result.min_clearance, np.nan)
+        out[metrics.I_T_CONTACT] = np.where(finite, result.t_contact, np.nan)
+        out[metrics.I_OUTCOME] = np.where(finite & collided, metrics.OUTCOME_COLLIDED,
+                                          out[metrics.I_OUTCOME])
     for name, values in (("plan_time", result.plan_time),
                          ("compute_time", result.compute_time)):
         if values is not None:  # measured, not computed from the trajectory

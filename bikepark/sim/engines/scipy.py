@@ -12,6 +12,7 @@ import numpy as np
 from ...errors import BikeparkError, ExcludedSetError
 from .. import metrics
 from ..case import Case, measurement_noise, noise_key
+from ..contact import clearance_samples
 from ..reference import simulate
 from .base import (
     STATUS_EXCLUDED,
@@ -63,6 +64,10 @@ def simulate_chunk_scipy(cases: Sequence[Case], rtol: float | None = None,
         out.compute_time[i] = time.perf_counter() - started
         out.status[i], out.message[i] = STATUS_OK, ""
     return out
+
+
+#: The contact checks' scan (:func:`bikepark.sim.contact.clearance_samples`), in Python.
+scan_contact = clearance_samples
 
 
 def summarize(result: ChunkResult, cases: Sequence[Case]):

@@ -54,6 +54,7 @@ from ...case import (
     measurement_noise,
     noise_key,
 )
+from ...contact import clearance_samples
 from ...reference import certificate_weight_end, certificate_weighted_rhs
 from ...trajectory import OUTPUT_COLUMNS, parked_columns
 from ..base import METHODS, STATUS_FAILED, STATUS_OK, ChunkResult, check_chunk, summarize_with
@@ -678,6 +679,15 @@ def _fill(result, idx, cases, code, t_reached, n_done, kind, how, max_steps):
 
 
 _summary_kernel = None
+_scan_kernel = None
+
+
+def scan_contact(*args):
+    """:func:`bikepark.sim.contact.clearance_samples` compiled."""
+    global _scan_kernel
+    if _scan_kernel is None:
+        _scan_kernel = compiled(clearance_samples, inline=False)
+    return compile_once(_scan_kernel, "contact", *args)
 
 
 def summarize(result: ChunkResult, cases: Sequence[Case]):
