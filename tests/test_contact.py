@@ -231,3 +231,151 @@ def test_bad_body_and_scene_keys_are_one_line(change, words):
     with pytest.raises(SpecError) as info:
         loads_spec(SPEC.replace(*change))
     assert words in str(info.value) and "\n" not in str(info.value)
+
+
+class _Planned(Exception):
+    pass
+
+
+def test_optimal_plans_in_the_case_scene_and_reeds_shepp_does_not(monkeypatch):
+    """The case's scene and body reach the optimal planner (and its keywords), never the
+    scene-blind reeds_shepp planner."""
+    from bikepark.controllers import CONTROLLERS
+    from bikepark.planning import optimal as op
+    from bikepark.sim.case import controller_parameters
+
+    seen = {}
+
+    def fake(start, target, **kw):
+        seen.update(kw, start=start, target=target)
+        raise _Planned
+
+    monkeypatch.setattr(op, "plan_optimal", fake)
+    car = Plant(L, steer_limit=math.radians(35.0), accel_limit=2.0)
+    slot = Slot(1.6 * BODY.length, 0.25)
+    case = Case(11.3, 3.1, 0.0, 0.0, CONTROLLERS["optimal"].make(wheelbase=L), plant=car,
+                body=BODY, slot=slot, horizon=1.0, dt=0.02)
+    with pytest.raises(_Planned):
+        controller_parameters(case)
+    assert seen["scene"] == case.scene and seen["body"] == BODY
+    assert len(seen["scene"].obstacles) == 2 and seen["scene"].curb is not None
+    blind = Case(11.3, 3.1, 0.0, 0.0, CONTROLLERS["reeds_shepp"].make(wheelbase=L),
+                 plant=car, body=BODY, slot=slot, horizon=1.0, dt=0.02)
+    p, _ = controller_parameters(blind)  # no scene keyword: it plans the empty plane
+    assert np.isfinite(p).all()
+
+
+# ---------------------------------------------------------------------------
+# The report and the clip of a run with a scene
+# ---------------------------------------------------------------------------
+
+REPORT_SPEC = """\
+name: slotty
+wheelbase: 2.7
+target: {x: 0.0, y: 0.0, theta: 0.0}
+horizon: 1.0
+dt: 0.02
+plant:
+  body: {length: 4.7, width: 1.85, rear_overhang: 1.0}
+  steer_limit: {degrees: 35}
+scene:
+  slot: {length: [7.05, 9.4], curb_gap: 0.25}
+cases:
+  law:
+    gains: {k1: 0.6, k2: 1.4, k3: 1.0, k4: 2.0}
+    initial: {x: 6.5, y: 2.3, theta: 0.0, v: 0.0}
+  law-parked:
+    gains: {k1: 0.6, k2: 1.4, k3: 1.0, k4: 2.0}
+    initial: {x: 0.0, y: 0.0, theta: 0.0, v: 0.0}
+"""
+
+
+@pytest.fixture(scope="module")
+def scene_run(tmp_path_factory):
+    from bikepark.iotools.rundir import open_run
+
+    root = tmp_path_factory.mktemp("scene")
+    spec = root / "slotty.yaml"
+    spec.write_text(REPORT_SPEC)
+    out = CliRunner().invoke(main, ["run", str(spec), "--out", str(root / "run"),
+                                    "--workers", "1", "-q"])
+    assert out.exit_code == 0, out.output
+    return open_run(root / "run")
+
+
+def test_scene_pages_draw_the_scene_the_footprints_and_the_contact(scene_run):
+    from bikepark.plotting import scene as S
+    from bikepark.plotting.data import scene_cases, shortest_slots
+    from bikepark.report.pages import build_figures
+
+    cases = scene_run.cases
+    assert set(cases["outcome"]) == {"collided", "parked"}
+    pages = dict(build_figures(scene_run)[0])
+    assert {"slot_table", "scene_trajectories", "run_clearance"} <= set(pages)
+    ids = scene_cases(cases)
+    gids = {a.get_gid() for ax in pages["scene_trajectories"].axes
+            for a in [*ax.patches, *ax.lines] if a.get_gid()}
+    collided = cases.loc[cases["outcome"] == "collided", "case_id"]
+    assert any(f"contact:{cid}" in gids for cid in collided)
+    assert {f"contact:{cid}" for cid in ids} & gids == {f"contact:{cid}" for cid in ids
+                                                      if cid in set(collided)}
+    assert any(g.startswith("footprint:") for g in gids)
+    assert any(g.endswith(":curb") for g in gids)
+    for ax in pages["scene_trajectories"].axes[:len(ids)]:  # each panel: its two cars
+        assert sum(str(p.get_gid()).startswith("scene:obstacle:") for p in ax.patches) == 2
+    # the clearance page: one line per drawn case, from the stored samples
+    lines = {ln.get_gid(): ln for ln in pages["run_clearance"].axes[0].lines if ln.get_gid()}
+    assert {f"clearance:{cid}" for cid in ids} == set(lines)
+    for cid in ids:
+        row = cases.set_index("case_id").loc[cid]
+        assert lines[f"clearance:{cid}"].get_ydata().min() >= row["min_clearance"] - 1e-9
+    # only the parked starts park: in both slots, the shortest 1.5 car lengths, 0 cusps
+    (best,) = shortest_slots(cases)
+    assert best["slot"] == pytest.approx(1.5) and best["cusps"] == 0 and best["parked"] == 2
+    assert best["collided"] == 2
+    assert S.plot_clearance(cases.iloc[:0], {}).axes  # an empty page still draws
+
+
+def test_slot_table_gives_the_shortest_parked_slot_and_blackburn():
+    """By hand on a made-up cases table: the shortest slot with outcome parked, its start
+    and cusps; Blackburn's minimum at the plants' steering limit with its radius."""
+    import pandas as pd
+
+    from bikepark.planning.parking import one_move_min_slot
+    from bikepark.report.tables import one_move_text, slot_table
+
+    rows = []
+    for factor, outcome, cusps in ((1.2, "collided", 0), (1.4, "parked", 3),
+                                   (1.6, "parked", 1), (1.3, "not_parked", 2)):
+        rows.append({"case_id": f"c{factor}", "group": "g", "controller": "optimal",
+                     "status": "ok", "outcome": outcome, "cusps": cusps, "x0": 8.0,
+                     "y0": 3.1, "body_length": 4.7, "body_width": 1.85,
+                     "body_rear_overhang": 1.0, "scene_slot_length": factor * 4.7,
+                     "scene_slot_curb_gap": 0.25, "target_x": 0.0, "target_y": 0.0,
+                     "target_theta": 0.0, "plant_wheelbase": 2.7, "wheelbase": 2.7,
+                     "plant_steer_limit": math.radians(35.0)})
+    table = slot_table(pd.DataFrame(rows))
+    assert table.loc[0, "shortest slot [L]"] == "1.40" and table.loc[0, "cusps"] == "3"
+    assert table.loc[0, "collided"] == "1" and table.loc[0, "parked"] == "2"
+    text = one_move_text(pd.DataFrame(rows))
+    slot = one_move_min_slot(BODY, L, math.radians(35.0))
+    assert f"{slot:.3g} m" in text and f"{L / math.tan(math.radians(35.0)):.3g} m" in text
+    assert "Blackburn" in text
+
+
+def test_animation_draws_the_scene_and_flags_the_contact(scene_run):
+    from bikepark.plotting.animation import animate_cases
+    from bikepark.report.reduce import scan_trajectories
+
+    cases = scene_run.cases
+    hit = cases[cases["outcome"] == "collided"].iloc[:1]
+    traj = scan_trajectories(scene_run, keep_ids=list(hit["case_id"])).kept
+    anim = animate_cases(hit, traj, fps=4.0, size=(320, 200))
+    cid = hit["case_id"].iloc[0]
+    artists = {a.get_gid(): a for ax in anim.fig.axes for a in [*ax.lines, *ax.patches]
+               if a.get_gid()}
+    assert f"contact:{cid}" in artists and f"scene:{cid}:curb" in artists
+    anim.draw_frame(0)
+    assert not artists[f"contact:{cid}"].get_visible()
+    anim.draw_frame(len(anim.times) - 1)
+    assert artists[f"contact:{cid}"].get_visible()

@@ -41,7 +41,9 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Polygon, Rectangle
 
 from .car import body_corners, car_outline
+from .data import case_scene, contact_point
 from .labels import case_label
+from .scene import CONTACT_COLOR, draw_scene, scene_extent
 from .style import CASE_COLORS, STYLE
 
 #: Trajectory columns an animation needs.
@@ -219,6 +221,8 @@ class _Panel:
     status: object
     #: Per gauge: (column, cmd column, scale, range, bar, cmd line, text, symbol, unit).
     gauges: list = field(default_factory=list)
+    #: The contact point of a collided case, shown from its end on (None: no contact).
+    contact: object = None
 
 
 class ParkingAnimation:
@@ -358,6 +362,9 @@ class ParkingAnimation:
         p.status.set_text(_status(row, t, track.t_end))
         changed = [p.body, p.wheels, p.wheels_cmd, p.rear_axle, p.front_axle, p.path,
                    p.status]
+        if p.contact is not None:
+            p.contact.set_visible(t >= track.t_end)
+            changed.append(p.contact)
         for col, cmd_col, scale, span, bar, cmd_line, text, sym, unit in p.gauges:
             value = s[col]
             bar.set_width(float(np.clip(value * scale / span, -1.0, 1.0)))
@@ -535,7 +542,7 @@ def animate_cases(cases, traj, fps: float = 12.0, speed: float = 1.0, trail: boo
                      fontsize=head_fs * pt, color=CASE_COLORS[i % len(CASE_COLORS)],
                      linespacing=1.1)
             layout.append((x0, top - head_h - pad - map_h, map_w, map_h, head_fs))
-        lo, hi = _body_extent(tracks)
+        lo, hi = _scene_extent(tracks) or _body_extent(tracks)
         xlim, ylim = _limits(lo, hi, layout[0][2], layout[0][3])
         bar_len = _nice_below((xlim[1] - xlim[0]) / 5)
         panels = []
@@ -614,7 +621,32 @@ def _map_panel(ax, tr: Track, color, xlim, ylim, bar_len: float, fontsize: float
     ax.add_collection(wh)
     status = ax.text(0.03, 0.96, "", transform=ax.transAxes, ha="left", va="top",
                      fontsize=0.9 * fontsize, gid=f"status:{cid}", clip_on=True)
-    return _Panel(tr, color, car, rear, front, wh, ghost, path, status)
+    body, scene = case_scene(row)
+    contact = None
+    if scene is not None:
+        draw_scene(ax, scene, gid=f"scene:{cid}")
+        if str(getattr(row, "outcome", "")) == "collided":
+            end = {c: tr.columns[c][-1] for c in ("x", "y", "theta")}
+            px, py = contact_point(body, scene, end["x"], end["y"], end["theta"])
+            contact, = ax.plot([px], [py], "x", color=CONTACT_COLOR, ms=10, mew=2.5,
+                               zorder=7, gid=f"contact:{cid}")
+            contact.set_visible(False)
+    return _Panel(tr, color, car, rear, front, wh, ghost, path, status, contact=contact)
+
+
+def _scene_extent(tracks):
+    """With a scene: the corners [m] of every case's obstacles, start and target, 2 m
+    around (a path leaving the scene runs off the panel); None without."""
+    lo, hi, found = np.full(2, np.inf), np.full(2, -np.inf), False
+    for tr in tracks:
+        _, scene = case_scene(tr.row)
+        if scene is None or not scene.obstacles:
+            continue
+        found = True
+        start = (tr.columns["x"][0], tr.columns["y"][0])
+        a, b = scene_extent(scene, [start, (tr.row.target_x, tr.row.target_y)])
+        lo, hi = np.minimum(lo, a), np.maximum(hi, b)
+    return (lo - 2.0, hi + 2.0) if found else None
 
 
 def _gauges(ax, tr: Track, color, ranges, fontsize: float) -> list:

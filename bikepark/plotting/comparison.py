@@ -64,7 +64,7 @@ def plot_overlaid_trajectories(cases, traj, starts, axes=None):
             ax.plot([start[0]], [start[1]], "o", color="black", ms=4)
             ax.plot([sel.iloc[0]["target_x"]], [sel.iloc[0]["target_y"]], "*", color="black",
                     ms=9)
-            ax.set_aspect("equal", adjustable="datalim")
+            _scenes_and_crop(ax, sel, start)
             ax.set_title(f"start x0 = {start[0]:g} m, y0 = {start[1]:g} m, "
                          f"θ0 = {math.degrees(start[2]):g}°, v0 = {start[3]:g} m/s",
                          fontsize=8)
@@ -77,6 +77,32 @@ def plot_overlaid_trajectories(cases, traj, starts, axes=None):
         fig.suptitle("Overlaid trajectories (solid: ideal plant, dashed: realistic)",
                      fontsize=10.5)
     return fig
+
+
+def _scenes_and_crop(ax, sel, start) -> None:
+    """With a scene: draw the distinct scenes of the panel's cases (faintly where there
+    are several, e.g. a swept slot) and crop to them and the start, 2 m around (a path
+    that leaves them runs off the panel); else equal aspect on the data."""
+    from .data import case_scene, has_scene
+    from .scene import draw_scene, scene_extent
+
+    if not has_scene(sel):
+        ax.set_aspect("equal", adjustable="datalim")
+        return
+    scenes = []
+    for _, row in sel.iterrows():
+        _, scene = case_scene(row)
+        if scene is not None and scene not in scenes:
+            scenes.append(scene)
+    lo, hi = np.array([start[0], start[1]]), np.array([start[0], start[1]])
+    for k, scene in enumerate(scenes):
+        draw_scene(ax, scene, alpha=1.0 if len(scenes) == 1 else 0.35, gid=f"scene{k}")
+        if scene.obstacles:
+            a, b = scene_extent(scene, [start[:2]])
+            lo, hi = np.minimum(lo, a), np.maximum(hi, b)
+    ax.set_xlim(lo[0] - 2.0, hi[0] + 2.0)
+    ax.set_ylim(lo[1] - 2.0, hi[1] + 2.0)
+    ax.set_aspect("equal", adjustable="datalim")
 
 
 def plot_time_against_steering(cases, ax=None):

@@ -297,3 +297,144 @@ def overlay_ids(cases, starts) -> list[str]:
     """Case ids of every contender at each of ``starts``."""
     sel = [tuple(r) for r in cases[["x0", "y0", "theta0", "v0"]].to_numpy()]
     return [cid for cid, key in zip(cases["case_id"], sel, strict=True) if key in starts]
+
+
+# ---------------------------------------------------------------------------
+# the car's body and the scene (docs/controllers.md, "the car's body and the scene")
+# ---------------------------------------------------------------------------
+
+#: Cases drawn with their scene on a page, at most.
+MAX_SCENE_CASES = 8
+
+
+def has_scene(cases) -> bool:
+    """Some case has a scene: a slot or obstacles (and so a body)."""
+    return "body_length" in cases and bool(cases["body_length"].notna().any()) and any(
+        c.startswith("scene_") and cases[c].notna().any() for c in cases.columns)
+
+
+def case_scene(row):
+    """``(body, scene)`` of a ``cases.parquet`` row (a Series): the
+    :class:`~bikepark.plant.body.Body` and the world-frame
+    :class:`~bikepark.plant.scene.Scene` of :attr:`bikepark.sim.Case.scene`, rebuilt from
+    its columns; ``(None, None)`` without them."""
+    from ..plant.body import Body
+    from ..plant.scene import Rectangle, Scene, Slot, slot_scene
+
+    def value(name):
+        v = row.get(name) if hasattr(row, "get") else getattr(row, name, None)
+        return None if v is None or (isinstance(v, float) and math.isnan(v)) else float(v)
+
+    if value("body_length") is None:
+        return None, None
+    body = Body(value("body_length"), value("body_width"), value("body_rear_overhang"))
+    obstacles = []
+    k = 0
+    while value(f"scene_obstacle{k}_x") is not None:
+        obstacles.append(Rectangle(*(value(f"scene_obstacle{k}_{f}")
+                                     for f in ("x", "y", "theta", "length", "width"))))
+        k += 1
+    target = (value("target_x"), value("target_y"), value("target_theta"))
+    if value("scene_slot_length") is not None:
+        slot = Slot(value("scene_slot_length"), value("scene_slot_curb_gap"))
+        return body, slot_scene(body, target, slot, obstacles)
+    return body, (Scene(tuple(obstacles)) if obstacles else None)
+
+
+def clearance_series(body, scene, d) -> np.ndarray:
+    """The clearance [m] of ``body`` to ``scene`` (eq. scene_clearance) at every sample of
+    the trajectory ``d`` (columns ``x, y, theta``)."""
+    return np.array([scene.clearance(body, x, y, th) for x, y, th in
+                     zip(d["x"], d["y"], d["theta"], strict=True)])
+
+
+def contact_point(body, scene, x, y, theta) -> tuple[float, float]:
+    """Where the body at rear-axle pose ``(x, y, theta)`` is nearest to or deepest in the
+    scene: of the body's corners and those of the nearest obstacle, the point deepest in
+    the other (a point's signed distance to a rectangle or the curb, eq.
+    geo_signed_distance with a rectangle of no size) [m]."""
+    from ..plant.geometry import (
+        halfplane_signed_distance,
+        rectangle_corners,
+        rectangle_signed_distance,
+    )
+
+    rect = body.rectangle(x, y, theta)
+    corners = body.corners(x, y, theta)
+    best, point = math.inf, (float(x), float(y))
+    for ob in scene.obstacles:
+        for px, py in corners:
+            d = rectangle_signed_distance(px, py, 0.0, 0.0, 0.0, *ob.as_tuple())
+            if d < best:
+                best, point = d, (float(px), float(py))
+        for px, py in rectangle_corners(*ob.as_tuple()):
+            d = rectangle_signed_distance(px, py, 0.0, 0.0, 0.0, *rect)
+            if d < best:
+                best, point = d, (float(px), float(py))
+    if scene.curb is not None:
+        c = scene.curb
+        for px, py in corners:
+            d = halfplane_signed_distance(px, py, 0.0, 0.0, 0.0, c.x, c.y, c.psi)
+            if d < best:
+                best, point = d, (float(px), float(py))
+    return point
+
+
+def slot_lengths(cases):
+    """The slot of each case in car lengths (``scene_slot_length / body_length``), a
+    Series (NaN without a slot)."""
+    return cases["scene_slot_length"] / cases["body_length"]
+
+
+def shortest_slots(cases):
+    """Per contender (:func:`contenders`): the shortest slot in which a case parked without
+    contact, its start and its cusps; and how many cases parked and collided.
+
+    Returns
+    -------
+    list of dict
+        Keys ``controller, plant, cases, parked, collided, slot`` [car lengths] (NaN: it
+        parked in none), ``slot_m`` [m], ``case_id``, ``x0, y0`` [m], ``cusps`` (of that
+        case).
+    """
+    rows = []
+    for (controller, where), sub in contenders(cases):
+        ok = sub[sub["status"] == "ok"]
+        parked = ok[ok["outcome"] == "parked"]
+        row = {"controller": controller, "plant": where, "cases": len(sub),
+               "parked": len(parked), "collided": int((ok["outcome"] == "collided").sum()),
+               "slot": math.nan, "slot_m": math.nan, "case_id": None, "x0": math.nan,
+               "y0": math.nan, "cusps": math.nan}
+        if len(parked):
+            factor = slot_lengths(parked)
+            best = parked.loc[factor.sort_values(kind="stable").index[0]]
+            row.update(slot=float(factor[best.name]), slot_m=float(best["scene_slot_length"]),
+                       case_id=best["case_id"], x0=float(best["x0"]), y0=float(best["y0"]),
+                       cusps=int(best["cusps"]))
+        rows.append(row)
+    return rows
+
+
+def scene_cases(cases, at_most: int = MAX_SCENE_CASES) -> list[str]:
+    """Case ids to draw with their scene, per contender: the case parked in the shortest
+    slot (:func:`shortest_slots`), and the collided case (else its first case) in the slot
+    nearest 1.6 car lengths (the driving-school rule's neighbourhood); at most
+    ``at_most``."""
+    chosen = []
+    for (_, _), sub in contenders(cases):
+        ok = sub[sub["status"] == "ok"]
+        if not len(ok):
+            continue
+        best = shortest_slots(sub)[0]["case_id"]
+        if best is not None:
+            chosen.append(best)
+        pool = ok[ok["outcome"] == "collided"]
+        if not len(pool):
+            pool = ok if best is None else pool
+        if len(pool):
+            if "scene_slot_length" in pool and pool["scene_slot_length"].notna().any():
+                near = (slot_lengths(pool) - 1.6).abs().sort_values(kind="stable")
+                chosen.append(pool.loc[near.index[0], "case_id"])
+            else:
+                chosen.append(pool["case_id"].iloc[0])
+    return list(dict.fromkeys(chosen))[:at_most]

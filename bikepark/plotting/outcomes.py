@@ -33,7 +33,7 @@ from .style import STYLE, case_color, new_figure, panel_grid
 
 #: Colours of the outcomes (and of failed/excluded cases) in maps and bars.
 OUTCOME_COLORS = {"parked": "#2ca02c", "not_parked": "#ff7f0e", "diverged": "#d62728",
-                  "failed": "#000000", "excluded": "#bdbdbd"}
+                  "collided": "#9467bd", "failed": "#000000", "excluded": "#bdbdbd"}
 
 
 def plot_outcome_shares(cases, column: str | None = None, groups=None, axes=None):
@@ -219,8 +219,9 @@ def plot_outcome_map(cases, axes=None, max_panels=MAP_MAX_PANELS):
             ax.set_ylabel("y0 [m]")
         for ax in list(axs)[len(panels):]:
             ax.set_visible(False)
+        collided = bool((cases["outcome"] == "collided").any())
         handles = [mpl.lines.Line2D([], [], ls="none", marker="s", color=c, label=k.replace(
-            "_", " ")) for k, c in OUTCOME_COLORS.items()]
+            "_", " ")) for k, c in OUTCOME_COLORS.items() if k != "collided" or collided]
         fig.legend(handles=handles, loc="lower center", ncols=5, fontsize=8)
         fig.suptitle("Outcome over the start position (★: target)", fontsize=10.5)
     return fig

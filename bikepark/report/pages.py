@@ -2,6 +2,11 @@
 (:func:`build_figures`).
 
 * ``summary``: the spec, counts by status, a table of the cases (or the extremes);
+* for a run with a scene (``docs/controllers.md``, "the car's body and the scene"):
+  ``slot_table`` (with slots: per controller and plant the shortest slot it parked in
+  without contact, its cusps, beside the closed-form one-move minimum),
+  ``scene_trajectories`` (paths in their scenes, the body along them, the contact point)
+  and ``run_clearance`` (clearance against time), of a few cases per contender;
 * for runs with cases on the Cartesian loop (``docs/realism.md``): ``outcomes`` (counts
   and success rates per group);
 * for a run with several controller types (:mod:`bikepark.plotting.comparison`):
@@ -42,11 +47,13 @@ from ..plotting.data import (
     MIN_MAP_POSITIONS,
     chosen_starts,
     grid_groups,
+    has_scene,
     is_comparison,
     map_panels,
     overlay_ids,
     park_tolerances,
     position_panels,
+    scene_cases,
     swept_settings,
 )
 from ..plotting.labels import MAP_METRICS
@@ -60,18 +67,22 @@ from .reduce import (
     trajectory_band,
 )
 from .tables import (
+    SCENE_AWARENESS,
     case_table,
     certificate_lines,
     comparison_table,
     fmt,
+    one_move_text,
     outcome_overview,
+    slot_table,
     spec_text,
 )
 
 #: The names of the pages a run's report may get (``<name>.png``), and the prefixes of
 #: the names made from a metric, a setting or an analysis table (the module docstring
 #: lists them); :func:`bikepark.report.render.report_files` goes by them.
-PAGE_NAMES = ("summary", "outcomes", "compare_table", "compare_trajectories",
+PAGE_NAMES = ("summary", "outcomes", "slot_table", "scene_trajectories", "run_clearance",
+              "compare_table", "compare_trajectories",
               "compare_pareto", "fig2_trajectories", "fig3_theta_v", "fig4_inputs",
               "run_clf", "run_rho", "run_extremes", "realism_success", "realism_saturation",
               "realism_saturation_accel", "realism_outcome_map", "realism_inputs",
@@ -112,11 +123,14 @@ def build_figures(run: Run):
     realistic = bool((cases["loop"] == "cartesian").any())
     representative = representative_cases(cases) if realistic else []
     keep = cases["case_id"].tolist() if small else extreme_cases(cases)
-    keep = list(dict.fromkeys(keep + representative + overlay_ids(cases, starts)))
+    drawn = scene_cases(cases) if has_scene(cases) else []
+    keep = list(dict.fromkeys(keep + representative + overlay_ids(cases, starts) + drawn))
     scan = scan_trajectories(run, keep_ids=keep)
     pages = [("summary", summary_figure(run))]
     if realistic:
         pages.append(("outcomes", _outcomes_page(run)))
+    if drawn:
+        pages.extend(_scene_pages(run, scan, drawn))
     if is_comparison(cases):
         pages.extend(_comparison_pages(run, scan, starts))
     if scan.case_ids:
@@ -132,6 +146,28 @@ def is_page_name(name: str) -> bool:
     """``name`` is one a run's report gives a page (:data:`PAGE_NAMES`,
     :data:`PAGE_PREFIXES`)."""
     return name in PAGE_NAMES or name.startswith(PAGE_PREFIXES)
+
+
+def _scene_pages(run: Run, scan, drawn):
+    """``slot_table`` (a run with slots), ``scene_trajectories`` and ``run_clearance``
+    of the cases ``drawn`` (:func:`~bikepark.plotting.data.scene_cases`)."""
+    from ..plotting import scene as S
+    from ..plotting.text import plot_text_page
+
+    cases = run.cases
+    pages = []
+    if "scene_slot_length" in cases and cases["scene_slot_length"].notna().any():
+        blocks = [("Per controller and plant: the shortest slot in which a case parked "
+                   "without contact, and its cusps", slot_table(cases))]
+        blocks.append(("The closed-form one-move minimum", one_move_text(cases)))
+        blocks.append(("Who knows the scene", SCENE_AWARENESS))
+        pages.append(("slot_table", plot_text_page(f"Parking slot: {run.name}", blocks,
+                                                   figsize=(11.69, 8.27))))
+    traj = dict(tuple(scan.kept.groupby("case_id", sort=False))) if scan.case_ids else {}
+    sel = cases.set_index("case_id").loc[drawn].reset_index()
+    pages.append(("scene_trajectories", S.plot_scene_trajectories(sel, traj)))
+    pages.append(("run_clearance", S.plot_clearance(sel, traj)))
+    return pages
 
 
 def _outcomes_page(run: Run):

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+import textwrap
 
 import numpy as np
 
@@ -101,6 +102,7 @@ def outcome_overview(cases):
             "parked": str(parked), "not parked": str(int((ok["outcome"] == "not_parked")
                                                           .sum())),
             "diverged": str(int((ok["outcome"] == "diverged").sum())),
+            **_collided_cell(cases, ok),
             "failed": str(int((sub["status"] == "failed").sum())),
             "success [95% CI]": (f"{parked / n:.0%} [{lo:.0%}, {hi:.0%}]" if n else "–"),
             "t_park med [s]": f"{t_park.median():.3g}" if len(t_park) else "–",
@@ -109,6 +111,14 @@ def outcome_overview(cases):
             "steer sat.": f"{ok['steer_saturated'].mean():.0%}" if len(ok) else "–",
         })
     return pd.DataFrame(rows)
+
+
+def _collided_cell(cases, ok) -> dict:
+    """``{"collided": count}`` where some case of the run collided, else nothing (a run
+    without a scene keeps its columns)."""
+    if not (cases["outcome"] == "collided").any():
+        return {}
+    return {"collided": str(int((ok["outcome"] == "collided").sum()))}
 
 
 def comparison_table(cases):
@@ -137,6 +147,7 @@ def comparison_table(cases):
             "parked": f"{len(parked)} ({len(parked) / n:.0%})" if n else "–",
             "not parked": str(int((ok["outcome"] == "not_parked").sum())),
             "diverged": str(int((ok["outcome"] == "diverged").sum())),
+            **_collided_cell(cases, ok),
             "failed": str(int((sub["status"] == "failed").sum())),
             "t_park med/p90 [s]": (f"{np.median(t_park):.3g} / {np.quantile(t_park, 0.9):.3g}"
                                    if len(t_park) else "–"),
@@ -150,3 +161,64 @@ def comparison_table(cases):
             "compute [ms]": fmt(med("compute_time", 1e3), 3),
         })
     return pd.DataFrame(rows)
+
+
+#: What the report says of the controllers and the scene (docs/controllers.md).
+SCENE_AWARENESS = (
+    "optimal plans in the scene: its constraints keep the body clear of the parked cars\n"
+    "and the curb. reeds_shepp is scene-blind: rsplan plans the shortest path of the\n"
+    "empty plane, and its collisions are reported as they are. The paper's law and\n"
+    "aicardi know nothing of obstacles: feedback laws of the pose alone.")
+
+
+def slot_table(cases):
+    """One row per contender: the shortest slot parked in without contact
+    (:func:`bikepark.plotting.data.shortest_slots`), its start and cusps, and the counts.
+
+    Returns
+    -------
+    DataFrame of str
+    """
+    import pandas as pd
+
+    from ..plotting.data import shortest_slots
+
+    rows = []
+    for r in shortest_slots(cases):
+        found = r["case_id"] is not None
+        rows.append({
+            "controller": r["controller"], "plant": r["plant"], "cases": str(r["cases"]),
+            "parked": str(r["parked"]), "collided": str(r["collided"]),
+            "shortest slot [L]": f"{r['slot']:.2f}" if found else "none",
+            "[m]": f"{r['slot_m']:.3g}" if found else "–",
+            "from (x0, y0) [m]": f"({r['x0']:g}, {r['y0']:g})" if found else "–",
+            "cusps": str(r["cusps"]) if found else "–",
+        })
+    return pd.DataFrame(rows)
+
+
+def one_move_text(cases) -> str:
+    """Blackburn's one-move minimum slot (eq. park_blackburn,
+    :func:`bikepark.planning.parking.one_move_min_slot`) for the run's body and wheelbase
+    at each steering limit of its plants, with the turning radius used and the source."""
+    from ..planning.parking import one_move_min_slot
+    from ..plotting.data import case_scene
+
+    first = cases[cases["body_length"].notna()].iloc[0]
+    body, _ = case_scene(first)
+    lines = []
+    pairs = cases[["plant_wheelbase", "plant_steer_limit"]].dropna().drop_duplicates()
+    for wheelbase, steer in pairs.itertuples(index=False):
+        slot = one_move_min_slot(body, float(wheelbase), float(steer))
+        radius = wheelbase / math.tan(steer)
+        lines.append(f"{slot:.3g} m = {slot / body.length:.3g} L for the body "
+                     f"{body.length:g} x {body.width:g} m (rear overhang "
+                     f"{body.rear_overhang:g} m), L = {wheelbase:g} m, steering limit "
+                     f"{math.degrees(steer):.3g} deg: turning radius R = L / tan(phi_max) "
+                     f"= {radius:.3g} m (the rear axle centre's)")
+    if not lines:
+        lines.append("no plant of the run has a steering limit: no finite turning radius")
+    lines.append("Source: S. R. Blackburn, \"The Geometry of Perfect Parking\", Royal "
+                 "Holloway, University of London, 2009, eq. (1): one reverse arc at full "
+                 "lock, then straight (docs/optimal.md, \"parking in a scene\").")
+    return "\n".join(textwrap.fill(line, 100) for line in lines)
