@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 STAMP_TEST := $(VENV)/.installed-test
 
-.PHONY: paper realism test lint bench grid compare tune docs clean
+.PHONY: paper realism test lint bench grid compare slot tune docs clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -86,6 +86,22 @@ compare: $(STAMP)
 	$(VENV)/bin/bikepark report runs/compare --out reports/compare
 	$(VENV)/bin/bikepark animate runs/compare --out reports/compare/compare.gif \
 		$(addprefix --case ,$(COMPARE_CLIP)) --size 800x450 --fps 8 --speed 2
+
+# Parallel parking into a real slot (experiments/slot.yaml: slots of 1.1-2.0 car lengths,
+# starts beside the front car; the paper's law on the ideal plant and the nominal car,
+# reeds_shepp and optimal on the nominal car; needs pip install '.[optimal]'), its report
+# into reports/slot/ and the clip reports/slot/slot.gif of the 1.6 L slot from x0 = 10 m
+# (the four case ids of that slot and start; they change when the spec's cases do).
+# The report is byte-reproducible: the measured wall times (timings.parquet) are left out
+# of it, so its comparison table shows no compute time.
+SLOT_CLIP := 4505bd1b683c3855 5ee6e1cbe4513b29 7af4605c56c51caf e40386eb4db9df19
+slot: $(STAMP)
+	rm -rf runs/slot
+	$(VENV)/bin/bikepark run experiments/slot.yaml --out runs/slot
+	rm runs/slot/timings.parquet
+	$(VENV)/bin/bikepark report runs/slot --out reports/slot
+	$(VENV)/bin/bikepark animate runs/slot --out reports/slot/slot.gif \
+		$(addprefix --case ,$(SLOT_CLIP)) --size 800x450 --fps 8 --speed 2
 
 clean:
 	rm -rf $(VENV) runs

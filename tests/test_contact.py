@@ -379,3 +379,18 @@ def test_animation_draws_the_scene_and_flags_the_contact(scene_run):
     assert not artists[f"contact:{cid}"].get_visible()
     anim.draw_frame(len(anim.times) - 1)
     assert artists[f"contact:{cid}"].get_visible()
+
+
+def test_the_paper_figure_of_a_small_run_draws_its_scenes(scene_run):
+    from bikepark.plotting.figures import plot_trajectories
+    from bikepark.report.reduce import scan_trajectories
+
+    cases = scene_run.cases
+    traj = scan_trajectories(scene_run, keep_ids=list(cases["case_id"])).kept
+    fig = plot_trajectories(cases, traj)
+    main_ax, strips = fig.axes[0], fig.axes[1:]
+    assert any(str(p.get_gid()).startswith("scene0:obstacle") for p in main_ax.patches)
+    for strip, row in zip(strips, cases.itertuples(), strict=True):
+        gids = {str(a.get_gid()) for a in [*strip.lines, *strip.patches]}
+        assert f"scene:{row.case_id}:curb" in gids
+        assert (f"contact:{row.case_id}" in gids) == (row.outcome == "collided")

@@ -52,14 +52,14 @@ def plot_overlaid_trajectories(cases, traj, starts, axes=None):
         for ax, start in zip(axs, starts, strict=False):
             sel = cases[(cases["x0"] == start[0]) & (cases["y0"] == start[1])
                         & (cases["theta0"] == start[2]) & (cases["v0"] == start[3])]
+            labels = _overlay_labels(sel, where)
             for idx, row in sel.iterrows():
                 d = traj.get(row["case_id"])
                 if d is None:
                     continue
                 color, ls = _style(row["controller"], where[idx])
                 line, = ax.plot(d["x"], d["y"], ls, color=color, lw=1.2,
-                                label=f"{row['controller']} ({where[idx]}): "
-                                      f"{row['outcome'] or row['status']}")
+                                label=labels.get(idx, "_nolegend_"))
                 line.set_gid(f"overlay:{row['case_id']}")
             ax.plot([start[0]], [start[1]], "o", color="black", ms=4)
             ax.plot([sel.iloc[0]["target_x"]], [sel.iloc[0]["target_y"]], "*", color="black",
@@ -77,6 +77,25 @@ def plot_overlaid_trajectories(cases, traj, starts, axes=None):
         fig.suptitle("Overlaid trajectories (solid: ideal plant, dashed: realistic)",
                      fontsize=10.5)
     return fig
+
+
+def _overlay_labels(sel, where) -> dict:
+    """Legend labels by row index: each case's outcome where a contender has one case at
+    the start; else one label per contender (on its first case) counting its outcomes
+    (e.g. a swept slot)."""
+    keys = {idx: (row["controller"], where[idx]) for idx, row in sel.iterrows()}
+    groups: dict[tuple, list] = {}
+    for idx, key in keys.items():
+        groups.setdefault(key, []).append(idx)
+    labels = {}
+    for (controller, setting), idxs in groups.items():
+        outcomes = [sel.at[i, "outcome"] or sel.at[i, "status"] for i in idxs]
+        if len(idxs) == 1:
+            labels[idxs[0]] = f"{controller} ({setting}): {outcomes[0]}"
+            continue
+        counts = ", ".join(f"{outcomes.count(o)} {o}" for o in dict.fromkeys(outcomes))
+        labels[idxs[0]] = f"{controller} ({setting}): {counts}"
+    return labels
 
 
 def _scenes_and_crop(ax, sel, start) -> None:

@@ -29,8 +29,9 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Polygon
 
 from .car import car_outline
-from .data import park_tolerances
+from .data import case_scene, has_scene, park_tolerances
 from .labels import case_label, length_text, plain_text
+from .scene import draw_footprints, draw_scene, mark_contact
 from .style import STYLE, arrow, case_color, new_figure, one_axes
 
 #: Park tolerances drawn one line each on a rho page, at most; more are drawn as their
@@ -85,9 +86,23 @@ def _draw_outlines(ax, row, d, color, instants):
     return points, times
 
 
+def _draw_case_scene(ax, row, d, color) -> None:
+    """A case's scene, its body along the path and its contact point (a collided case),
+    where it has a scene (:mod:`.scene`)."""
+    body, scene = case_scene(row)
+    if scene is None:
+        return
+    draw_scene(ax, scene, gid=f"scene:{row.case_id}")
+    draw_footprints(ax, body, d, color, gid=row.case_id)
+    if str(getattr(row, "outcome", "")) == "collided":
+        mark_contact(ax, body, scene, d, row.case_id)
+
+
 def plot_trajectories(cases, traj, ax=None, outline_instants=4, title=None):
     """x-y paths with initial and target headings (cf. paper Fig. 2), and below them
-    one small panel per case with the car outline at a few instants.
+    one small panel per case with the car outline at a few instants; where the cases
+    have a scene, it is drawn too, and in each case's panel its body along the path and
+    its contact point (:mod:`.scene`).
 
     Parameters
     ----------
@@ -151,6 +166,7 @@ def plot_trajectories(cases, traj, ax=None, outline_instants=4, title=None):
                     sl, = sax.plot(d["x"], d["y"], color=color, lw=1.4, zorder=4)
                     sl.set_gid(f"strip:{row.case_id}")
                     pts, times = _draw_outlines(sax, row, d, color, outline_instants)
+                    _draw_case_scene(sax, row, d, color)
                     strip_points.extend(pts)
                     strip_points.append(np.column_stack([d["x"], d["y"]]))
                     when = ", ".join(f"{t:.3g}" for t in times)
@@ -165,6 +181,15 @@ def plot_trajectories(cases, traj, ax=None, outline_instants=4, title=None):
                 sax.set_xlabel("x [m]", fontsize=8)
                 sax.set_ylabel("y [m]", fontsize=8)
                 sax.tick_params(labelsize=7)
+        if has_scene(cases):  # the scenes of the cases, faintly where there are several
+            scenes = []
+            for r in cases.itertuples():
+                scene = case_scene(r)[1]
+                if scene is not None and scene not in scenes:
+                    scenes.append(scene)
+            for k, scene in enumerate(scenes):
+                draw_scene(ax, scene, alpha=1.0 if len(scenes) == 1 else 0.35,
+                           gid=f"scene{k}")
         targets = {(r.target_x, r.target_y, r.target_theta) for r in cases.itertuples()}
         for j, (tx, ty, tth) in enumerate(sorted(targets)):
             arrow(ax, tx, ty, tth, 0.25 * span, "black", f"arrow:target:{j}", lw=2.4, zorder=7)

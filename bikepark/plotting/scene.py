@@ -38,7 +38,7 @@ def draw_scene(ax, scene, alpha: float = 1.0, gid: str = "scene") -> None:
         c = scene.curb
         u = np.array([math.cos(c.psi), math.sin(c.psi)])
         p = np.array([c.x, c.y])
-        reach = 8.0
+        reach = 100.0  # past any panel (the axes clip it)
         if corners:
             reach = max(float(np.abs((np.vstack(corners) - p) @ u).max()) + 2.0, reach)
         ends = np.array([p - reach * u, p + reach * u])
@@ -155,11 +155,17 @@ def scene_extent(scene, points=()) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _crop(ax, scene, row, d) -> None:
-    """Limits: the scene and the start, with a margin of 2 m (the path may leave them)."""
+    """Limits: the scene, the start and the body where the case stopped (where a
+    collided case touched), with a margin of 2 m (the path may leave them)."""
     if scene is None or not scene.obstacles:
         ax.set_aspect("equal", adjustable="datalim")
         return
-    lo, hi = scene_extent(scene, [(row["x0"], row["y0"])])
+    points = [(row["x0"], row["y0"])]
+    body, _ = case_scene(row)
+    if d is not None and len(d) and body is not None:
+        last = d.iloc[-1]
+        points.append(body.corners(last["x"], last["y"], last["theta"]))
+    lo, hi = scene_extent(scene, points)
     ax.set_xlim(lo[0] - 2.0, hi[0] + 2.0)
     ax.set_ylim(lo[1] - 2.0, hi[1] + 2.0)
     ax.set_aspect("equal", adjustable="datalim")
@@ -190,9 +196,10 @@ def plot_clearance(cases, traj, ax=None):
                 continue
             c = clearance_series(body, scene, d)
             color = case_color(i)
-            line, = ax.plot(d["t"], c, color=color, lw=1.2,
-                            label=f"{case_label(row_tuple(row), with_gains=False)}: "
-                                  f"{row['outcome']}")
+            label = case_label(row_tuple(row), with_gains=False)
+            if "scene_slot_length" in row and not _nan(row["scene_slot_length"]):
+                label += f", slot {row['scene_slot_length'] / row['body_length']:.2g} L"
+            line, = ax.plot(d["t"], c, color=color, lw=1.2, label=f"{label}: {row['outcome']}")
             line.set_gid(f"clearance:{row['case_id']}")
             if not _nan(row.get("t_contact")):
                 ax.plot([row["t_contact"]], [0.0], "o", color=CONTACT_COLOR, ms=5, zorder=6)

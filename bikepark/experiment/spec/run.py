@@ -19,10 +19,13 @@ Optional sections, at the top level or per group (a group's section replaces the
 level's): ``plant`` (the true car: :data:`bikepark.plant.PLANT_PARAMETERS`), ``sensing``
 (``sample_time``, ``noise: {x, y, theta, v}`` or ``{position, theta, v}``, ``seed``) and
 ``park_tolerance`` (``rho, theta, v``, each optional: a key not given takes its default,
-1 cm, 1 degree, 1 cm/s). Their semantics are in ``docs/realism.md``.
+1 cm, 1 degree, 1 cm/s). Their semantics are in ``docs/realism.md``. ``plant`` may hold
+the car's ``body: {length, width, rear_overhang}`` and ``scene`` a parking ``slot:
+{length, curb_gap}`` and ``obstacles: [{x, y, theta, length, width}, ...]``
+(``docs/controllers.md``, "the car's body and the scene"); a scene needs a body.
 
-Every numeric field of ``initial``, ``gains``/``controller``, ``plant``, ``sensing`` and
-``park_tolerance`` is a *sweep*: a number, a non-empty list of distinct numbers, or
+Every numeric field of ``initial``, ``gains``/``controller``, ``plant``, ``sensing``,
+``park_tolerance`` and ``scene`` is a *sweep*: a number, a non-empty list of distinct numbers, or
 ``{linspace: [start, stop, num]}``; angles may be given as ``{degrees: <sweep>}``; a
 limit that may be absent takes ``null`` (also inside a list). A group expands to the
 Cartesian product of its sweeps. A group may override ``wheelbase``, ``target``,
