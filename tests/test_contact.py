@@ -81,12 +81,20 @@ def _cases():
     ]
 
 
-@pytest.fixture(scope="module", params=["numba", "scipy"])
-def run(request):
+@pytest.fixture(scope="module")
+def both():
+    """The chunk of :func:`_cases` in each engine: cases, result, summary, finite."""
     cases = _cases()
-    result = simulate_chunk(cases, request.param)
-    summary, finite = summarize_chunk(result, cases, request.param)
-    return cases, result, summary, finite
+    out = {}
+    for engine in ("numba", "scipy"):
+        result = simulate_chunk(cases, engine)
+        out[engine] = (cases, result, *summarize_chunk(result, cases, engine))
+    return out
+
+
+@pytest.fixture(params=["numba", "scipy"])
+def run(request, both):
+    return both[request.param]
 
 
 def test_min_clearance_agrees_with_shapely_at_the_output_samples(run):
@@ -119,12 +127,8 @@ def test_collided_exactly_where_min_clearance_is_negative_and_the_case_stops(run
     assert outcomes[4] == "not_parked" and result.n_valid[4] == cases[4].n_samples
 
 
-def test_both_engines_find_the_same_contact():
-    cases = _cases()[:3]
-    got = {}
-    for engine in ("numba", "scipy"):
-        summary, _ = summarize_chunk(simulate_chunk(cases, engine), cases, engine)
-        got[engine] = summary
+def test_both_engines_find_the_same_contact(both):
+    got = {engine: both[engine][2] for engine in both}
     for name in ("t_contact", "t_end"):
         np.testing.assert_allclose(got["numba"][name], got["scipy"][name], atol=1e-6)
     np.testing.assert_allclose(got["numba"]["min_clearance"], got["scipy"]["min_clearance"],
