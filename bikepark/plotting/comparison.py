@@ -121,7 +121,7 @@ def _scenes_and_crop(ax, sel, start) -> None:
             lo, hi = np.minimum(lo, a), np.maximum(hi, b)
     ax.set_xlim(lo[0] - 2.0, hi[0] + 2.0)
     ax.set_ylim(lo[1] - 2.0, hi[1] + 2.0)
-    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_aspect("equal", adjustable="box")
 
 
 def plot_time_against_steering(cases, ax=None):

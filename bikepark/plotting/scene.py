@@ -168,7 +168,7 @@ def _crop(ax, scene, row, d) -> None:
     lo, hi = scene_extent(scene, points)
     ax.set_xlim(lo[0] - 2.0, hi[0] + 2.0)
     ax.set_ylim(lo[1] - 2.0, hi[1] + 2.0)
-    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_aspect("equal", adjustable="box")
 
 
 def plot_clearance(cases, traj, ax=None):
