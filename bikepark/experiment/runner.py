@@ -410,6 +410,13 @@ def _todo(spec: Spec, out_dir: Path, write_trajectories: bool, ident: dict) -> l
     return [i for i in range(spec.n_chunks()) if i not in complete]
 
 
+def _outcome_counts(counts: dict) -> dict:
+    """Cases per outcome; ``collided`` only where some case collided (a run without a
+    scene reports the outcomes it can have)."""
+    return {k: v for k, v in counts["outcome"].items()
+            if k != "collided" or v}
+
+
 def _write_cases(out_dir: Path, n_chunks: int, schema, fresh: dict) -> dict:
     """Write ``cases.parquet`` and ``timings.parquet`` (the measured columns,
     :func:`bikepark.iotools.schema.split_measured`) from the summary parts, streaming;
@@ -524,7 +531,7 @@ def _run(spec, out_dir, executor, old, t0, started, spec_hash, workers, write_tr
     status = counts["status"]
     result = RunResult(
         out_dir, spec.n_cases, status.get("ok", 0), status.get("failed", 0),
-        status.get("excluded", 0), dict(counts["outcome"]), counts["certified"],
+        status.get("excluded", 0), _outcome_counts(counts), counts["certified"],
         counts["flagged"], n_chunks, computed, n_chunks - computed, wall, has_traj,
         counts["flagged_ids"],
     )
@@ -537,7 +544,7 @@ def _run(spec, out_dir, executor, old, t0, started, spec_hash, workers, write_tr
         "spec": spec.canonical(),
         "status": "complete",
         "counts": {**{k: status.get(k, 0) for k in engines.STATUSES},
-                   "outcomes": dict(counts["outcome"]),
+                   "outcomes": _outcome_counts(counts),
                    "certified": counts["certified"], "bound_flagged": counts["flagged"]},
         "bound_tolerance": metrics.BOUND_TOLERANCE,
         "trajectories": has_traj,

@@ -635,16 +635,18 @@ def _map_panel(ax, tr: Track, color, xlim, ylim, bar_len: float, fontsize: float
 
 
 def _scene_extent(tracks):
-    """With a scene: the corners [m] of every case's obstacles, start and target, 2 m
-    around (a path leaving the scene runs off the panel); None without."""
+    """With a scene: the corners [m] of every case's obstacles, start, target and the
+    body where it stopped (where a collided case touched), 2 m around (a path leaving the
+    scene runs off the panel); None without."""
     lo, hi, found = np.full(2, np.inf), np.full(2, -np.inf), False
     for tr in tracks:
-        _, scene = case_scene(tr.row)
+        body, scene = case_scene(tr.row)
         if scene is None or not scene.obstacles:
             continue
         found = True
         start = (tr.columns["x"][0], tr.columns["y"][0])
-        a, b = scene_extent(scene, [start, (tr.row.target_x, tr.row.target_y)])
+        end = body.corners(tr.columns["x"][-1], tr.columns["y"][-1], tr.columns["theta"][-1])
+        a, b = scene_extent(scene, [start, (tr.row.target_x, tr.row.target_y), end])
         lo, hi = np.minimum(lo, a), np.maximum(hi, b)
     return (lo - 2.0, hi + 2.0) if found else None
 
