@@ -398,3 +398,28 @@ def test_the_paper_figure_of_a_small_run_draws_its_scenes(scene_run):
         gids = {str(a.get_gid()) for a in [*strip.lines, *strip.patches]}
         assert f"scene:{row.case_id}:curb" in gids
         assert (f"contact:{row.case_id}" in gids) == (row.outcome == "collided")
+
+
+def test_checks_are_refined_until_no_body_point_travels_more_than_1_cm_between_two():
+    """The paper's law on the ideal plant steers near 90 degrees at once: the first
+    refined grid is too coarse and is refined. Every scan's travel bound holds for the
+    corners' actual displacement between its samples, and the last one is within 1 cm."""
+    from bikepark.sim.contact import simulate_with_contact
+    from bikepark.sim.engines.numba.engine import simulate_chunk_numba
+
+    scans = []
+
+    def spy(t, n, x, y, theta, v, accel, steer, *rest):
+        worst = clearance_samples(t, n, x, y, theta, v, accel, steer, *rest)
+        scans.append((n, x[:n].copy(), y[:n].copy(), theta[:n].copy(), rest[-1][:n].copy()))
+        return worst
+
+    case = _cases()[0]
+    result = simulate_with_contact(lambda cs, ks: simulate_chunk_numba(cs, keys=ks), [case],
+                                   None, spy)
+    assert result.collided[0] and len(scans) >= 2
+    for n, x, y, th, travel in scans:
+        corners = np.array([BODY.corners(x[j], y[j], th[j]) for j in range(n)])
+        moved = np.linalg.norm(np.diff(corners, axis=0), axis=2).max(axis=1)
+        assert (moved <= travel[1:] * (1 + 1e-9) + 1e-12).all()
+    assert scans[-1][4].max() <= CONTACT_TRAVEL
