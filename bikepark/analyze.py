@@ -279,18 +279,21 @@ def write_analysis(result: analysis.Analysis, out_dir, checks=None) -> AnalysisO
 
 
 def spec_items(spec) -> list[tuple[str, object]]:
-    """``(group, PolarBicycle)`` of every gain set of every group of ``spec`` that runs
-    the paper's law (in sweep order; other controllers have no normalized loop)."""
+    """``(group, PolarBicycle)`` of every gain set of every group of ``spec`` whose
+    controller type has the range-normalized loop (the paper's closed loop: its first
+    parameters are the law's, :data:`~bikepark.controllers.base.NORMALIZED_PARAMETERS`;
+    in sweep order; other controllers have no normalized loop to linearize)."""
     import itertools
 
-    from .controllers import PolarBicycle
+    from .controllers import PolarBicycle, lookup
+    from .controllers.base import NORMALIZED_PARAMETERS
 
     items = []
     for g in spec.groups:
-        if g.controller != PolarBicycle.TYPE:
+        if not lookup(g.controller).normalized:
             continue
         values = g.values("controller")
-        names = [p.name for p in PolarBicycle.PARAMETERS]
+        names = NORMALIZED_PARAMETERS
         for combo in itertools.product(*(values[n] for n in names)):
             items.append((g.name, PolarBicycle(**dict(zip(names, combo, strict=True)))))
     return items
@@ -325,7 +328,8 @@ def analyze_spec(path, out_dir=None) -> AnalysisOutput:
     if not items:
         raise spec_mod.SpecError(
             f"{spec.source}: cases: no group runs the paper's law (gains, or controller "
-            f"type {PolarBicycle.TYPE}), the only law analyze linearizes; the groups run "
+            f"type {PolarBicycle.TYPE}, or a type with its range-normalized loop), the only "
+            "law analyze linearizes; the groups run "
             f"{', '.join(spec.controller_types)}")
     try:
         for group, controller in items:  # cheap: refuse bad gains before any output

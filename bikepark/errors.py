@@ -113,6 +113,12 @@ class ParameterError(BikeparkError, ValueError):
         super().__init__(f"{name} = {short_repr(value)} violates {rule}")
 
 
+class PluginError(BikeparkError):
+    """A controller named by a spec cannot be used: its module or attribute is missing,
+    it does not import, it breaks the controller interface, or numba cannot compile it.
+    The message is one line naming the plugin, the function and the reason."""
+
+
 class ExcludedSetError(BikeparkError, ValueError):
     """An initial condition lies on the excluded set ``{rho = 0}``.
 

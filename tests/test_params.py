@@ -12,11 +12,16 @@ from typing import ClassVar
 
 import pytest
 
-from bikepark.controllers import CONTROLLERS, ControllerParams, ControllerType, Parameter
+from bikepark.controllers import (
+    CONTROLLERS,
+    DEFAULT_CONTROLLER,
+    ControllerParams,
+    ControllerType,
+    Parameter,
+)
 from bikepark.controllers.optimal import Optimal
 from bikepark.errors import ParameterError
 from bikepark.experiment.spec import SpecError, parse_spec
-from bikepark.experiment.spec.sections import GAIN_KEYS
 from bikepark.params import ParameterSet, by_name
 from bikepark.planning.limits import LIMITS_PARAMETERS, Limits
 from bikepark.plant import PLANT_FIELDS, PLANT_PARAMETERS, Plant
@@ -151,7 +156,8 @@ def _violations(p: Parameter) -> list[float]:
 #: A one-case run spec; a test adds its section.
 SPEC = {"name": "records", "wheelbase": 2.7, "target": {"x": 0.0, "y": 0.0, "theta": 0.0},
         "horizon": 2.0, "dt": 0.1,
-        "cases": {"g": {"gains": dict(zip(GAIN_KEYS, PAPER_GAINS["forward"], strict=True)),
+        "cases": {"g": {"gains": dict(zip(CONTROLLERS[DEFAULT_CONTROLLER].shorthand,
+                                          PAPER_GAINS["forward"], strict=True)),
                         "initial": dict.fromkeys(("x", "theta", "v"), 0.0) | {"y": 1.0}}}}
 
 

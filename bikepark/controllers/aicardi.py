@@ -41,11 +41,12 @@ taken for bikepark's line-of-sight angle gamma.
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass
 from typing import ClassVar
 
 from ..plant.bicycle import wrap_angle
-from .base import WHEELBASE, ControllerParams, Parameter
+from .base import WHEELBASE, ControllerParams, ControllerType, Parameter, indices
 
 SOURCE = "Aicardi et al. 1995"
 
@@ -62,6 +63,9 @@ PARAMETERS = (
               default=0.05, greater_than=0.0),
     WHEELBASE,
 )
+#: Positions of the parameters in ``p`` (compiled in as integers).
+I_GAMMA_A, I_K, I_H, I_K_V, I_V_MIN, I_WHEELBASE = indices(
+    PARAMETERS, "gamma_a", "k", "h", "k_v", "v_min", "wheelbase")
 
 
 @dataclass(frozen=True)
@@ -127,7 +131,7 @@ def unicycle_commands(e, alpha, theta, p):
 
     ``cos(alpha) sin(alpha) / alpha`` is taken as 1 at ``alpha = 0`` (its limit).
     """
-    gamma_a, k, h = p[0], p[1], p[2]
+    gamma_a, k, h = p[I_GAMMA_A], p[I_K], p[I_H]
     c = math.cos(alpha)
     sinc = 1.0 if alpha == 0.0 else math.sin(alpha) / alpha
     u = gamma_a * c * e
@@ -162,7 +166,7 @@ def output(t, xc, meas, target, p):
     gear = xc[0]
     e, alpha, theta = geared_polar(gear, meas, target)
     v = meas[3]
-    k_v, v_min, L = p[3], p[4], p[5]
+    k_v, v_min, L = p[I_K_V], p[I_V_MIN], p[I_WHEELBASE]
     if e == 0.0:
         return -k_v * v, 0.0
     u_g, omega = unicycle_commands(e, alpha, theta, p)
@@ -180,4 +184,11 @@ def lyapunov(rho, delta, gamma, v, p):
     unicycle, angles wrapped (a trajectory in gear -1 shows the forward unicycle's V)."""
     alpha = wrap_angle(gamma)
     theta = wrap_angle(delta)
-    return 0.5 * (rho * rho + alpha * alpha + p[2] * theta * theta)
+    return 0.5 * (rho * rho + alpha * alpha + p[I_H] * theta * theta)
+
+
+#: The type (registered under the entry point ``aicardi``).
+CONTROLLER = ControllerType(
+    "aicardi", Aicardi, sys.modules[__name__],
+    "Aicardi et al. 1995: the unicycle's polar law, steering atan(L omega / v), speed loop",
+    color="#d62728")

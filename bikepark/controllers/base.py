@@ -37,14 +37,24 @@ with zeros at the end). The functions are scalar, allocation-free
 Python that numba compiles from the same bytecode
 (:mod:`bikepark.sim.engines.numba`), so a controller is written once.
 
-A controller that has a control Lyapunov function with a guaranteed rate (the
-paper's law: Theorem 1) says so with :attr:`ControllerParams.lam`; only then does
-a run get Theorem 1's columns. ``docs/architecture.md`` shows how to add one.
+``p`` is positional; a module reads it by name through compile-time indices,
+``K1, K2 = indices(PARAMETERS, "k1", "k2")`` (:func:`indices`), so a parameter
+inserted into ``PARAMETERS`` moves every index with it.
+
+What a type offers beyond these functions it declares on its :class:`ControllerType`
+(its *capabilities*), and the rest of bikepark asks the type, never its name: a control
+Lyapunov function with a guaranteed rate (``rate``: Theorem 1's columns), the
+range-normalized closed loop (``normalized``), reference parameter sets for the tuner
+(``references``), its legend label (``label``), the keys of a spec group's ``gains:``
+shorthand (``shorthand``). A type that declares none runs on the Cartesian loop with
+null Theorem 1 columns. ``docs/architecture.md`` shows how to add a controller to
+bikepark and ``docs/plugins.md`` how to bring one from outside it.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from types import ModuleType
 from typing import ClassVar
@@ -77,11 +87,6 @@ class ControllerParams(ParameterSet):
     TYPE: ClassVar[str] = ""
     PARAMETERS: ClassVar[tuple[Parameter, ...]] = ()
 
-    @property
-    def lam(self) -> float | None:
-        """Guaranteed rate lambda of the controller's CLF [1/s], or None if it has none."""
-        return None
-
     def canonical(self) -> dict:
         """``{"type": TYPE, parameter: value, ...}``: hashed into ``case_id``."""
         return {"type": self.TYPE, **{p.name: getattr(self, p.name) for p in self.PARAMETERS}}
@@ -97,31 +102,128 @@ class ControllerParams(ParameterSet):
         return f"{self.TYPE} ({values})"
 
 
+def indices(parameters, *names: str) -> tuple[int, ...]:
+    """The positions of ``names`` in ``parameters`` (:class:`Parameter` records, the
+    order of ``p``): module constants that index ``p`` by name, compiled in as integers.
+
+    Raises
+    ------
+    ValueError
+        If a name is not among the records.
+    """
+    order = [p.name for p in parameters]
+    missing = [n for n in names if n not in order]
+    if missing:
+        raise ValueError(f"indices(): {', '.join(missing)} not among the parameters "
+                         f"({', '.join(order)})")
+    return tuple(order.index(n) for n in names)
+
+
+#: The functions of a controller module and their positional arguments.
+SIGNATURES = {"initial_state": ("meas", "target", "p"),
+              "update": ("t", "xc", "meas", "target", "p"),
+              "derivative": ("t", "xc", "meas", "target", "p"),
+              "output": ("t", "xc", "meas", "target", "p"),
+              "lyapunov": ("rho", "delta", "gamma", "v", "p")}
+#: The parameters a type with the range-normalized loop has first, in this order: the
+#: law's ``p`` (the engines integrate the paper's loop with them).
+NORMALIZED_PARAMETERS = ("k1", "k2", "k3", "k4", "wheelbase")
+
+#: Types by their parameter dataclass (each type registers itself when it is made, so a
+#: worker that unpickles a plugin's parameters, and so imports its module, finds it).
+_BY_PARAMS: dict[type, ControllerType] = {}
+
+
 @dataclass(frozen=True)
 class ControllerType:
-    """A registered controller: its name, parameters and functions.
+    """A controller: its name, parameters and functions, and what it offers.
 
     Attributes
     ----------
     name : str
-        The spec's ``controller.type``.
+        Its name: ``params.TYPE``, the ``controller`` column of ``cases.parquet``, what
+        ``case_id`` hashes (with the parameters).
     params : type
-        The :class:`ControllerParams` dataclass.
+        The :class:`ControllerParams` dataclass (its own: one type per dataclass).
     functions : module
         Defines ``N_STATES``, ``STATE_NAMES``, ``initial_state``, ``update``,
-        ``derivative`` and ``output`` (see the module docstring).
+        ``derivative``, ``output`` and ``lyapunov`` (see the module docstring).
     summary : str
         One line for ``bikepark controllers``.
+    rate : callable, optional
+        ``rate(params) -> lambda`` [1/s]: the type has a control Lyapunov function ``V``
+        (its ``lyapunov``) with ``V(t) <= V(0) exp(-2 lambda t)`` along the closed loop
+        on the ideal plant. Its runs on the normalized loop get Theorem 1's columns
+        (``lam``, the certificate); None: no such guarantee (null columns).
+    normalized : bool
+        The type's closed loop on the ideal plant under continuous control is the
+        paper's, with ``p`` starting ``k1, k2, k3, k4, wheelbase``
+        (:data:`NORMALIZED_PARAMETERS`): the engines integrate it in range-normalized
+        coordinates (the ``normalized`` loop, ``docs/numerics.md``).
+    references : tuple of (str, dict)
+        Named parameter sets (``{parameter: value}``, the rest fixed by the tune) the
+        tuner compares its winner with.
+    label : str
+        A format string of the parameters for legends, e.g.
+        ``"k = ({k1:g}, {k2:g}, {k3:g}, {k4:g})"``; empty: the name.
+    shorthand : tuple of str
+        The keys of a spec group's ``gains:`` (given instead of ``controller:``): all
+        of them, required. Empty: the type has no shorthand.
+    color : str, optional
+        Its colour in comparison figures (a matplotlib colour; None: the style's cycle).
     """
 
     name: str
     params: type
     functions: ModuleType
     summary: str
+    rate: Callable | None = None
+    normalized: bool = False
+    references: tuple = ()
+    label: str = ""
+    shorthand: tuple[str, ...] = ()
+    color: str | None = None
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.params, type) and issubclass(self.params, ControllerParams)):
+            raise TypeError(f"ControllerType {self.name!r}: params must be a ControllerParams "
+                            f"subclass, not {self.params!r}")
+        if self.params.TYPE != self.name:
+            raise ValueError(f"ControllerType {self.name!r}: its params' TYPE is "
+                             f"{self.params.TYPE!r}; they must be equal")
+        names = tuple(p.name for p in self.params.PARAMETERS)
+        if self.normalized and names[:len(NORMALIZED_PARAMETERS)] != NORMALIZED_PARAMETERS:
+            raise ValueError(f"ControllerType {self.name!r}: the normalized loop needs the "
+                             f"parameters {', '.join(NORMALIZED_PARAMETERS)} first")
+        for key in self.shorthand:
+            if key not in names:
+                raise ValueError(f"ControllerType {self.name!r}: shorthand key {key!r} is "
+                                 "not a parameter")
+        object.__setattr__(self, "references", tuple(
+            (str(label), dict(values)) for label, values in dict(self.references).items()))
+        for label, values in self.references:
+            unknown = [k for k in values if k not in names]
+            if unknown:
+                raise ValueError(f"ControllerType {self.name!r}: reference set {label!r} "
+                                 f"names {', '.join(unknown)}, not parameters")
+        _BY_PARAMS[self.params] = self
 
     @property
     def parameters(self) -> tuple[Parameter, ...]:
         return self.params.PARAMETERS
+
+    def lam(self, params: ControllerParams) -> float | None:
+        """The guaranteed rate of ``params`` [1/s] (``rate``), or None without one."""
+        return None if self.rate is None else float(self.rate(params))
+
+    def legend(self, values) -> str:
+        """The legend text of parameter values ``values`` (a mapping, or an object with
+        the parameters as attributes: a cases row): ``label`` filled in, or the name."""
+        if not self.label:
+            return self.name
+        if not isinstance(values, dict):
+            values = {p.name: getattr(values, p.name) for p in self.parameters}
+        return self.label.format(**values)
 
     def case_parameters(self, params: ControllerParams, start, target,
                         plant) -> tuple[np.ndarray, float]:
@@ -176,6 +278,20 @@ class ControllerType:
             else:
                 args[p.name] = p.default
         return self.params(**args)
+
+
+def made_types() -> tuple[ControllerType, ...]:
+    """Every :class:`ControllerType` this process has made (imported), oldest first."""
+    return tuple(_BY_PARAMS.values())
+
+
+def type_of(params: ControllerParams) -> ControllerType:
+    """The :class:`ControllerType` of a parameter object (of its dataclass)."""
+    try:
+        return _BY_PARAMS[type(params)]
+    except KeyError:
+        raise LookupError(f"{type(params).__qualname__} (TYPE {params.TYPE!r}) belongs to "
+                          "no ControllerType") from None
 
 
 def unwrap_to(angle, reference):

@@ -19,12 +19,13 @@ is then to stay at rest at the start, so the car does not move and the case ends
 from __future__ import annotations
 
 import dataclasses
+import sys
 from dataclasses import dataclass, replace
 from typing import ClassVar
 
 import bikepark.controllers.tracking as tracking  # not `from . import`: the package imports us
 
-from .base import WHEELBASE, Parameter
+from .base import WHEELBASE, ControllerType, Parameter
 from .tracking import PlannerParams, plan_parameters
 
 #: The controller interface (:mod:`.base`) is the tracker's.
@@ -117,3 +118,11 @@ def case_parameters(params: Optimal, start, target, plant):
 
 
 
+
+
+#: The type (registered under the entry point ``optimal``).
+CONTROLLER = ControllerType(
+    "optimal", Optimal, sys.modules[__name__],
+    "time-optimal plan under the plant's limits (CasADi + IPOPT; pip install "
+    "'bikepark[optimal]'), rear-wheel feedback tracking",
+    color="#9467bd")

@@ -26,13 +26,14 @@ a : longitudinal acceleration [m/s^2]
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass, replace
 from typing import ClassVar
 
 import numpy as np
 
 from ..plant.bicycle import initial_polar, wrap_angle
-from .base import WHEELBASE, ControllerParams, Parameter, unwrap_to
+from .base import WHEELBASE, ControllerParams, ControllerType, Parameter, indices, unwrap_to
 
 # ---------------------------------------------------------------------------
 # Parameters (Theorem 1)
@@ -50,6 +51,11 @@ PARAMETERS = (
               source="Theorem 1"),
     replace(WHEELBASE, doc="the law's wheelbase L (the plant may differ)"),
 )
+#: Positions of the parameters in ``p`` (compiled in as integers).
+I_K1, I_K2, I_K3, I_K4, I_L = indices(PARAMETERS, "k1", "k2", "k3", "k4", "wheelbase")
+#: The paper's two gain sets ``(k1, k2, k3, k4)`` (Sec. V): forward parking from rest and
+#: reverse parking from ``v0 = -1.6 m/s``.
+PAPER_GAINS = {"forward": (0.6, 1.4, 1.0, 2.0), "reverse": (1.2, 1.5, 0.4, 0.8)}
 
 
 def guaranteed_rate(k1, k2, k3, k4):
@@ -477,11 +483,25 @@ def output(t, xc, meas, target, p):
     if rho == 0.0:
         return 0.0, 0.0
     gamma = xc[0] - (meas[2] + xc[1]) + target[2]
-    a, varphi = feedback_polar(rho, xc[0], gamma, meas[3], p[0], p[1], p[2], p[3], p[4])
+    a, varphi = feedback_polar(rho, xc[0], gamma, meas[3], p[I_K1], p[I_K2], p[I_K3],
+                               p[I_K4], p[I_L])
     return a, steering_angle(varphi)
 
 
 def lyapunov(rho, delta, gamma, v, p):
     """The CLF ``V`` (eq. CLF_singular) at a polar state, with the law's ``k1, k2``."""
-    _, bar_delta, bar_z, bar_v = polar_to_normalized(rho, delta, gamma, v, p[0], p[1])
+    _, bar_delta, bar_z, bar_v = polar_to_normalized(rho, delta, gamma, v, p[I_K1], p[I_K2])
     return clf(rho, bar_delta, bar_z, bar_v)
+
+
+#: The type (registered under the entry point ``polar_bicycle``): Theorem 1's CLF and
+#: rate, the range-normalized loop, the paper's gain sets for the tuner, the ``gains:``
+#: shorthand.
+CONTROLLER = ControllerType(
+    "polar_bicycle", PolarBicycle, sys.modules[__name__],
+    "the paper's law (Theorem 1): polar and range-normalized coordinates, backstepping",
+    rate=PolarBicycle.lam.fget, normalized=True,
+    references={f"paper_{label}": dict(zip(("k1", "k2", "k3", "k4"), gains, strict=True))
+                for label, gains in PAPER_GAINS.items()},
+    label="k = ({k1:g}, {k2:g}, {k3:g}, {k4:g})", shorthand=("k1", "k2", "k3", "k4"),
+    color="#1f77b4")

@@ -15,12 +15,13 @@ measurements, like every controller.
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass, replace
 from typing import ClassVar
 
 import bikepark.controllers.tracking as tracking  # not `from . import`: the package imports us
 
-from .base import WHEELBASE, Parameter
+from .base import WHEELBASE, ControllerType, Parameter
 from .tracking import PlannerParams, plan_parameters
 
 #: The controller interface (:mod:`.base`) is the tracker's.
@@ -98,3 +99,11 @@ def plan_bound(values: dict, plant: dict, distance: float) -> tuple[float, str]:
 def case_parameters(params: ReedsShepp, start, target, plant):
     """``(p, planning time [s])``: the tracker's gains and the sampled plan."""
     return plan_parameters(params, make_plan(params, start, target, plant))
+
+
+#: The type (registered under the entry point ``reeds_shepp``).
+CONTROLLER = ControllerType(
+    "reeds_shepp", ReedsShepp, sys.modules[__name__],
+    "shortest Reeds-Shepp path (rsplan; pip install 'rsplan==1.0.10'), speed profile, "
+    "rear-wheel feedback tracking",
+    color="#2ca02c")

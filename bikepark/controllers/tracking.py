@@ -53,7 +53,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..plant.bicycle import wrap_angle
-from .base import WHEELBASE, ControllerParams, Parameter
+from .base import WHEELBASE, ControllerParams, Parameter, indices
 
 #: The tracker's parameters, first in every planning controller's parameter list.
 TRACKER_PARAMETERS = (
@@ -67,6 +67,9 @@ TRACKER_PARAMETERS = (
               at_least=0.0),
 )
 N_TRACKER = len(TRACKER_PARAMETERS) + 1  # and the wheelbase
+#: Positions of the tracker's gains and the wheelbase in ``p`` (compiled in as integers).
+I_K_E, I_K_THETA, I_K_V, I_K_S, I_WHEELBASE = indices(
+    (*TRACKER_PARAMETERS, WHEELBASE), "k_e", "k_theta", "k_v", "k_s", "wheelbase")
 
 #: The planning envelope every planning controller shares (after the tracker's
 #: parameters and the wheelbase), so that two planners compare under one car; each
@@ -262,15 +265,15 @@ def output(t, xc, meas, target, p):
     # eq. track_curvature
     sinc = 1.0 if e_th == 0.0 else math.sin(e_th) / e_th
     contraction = max(MIN_CONTRACTION, 1.0 - kappa_p * e)
-    kappa_c = (kappa_p * math.cos(e_th) / contraction - p[1] * gear * e_th
-               - p[0] * sinc * e)
+    kappa_c = (kappa_p * math.cos(e_th) / contraction - p[I_K_THETA] * gear * e_th
+               - p[I_K_E] * sinc * e)
     # eqs. track_steering, track_speed
-    phi = math.atan(p[4] * kappa_c)
-    a = a_ref + p[2] * (v_ref - meas[3]) + p[3] * (sigma_ref - sigma_p)
+    phi = math.atan(p[I_WHEELBASE] * kappa_c)
+    a = a_ref + p[I_K_V] * (v_ref - meas[3]) + p[I_K_S] * (sigma_ref - sigma_p)
     # eq. track_gear: stopped or moving against the gear, never push further against it
     w = gear * meas[3]
-    if w <= 0.0 and gear * a < -p[2] * w:
-        a = -p[2] * meas[3]
+    if w <= 0.0 and gear * a < -p[I_K_V] * w:
+        a = -p[I_K_V] * meas[3]
     return a, phi
 
 

@@ -19,13 +19,18 @@ import numpy as np
 from .data import contenders, plant_setting
 from .style import STYLE, one_axes, panel_grid
 
-#: Colours per controller type (others: the style's cycle).
-CONTROLLER_COLORS = {"polar_bicycle": "#1f77b4", "aicardi": "#d62728",
-                     "reeds_shepp": "#2ca02c", "optimal": "#9467bd"}
+
+def controller_color(name: str):
+    """The colour of the controller type ``name`` (its ``color``; None: the style's
+    cycle, also for a type not known to this process)."""
+    from ..controllers import known
+
+    ctype = known(name)
+    return None if ctype is None else ctype.color
 
 
 def _style(controller, where):
-    return CONTROLLER_COLORS.get(controller), ("-" if where == "ideal" else "--")
+    return controller_color(controller), ("-" if where == "ideal" else "--")
 
 
 def plot_overlaid_trajectories(cases, traj, starts, axes=None):
@@ -110,4 +115,4 @@ def plot_time_against_steering(cases, ax=None):
     return fig
 
 
-__all__ = ["CONTROLLER_COLORS", "plot_overlaid_trajectories", "plot_time_against_steering"]
+__all__ = ["controller_color", "plot_overlaid_trajectories", "plot_time_against_steering"]

@@ -47,12 +47,20 @@ def plain_text(text) -> str:
 
 
 def gains_label(row) -> str:
-    """``"k = (k1, k2, k3, k4)"`` of a cases row of the paper's law; the controller type
-    (``"reeds_shepp"``) of a row of another controller (its k columns are null)."""
-    controller = getattr(row, "controller", "polar_bicycle")
-    if controller != "polar_bicycle":
-        return str(controller)
-    return f"k = ({row.k1:g}, {row.k2:g}, {row.k3:g}, {row.k4:g})"
+    """The legend label of a cases row: its controller type's ``label`` filled in with
+    the row's parameters (``"k = (0.6, 1.4, 1, 2)"`` for the paper's law), or the type's
+    name (``"reeds_shepp"``) for a type without one, or one neither installed nor
+    imported by this process (:func:`bikepark.controllers.known`)."""
+    from ..controllers import DEFAULT_CONTROLLER, known
+
+    name = getattr(row, "controller", DEFAULT_CONTROLLER)
+    ctype = known(name)
+    if ctype is None:
+        return str(name)
+    try:
+        return ctype.legend(row)
+    except (AttributeError, KeyError, ValueError):  # a row without its parameter columns
+        return str(name)
 
 
 def paper_name(row) -> str | None:

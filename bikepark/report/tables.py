@@ -29,13 +29,18 @@ def case_table(cases):
     """The cases formatted for the summary table (strings, units in headers)."""
     import pandas as pd
 
+    from ..controllers import DEFAULT_CONTROLLER, known
+
+    keys = known(DEFAULT_CONTROLLER).shorthand
     rows = []
     for r in cases.itertuples():
+        name = getattr(r, "controller", DEFAULT_CONTROLLER)
+        ctype = known(name)
+        shorthand = ctype.shorthand if ctype is not None else ()
         rows.append({
             "case": case_label(r, with_gains=False)[:44],
-            "k1, k2, k3, k4": (f"{r.k1:g}, {r.k2:g}, {r.k3:g}, {r.k4:g}"
-                               if getattr(r, "controller", "polar_bicycle") == "polar_bicycle"
-                               else r.controller),
+            ", ".join(keys): (", ".join(f"{getattr(r, k):g}" for k in shorthand)
+                              if shorthand else name),
             "status": r.status,
             "t_park [s]": fmt(r.t_park),
             "|φ| max [°]": fmt(math.degrees(r.peak_abs_steer)

@@ -25,7 +25,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..controllers import ControllerParams
+from ..controllers import ControllerParams, controller_type
+from ..controllers.polar_bicycle import PAPER_GAINS  # noqa: F401 (re-exported)
 from ..errors import ParameterError, check_finite
 from ..params import Parameter, ParameterSet
 from ..plant import Plant, bicycle
@@ -252,15 +253,18 @@ class Case:
     @property
     def loop(self) -> str:
         """:data:`LOOP_NORMALIZED` or :data:`LOOP_CARTESIAN` (see the module docstring)."""
-        has_normalized = self.controller.TYPE == "polar_bicycle"
+        has_normalized = controller_type(self.controller).normalized
         ideal = (self.plant.ideal and self.plant.wheelbase == self.controller.wheelbase
                  and not self.sensing.sampled)
         return LOOP_NORMALIZED if (has_normalized and ideal) else LOOP_CARTESIAN
 
     @property
     def lam(self) -> float | None:
-        """Theorem 1's rate [1/s] where it applies (the normalized loop), else None."""
-        return self.controller.lam if self.loop == LOOP_NORMALIZED else None
+        """The guaranteed rate of the controller's CLF [1/s] where it applies (a type that
+        declares one, on the normalized loop: Theorem 1), else None."""
+        if self.loop != LOOP_NORMALIZED:
+            return None
+        return controller_type(self.controller).lam(self.controller)
 
     def canonical(self) -> dict:
         """Every parameter of the case by name: what ``case_id`` hashes."""
@@ -305,7 +309,8 @@ def excluded_message(case: Case) -> str:
 
 
 def initial_state(case: Case) -> InitialState:
-    """Polar and range-normalized (with the paper's law: ``k1, k2``) initial state.
+    """Polar and range-normalized (a type with the normalized loop: its ``k1, k2``) initial
+    state.
 
     Raises
     ------
@@ -322,7 +327,7 @@ def initial_state(case: Case) -> InitialState:
         return InitialState(0.0, 0.0, 0.0, 0.0, nan, nan, nan, True, theta_shift)
     if kind == bicycle.KIND_EXCLUDED:
         raise ExcludedSetError(excluded_message(case))
-    if case.controller.TYPE == "polar_bicycle":
+    if controller_type(case.controller).normalized:
         k1, k2 = case.controller.k1, case.controller.k2
         _, bd, bz, bv = polar_to_normalized(rho, delta, gamma, case.v0, k1, k2)
     else:
@@ -331,9 +336,6 @@ def initial_state(case: Case) -> InitialState:
                         theta_shift)
 
 
-#: The paper's two gain sets ``(k1, k2, k3, k4)`` (Sec. V): forward parking from rest and
-#: reverse parking from ``v0 = -1.6 m/s``.
-PAPER_GAINS = {"forward": (0.6, 1.4, 1.0, 2.0), "reverse": (1.2, 1.5, 0.4, 0.8)}
 
 
 def paper_cases(horizon: float = 20.0, dt: float = 0.01) -> dict[str, Case]:
@@ -343,7 +345,6 @@ def paper_cases(horizon: float = 20.0, dt: float = 0.01) -> dict[str, Case]:
     1.2, 1.5, 0.4, 0.8. Each from ``x0 = 0, y0 = +1`` and ``-1``, ``theta0 = 0``.
     """
     from ..controllers import PolarBicycle
-
     cases = {}
     for label, v0 in (("forward", 0.0), ("reverse", -1.6)):
         gains = PAPER_GAINS[label]
@@ -358,8 +359,6 @@ def controller_parameters(case: Case) -> tuple[np.ndarray, float]:
     """``(p, seconds)``: the controller's ``p`` for this case and the wall time its
     planning took (0 for a controller that does not plan;
     :meth:`bikepark.controllers.ControllerType.case_parameters`)."""
-    from ..controllers import controller_type
-
     return controller_type(case.controller).case_parameters(
         case.controller, (case.x0, case.y0, case.theta0, case.v0), case.target, case.plant)
 

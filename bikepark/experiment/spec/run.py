@@ -14,7 +14,8 @@ A spec names an experiment and its groups of cases::
         initial: {x: 0.0, y: [1.0, -1.0], theta: 0.0, v: 0.0}
 
 A group gives its controller either as ``gains`` (the paper's law) or as
-``controller: {type: <name>, <parameter>: ...}`` (:data:`bikepark.controllers.CONTROLLERS`).
+``controller: {type: <name>, <parameter>: ...}``, ``<name>`` an installed controller or a
+``"package.module:attribute"`` (:func:`bikepark.controllers.lookup`).
 Optional sections, at the top level or per group (a group's section replaces the top
 level's): ``plant`` (the true car: :data:`bikepark.plant.PLANT_PARAMETERS`), ``sensing``
 (``sample_time``, ``noise: {x, y, theta, v}`` or ``{position, theta, v}``, ``seed``) and
@@ -53,7 +54,7 @@ import math
 from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 
-from ...controllers import CONTROLLERS
+from ...controllers import lookup
 from ...errors import short_repr
 from ...plant import PLANT_FIELDS, PLANT_PARAMETERS, Plant
 from ...sim.case import NOISE_CHANNELS, Case, ParkTolerance, Sensing
@@ -90,7 +91,8 @@ class Group:
     name : str
         Group name (the key under ``cases``).
     controller : str
-        Controller type (a key of :data:`bikepark.controllers.CONTROLLERS`).
+        The spec's name of the controller type (installed, or
+        ``"package.module:attribute"``; :func:`bikepark.controllers.lookup`).
     target : tuple of float
         ``(x*, y*, theta*)`` [m, m, rad].
     horizon, dt : float
@@ -143,7 +145,7 @@ class Group:
 
     def build(self, chosen: dict) -> Case:
         """The case of ``{axis path: value}`` (every axis of the group given)."""
-        ctype = CONTROLLERS[self.controller]
+        ctype = lookup(self.controller)
         controller = ctype.params(**{p.name: chosen[f"controller.{p.name}"]
                                      for p in ctype.parameters})
         plant = {f: chosen[f"plant.{f}"] for f in PLANT_FIELDS if f"plant.{f}" in chosen}
@@ -231,9 +233,8 @@ class Spec:
 
     @property
     def controller_types(self) -> tuple[str, ...]:
-        """The controller types of the groups, in registry order."""
-        used = {g.controller for g in self.groups}
-        return tuple(c for c in CONTROLLERS if c in used)
+        """The controller types of the groups (their spec names), first seen first."""
+        return tuple(dict.fromkeys(g.controller for g in self.groups))
 
     @property
     def realistic(self) -> bool:
@@ -349,7 +350,8 @@ def _group(ctx: Context, name: str, value, top: dict, options: Options) -> Group
 
     cpath = join(path, "gains" if "gains" in value else "controller")
     controller, axes = controller_axes(ctx, value.get("gains", value.get("controller")),
-                                        cpath, merged["wheelbase"], max_linspace)
+                                        cpath, merged["wheelbase"], max_linspace,
+                                        options.engine)
     more, park = realism(ctx, sections, max_linspace)
     axes += more
     ipath = join(path, "initial")
@@ -359,7 +361,7 @@ def _group(ctx: Context, name: str, value, top: dict, options: Options) -> Group
              for k in INITIAL_KEYS]
     group = Group(name, controller, target, horizon, dt, park, tuple(axes))
     check_combinations(ctx, group, sections["plant"][1], sections["sensing"][1])
-    check_plans(ctx, cpath, CONTROLLERS[controller], group.values("controller"),
+    check_plans(ctx, cpath, lookup(controller), group.values("controller"),
                 group.values("plant"), group.values("initial"), target, options,
                 options.chunk_size, "options.chunk_size")
     return group

@@ -5,7 +5,7 @@ options), the time grid, the controller's parameters, ``plant``, ``sensing``,
 The keys and rules of ``plant``, ``sensing`` and ``park_tolerance`` and of each
 controller's parameters are those of their :class:`~bikepark.params.Parameter` records
 (:data:`bikepark.plant.PLANT_PARAMETERS`, :mod:`bikepark.sim.case`,
-:data:`bikepark.controllers.CONTROLLERS`): a swept value takes degrees where the record
+:func:`bikepark.controllers.lookup`): a swept value takes degrees where the record
 is an angle and ``null`` where it may be absent, and must satisfy the record's rule.
 """
 
@@ -15,7 +15,8 @@ import itertools
 import math
 from dataclasses import dataclass, field
 
-from ...controllers import CONTROLLERS, DEFAULT_CONTROLLER
+from ... import controllers
+from ...controllers import DEFAULT_CONTROLLER
 from ...errors import BikeparkError, ParameterError
 from ...plant import PLANT_FIELDS, PLANT_PARAMETERS
 from ...sim import engines
@@ -55,7 +56,6 @@ SECTIONS = ("plant", "sensing", "park_tolerance")
 #: The top-level keys every spec language has (a run spec adds ``cases``, a tune spec
 #: ``tune``).
 HEAD_KEYS = ("name", "description", *OVERRIDABLE, *SECTIONS, "options")
-GAIN_KEYS = ("k1", "k2", "k3", "k4")
 INITIAL_KEYS = ("x", "y", "theta", "v")
 SENSING_KEYS = (SAMPLE_TIME.name, "noise", SEED.name)
 #: Keys of ``sensing.noise``: the channels, and ``position`` (one sweep for the standard
@@ -239,33 +239,44 @@ def check_plans(ctx: Context, path: str, ctype, values: dict, plant: dict, start
 # ---------------------------------------------------------------------------
 
 
-def controller_type(ctx: Context, name, path: str):
-    """The registered controller ``name`` (a "did you mean"), its optional packages
-    checked before any work."""
-    ctype = CONTROLLERS[ctx.choice(name, path, CONTROLLERS, "controller")]
+def controller_type(ctx: Context, name, path: str, engine: str | None = None):
+    """The controller ``name`` (an installed name, with a "did you mean", or a
+    ``"package.module:attribute"`` reference), its optional packages checked and, for a
+    plugin on an engine that compiles (``engine``), its functions compiled, before any
+    work: each failure one line naming the plugin, the function and the reason."""
+    if not (isinstance(name, str) and controllers.is_reference(name)):
+        ctx.choice(name, path, controllers.installed(), "controller")
     try:
+        ctype = controllers.lookup(name)
         ctype.check_available()
-    except BikeparkError as exc:  # an optional package: one line, before any work
-        raise ctx.error(path, str(exc), name) from None
+        if engine is not None:
+            engines.check_controller(engine, ctype)
+    except BikeparkError as exc:  # an optional package, a plugin: one line, before any work
+        raise ctx.error(path, str(exc), show_value=False) from None
     return ctype
 
 
 def controller_axes(ctx: Context, value, path: str, wheelbase,
-                    max_linspace: int) -> tuple[str, list[Axis]]:
-    """The controller type and its parameter sweeps (``gains`` means the paper's law);
-    ``wheelbase`` is ``(value, key path)`` of the spec's L, the default of a controller's
-    ``wheelbase``."""
+                    max_linspace: int, engine: str | None = None) -> tuple[str, list[Axis]]:
+    """The controller (the spec's name of it: what a worker looks up) and its parameter
+    sweeps (``gains`` means :data:`~bikepark.controllers.DEFAULT_CONTROLLER`, whose
+    ``shorthand`` names its keys); ``wheelbase`` is ``(value, key path)`` of the spec's
+    L, the default of a controller's ``wheelbase``; ``engine`` as
+    :func:`controller_type`."""
     if path.endswith(".gains"):
-        ctype = CONTROLLERS[DEFAULT_CONTROLLER]
-        ctx.check_keys(value, path, GAIN_KEYS, required=GAIN_KEYS)
+        name = DEFAULT_CONTROLLER
+        ctype = controllers.lookup(name)
+        ctx.check_keys(value, path, ctype.shorthand, required=ctype.shorthand)
         given = dict(value)
     else:
         if not isinstance(value, dict):
             raise ctx.error(path, "must be a mapping {type: <name>, <parameter>: ...}", value)
         if "type" not in value:
             raise ctx.error(join(path, "type"), "missing (required): one of "
-                            f"{', '.join(CONTROLLERS)}", show_value=False)
-        ctype = controller_type(ctx, value["type"], join(path, "type"))
+                            f"{', '.join(controllers.installed())}, or "
+                            "\"package.module:attribute\"", show_value=False)
+        name = value["type"]
+        ctype = controller_type(ctx, name, join(path, "type"), engine)
         ctx.check_keys(value, path, ("type", *(p.name for p in ctype.parameters)))
         given = {k: v for k, v in value.items() if k != "type"}
     axes = []
@@ -281,7 +292,7 @@ def controller_axes(ctx: Context, value, path: str, wheelbase,
             raw = p.default
         axes.append(Axis(f"controller.{p.name}",
                          ctx.parameter_sweep(raw, ppath, p, max_linspace)))
-    return ctype.name, axes
+    return name, axes
 
 
 # ---------------------------------------------------------------------------
@@ -391,7 +402,7 @@ def check_combinations(ctx: Context, group, plant_path: str, sensing_path: str) 
             raise ctx.error(where, exc.rule, exc.value) from None
 
 
-__all__ = ["DEFAULT_CHUNK_SIZE", "GAIN_KEYS", "HEAD_KEYS", "INITIAL_KEYS", "LIMITS",
+__all__ = ["DEFAULT_CHUNK_SIZE", "HEAD_KEYS", "INITIAL_KEYS", "LIMITS",
            "MAX_CHUNK_SAMPLES", "NOISE_KEYS", "OPTION_KEYS", "OVERRIDABLE", "PARK_KEYS",
            "RUN_LIMITS", "SECTIONS", "SENSING_KEYS", "STORABLE_COLUMNS", "TUNE_LIMITS",
            "Axis", "Options", "check_combinations", "check_plans", "controller_axes",

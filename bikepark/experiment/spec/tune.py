@@ -412,7 +412,8 @@ def parse_tune_spec(data, source: str = "<string>") -> TuneSpec:
             raise ctx.error(key, "missing (required)", show_value=False)
     t = data["tune"]
     ctx.check_keys(t, "tune", TUNE_KEYS, required=TUNE_REQUIRED)
-    ctype = controller_type(ctx, t.get("controller", DEFAULT_CONTROLLER), "tune.controller")
+    cname = t.get("controller", DEFAULT_CONTROLLER)
+    ctype = controller_type(ctx, cname, "tune.controller", options.engine)
     method = ctx.choice(t.get("method", METHODS[0]), "tune.method", METHODS, "method")
     max_linspace = options.limit("max_linspace")
     wheelbase = ctx.positive(data["wheelbase"], "wheelbase", "wheelbase L > 0")
@@ -434,7 +435,7 @@ def parse_tune_spec(data, source: str = "<string>") -> TuneSpec:
                 raise ctx.error(spath, f"the start ({x:g}, {y:g}) is the target's position, "
                                 "where the law is undefined or the car already parked; "
                                 "leave it out", show_value=False)
-    group = Group("tune", ctype.name, target, horizon, dt, park, tuple(axes + starts))
+    group = Group("tune", cname, target, horizon, dt, park, tuple(axes + starts))
     check_combinations(ctx, group, "plant", "sensing")
     objective = _objective(ctx, t["objective"], horizon)
     constraints = _constraints(ctx, t.get("constraints"))

@@ -23,16 +23,15 @@ from pathlib import Path
 import numpy as np
 
 from ... import interrupts
-from ...controllers import CONTROLLERS, DEFAULT_CONTROLLER
+from ...controllers import lookup
 from ...errors import BikeparkError
 from ...iotools import durable, rundir, tunedir
 from ...iotools.rundir import RunDirError
 from ...iotools.schema import TUNE_FORMAT
 from ...progress import Progress, ProgressEvent, check_progress
 from ...sim import engines, metrics
-from ...sim.case import PAPER_GAINS
 from ..executors import capped_workers, make_executor
-from ..spec.sections import GAIN_KEYS, INITIAL_KEYS
+from ..spec.sections import INITIAL_KEYS
 from ..spec.toolkit import TARGET_KEYS
 from ..spec.tune import DE_SETTINGS, TuneSpec, scenario_name
 from ..workdir import claim, holding, identity, short_path, storage_error, versions
@@ -204,14 +203,11 @@ def _refuse_other(out_dir: Path):
 
 
 def reference_sets(spec: TuneSpec) -> dict[str, dict]:
-    """Gain sets the winner is compared with: the paper's two (for the paper's law), with
-    the spec's fixed wheelbase."""
-    if spec.controller != DEFAULT_CONTROLLER:
-        return {}
-    wheelbase = spec.scenarios.values("controller")["wheelbase"][0]
-    return {f"paper_{label}": {**dict(zip(GAIN_KEYS, gains, strict=True)),
-                               "wheelbase": wheelbase}
-            for label, gains in PAPER_GAINS.items()}
+    """Parameter sets the winner is compared with: the controller type's ``references``
+    (the paper's two gain sets, for the paper's law), each completed by the spec's fixed
+    parameters (its wheelbase); none for a type without them."""
+    ctype = lookup(spec.controller)
+    return {label: {**spec.fixed(), **values} for label, values in ctype.references}
 
 
 def best_spec_text(spec: TuneSpec, params: dict, scenarios, note: str) -> str:
@@ -276,7 +272,7 @@ def _comparison(spec: TuneSpec, executor, winner: dict) -> tuple[object, dict]:
     hold = set(spec.holdout)
     cols: dict[str, list] = {c: [] for c in ("gains", "scenario", "split", "x0", "y0",
                                              "theta0", "v0")}
-    params = [p.name for p in CONTROLLERS[spec.controller].parameters]
+    params = [p.name for p in lookup(spec.controller).parameters]
     for p in params:
         cols[p] = []
     cols["status"] = []

@@ -89,6 +89,25 @@ def summarize_chunk(result: ChunkResult, cases: Sequence[Case], engine: str = DE
     return summarize(result, cases)
 
 
+def check_controller(engine: str, ctype) -> None:
+    """Check that ``engine`` can run the controller type ``ctype`` (a
+    :class:`~bikepark.controllers.ControllerType`) before any work: ``numba`` compiles
+    the functions of a type from outside bikepark (bikepark's own are tested) for the
+    argument types the loops call them with and checks what they return; ``scipy`` runs
+    Python and needs nothing.
+
+    Raises
+    ------
+    PluginError
+        One line naming the plugin, the function and the reason.
+    """
+    _check(engine)
+    if engine == "numba" and not ctype.functions.__name__.startswith("bikepark."):
+        from .numba.models import check_controller as check
+
+        check(ctype)
+
+
 def warm_up(engine: str = DEFAULT_ENGINE) -> None:
     """Load ``engine``'s compiled code now (a pool worker calls this as it starts).
 
@@ -106,5 +125,5 @@ def warm_up(engine: str = DEFAULT_ENGINE) -> None:
 
 
 __all__ = ["DEFAULT_ENGINE", "ENGINES", "METHODS", "STATUSES", "STATUS_EXCLUDED", "STATUS_FAILED",
-           "STATUS_OK", "ChunkResult", "check_chunk", "simulate_chunk", "summarize_chunk",
-           "warm_up"]
+           "STATUS_OK", "ChunkResult", "check_chunk", "check_controller", "simulate_chunk",
+           "summarize_chunk", "warm_up"]

@@ -8,7 +8,10 @@ the cached kernels. Every dispatcher here therefore gets a :class:`BikeparkCache
 numba's own :class:`numba.core.caching.FunctionCache`, with a locator whose source
 stamp is the SHA-256 of every Python file of the numerical core (``bikepark/plant``,
 ``bikepark/controllers``, ``bikepark/sim``) and of the Runge-Kutta tableaus (any edit
-of any of them recompiles everything). It is stored in a ``numba`` subdirectory of
+of any of them recompiles everything), and of every other file the function was
+compiled from (a plugin's module, and those of the functions it calls:
+:func:`bikepark.sim.engines.numba.compiler.sources_of`), so an edit of a plugin
+recompiles what it reaches and nothing else. It is stored in a ``numba`` subdirectory of
 ``bikepark/__pycache__`` (or of ``$NUMBA_CACHE_DIR`` when set, or of the user cache
 directory when the package directory is read-only). Compiling is thus paid once per
 machine and source version, and once even when several processes start together on a
@@ -120,27 +123,60 @@ def source_stamp() -> str:
     return _STAMP
 
 
-class _StampMixin:
-    def get_source_stamp(self):
+#: Attribute of a function compiled with :func:`jit`: its source files outside the
+#: numerical core (set by :mod:`.compiler`).
+EXTRA_SOURCES = "_bikepark_sources"
+
+
+def function_stamp(extra) -> str:
+    """:func:`source_stamp` with the contents of the files ``extra`` (paths outside the
+    core) folded in, not their paths: the same plugin in another folder loads what was
+    compiled. A file that cannot be read counts as its path (its function then
+    recompiles once it can)."""
+    if not extra:
         return source_stamp()
+    digests = []
+    for path in extra:
+        try:
+            digests.append(hashlib.sha256(Path(path).read_bytes()).hexdigest())
+        except OSError:
+            digests.append(f"unreadable {path}")
+    h = hashlib.sha256(source_stamp().encode())
+    for digest in sorted(digests):
+        h.update(digest.encode())
+    return h.hexdigest()
+
+
+class _StampMixin:
+    def _extra(self, py_func):
+        self._extra_sources = tuple(sorted(getattr(py_func, EXTRA_SOURCES, ())))
+        self._stamp = None
+
+    def get_source_stamp(self):
+        if self._stamp is None:
+            self._stamp = function_stamp(self._extra_sources)
+        return self._stamp
 
 
 class _UserProvidedLocator(_StampMixin, caching.UserProvidedCacheLocator):
     def __init__(self, py_func, py_file):
         super().__init__(py_func, py_file)
         self._cache_path = os.path.join(self._cache_path, "bikepark")
+        self._extra(py_func)
 
 
 class _InTreeLocator(_StampMixin, caching.InTreeCacheLocator):
     def __init__(self, py_func, py_file):
         super().__init__(py_func, py_file)
         self._cache_path = os.path.join(str(PACKAGE / "__pycache__"), "numba")
+        self._extra(py_func)
 
 
 class _UserWideLocator(_StampMixin, caching.UserWideCacheLocator):
     def __init__(self, py_func, py_file):
         super().__init__(py_func, py_file)
         self._cache_path = os.path.join(self._cache_path, "bikepark")
+        self._extra(py_func)
 
 
 class _CacheImpl(caching.CompileResultCacheImpl):

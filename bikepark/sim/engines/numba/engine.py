@@ -32,6 +32,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from ....controllers import controller_type
 from ....controllers.polar_bicycle import (
     clf,
     feedback_from_normalized,
@@ -99,13 +100,18 @@ DEFAULT_FIRST_STEP = 1e-3
 _KERNELS: dict[tuple[str, str, bool], object] = {}
 
 
+_KERNEL_MODELS: dict[tuple[str, str, bool], models.Model] = {}
+
+
 def _kernel(model: models.Model, method: str, parallel: bool):
     key = (model.name, method, parallel)
-    if key not in _KERNELS:
+    if key not in _KERNELS or _KERNEL_MODELS[key] is not model:  # (a reloaded plugin)
         kernels = build_kernels(model, method, parallel)
         _KERNELS[(model.name, method, False)] = kernels["serial"]
+        _KERNEL_MODELS[(model.name, method, False)] = model
         if parallel:
             _KERNELS[key] = kernels["parallel"]
+            _KERNEL_MODELS[key] = model
     return _KERNELS[key]
 
 
@@ -212,14 +218,14 @@ def _blank(out, code, n_done) -> None:
     out[:, (code != CODE_OK) & (code != CODE_DIVERGED)] = np.nan
 
 
-def integrate_sampled(controller: str, y0, P, t, active=None, data=None, work: int = 0):
+def integrate_sampled(ctype, y0, P, t, active=None, data=None, work: int = 0):
     """The Cartesian loop under sampled control for many cases, propagated exactly
     (:mod:`.sampled`).
 
     Parameters
     ----------
-    controller : str
-        The controller type (a key of :data:`bikepark.controllers.CONTROLLERS`).
+    ctype : bikepark.controllers.ControllerType
+        The controller type.
     y0 : ndarray, shape (n, 4)
         Starts ``x, y, theta, v``.
     P : ndarray, shape (n, k)
@@ -249,7 +255,8 @@ def integrate_sampled(controller: str, y0, P, t, active=None, data=None, work: i
     t_reached = np.zeros(n)
     pieces = np.zeros(n, dtype=np.int64)
     n_done = np.zeros(n, dtype=np.int64)
-    compile_once(sampled_kernel(controller), f"sampled_{controller}", (y0, P, data, t),
+    compile_once(sampled_kernel(ctype), f"sampled_{models.controller_tag(ctype)}",
+                 (y0, P, data, t),
                  active, int(work), (out, code, t_reached, pieces, n_done))
     _blank(out, code, n_done)
     return out, code, t_reached, pieces, n_done
@@ -513,8 +520,8 @@ def _cartesian_params(case: Case, shift: float) -> tuple[np.ndarray, float]:
 def _run_cartesian(cases, keys, t, method, rtol, atol, max_steps, first_step):
     """The Cartesian-loop cases of one controller type and sensing kind."""
     sampled = cases[0].sensing.sampled
-    controller = cases[0].controller.TYPE
-    n_params = models.cartesian_params(controller)
+    ctype = controller_type(cases[0].controller)
+    n_params = models.cartesian_params(ctype)
     n = len(cases)
     y0 = np.zeros((n, 4 if sampled else models.N_CONTINUOUS))
     kind = np.zeros(n, dtype=np.int64)
@@ -546,10 +553,10 @@ def _run_cartesian(cases, keys, t, method, rtol, atol, max_steps, first_step):
                     data[i, :noise.size] = noise
     active = kind == bicycle.KIND_RUN
     if sampled:
-        out, code, t_reached, _, n_done = integrate_sampled(controller, y0, P, t, active,
-                                                            data, work)
+        out, code, t_reached, _, n_done = integrate_sampled(ctype, y0, P, t, active, data,
+                                                            work)
     else:
-        out, code, t_reached, _, n_done = integrate(models.continuous_model(controller), y0,
+        out, code, t_reached, _, n_done = integrate(models.continuous_model(ctype), y0,
                                                     P, t, active, data, method, rtol, atol,
                                                     max_steps, False, first_step, work)
     return out, code, t_reached, n_done, kind, plan_time
@@ -598,7 +605,7 @@ def simulate_chunk_numba(cases: Sequence[Case], rtol: float | None = None,
         if c.loop == LOOP_NORMALIZED and not force_cartesian:
             key = (LOOP_NORMALIZED,)
         else:
-            key = ("cartesian", c.controller.TYPE, c.sensing.sampled)
+            key = ("cartesian", type(c.controller), c.sensing.sampled)
         groups.setdefault(key, []).append(i)
     result = None
     plan_time = np.zeros(n)

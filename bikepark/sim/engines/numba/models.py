@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from ....controllers import CONTROLLERS, STATE_SLOTS
+from ....controllers import STATE_SLOTS, ControllerType
 from ....controllers.base import unwrap_to
 from ....controllers.polar_bicycle import closed_loop_normalized, guaranteed_rate
 from ....plant.actuators import hold_corner, hold_response, lag_derivative, saturate
@@ -389,7 +389,7 @@ def _sampled_record(i, jj, t, ys, lane, p, w, out, cp):
 # Building the models
 # ---------------------------------------------------------------------------
 
-_MODELS: dict[str, Model] = {}
+_MODELS: dict[object, Model] = {}
 
 
 def normalized_model() -> Model:
@@ -403,63 +403,146 @@ def normalized_model() -> Model:
     return _MODELS["normalized"]
 
 
-def controller_bindings(controller: str) -> dict:
+#: The controller functions the loops call, by the placeholder each is bound to.
+CONTROLLER_FUNCTIONS = (("CTRL_INITIAL", "initial_state"), ("CTRL_UPDATE", "update"),
+                        ("CTRL_DERIVATIVE", "derivative"), ("CTRL_OUTPUT", "output"),
+                        ("CTRL_LYAPUNOV", "lyapunov"))
+
+
+def controller_bindings(ctype: ControllerType) -> dict:
     """The controller's functions, each compiled as its own function (called, not
     inlined: the law is large, and inlining it at every call site of the loop's hooks
     costs minutes of compile time for no measurable speed), as the bindings of the
     hooks' placeholders ``CTRL_*``."""
-    funcs = CONTROLLERS[controller].functions
+    funcs = ctype.functions
     return {name: compiled(getattr(funcs, attr), inline=False)
-            for name, attr in (("CTRL_INITIAL", "initial_state"), ("CTRL_UPDATE", "update"),
-                               ("CTRL_DERIVATIVE", "derivative"), ("CTRL_OUTPUT", "output"),
-                               ("CTRL_LYAPUNOV", "lyapunov"))}
+            for name, attr in CONTROLLER_FUNCTIONS}
 
 
-def cartesian_params(controller: str) -> int:
-    """Parameters per case of the Cartesian loops with ``controller``, at least (a
+def check_controller(ctype: ControllerType) -> None:
+    """Compile the functions of ``ctype`` for the argument types the loops call them
+    with (``meas``, ``target``, ``xc`` tuples of floats, ``p`` a 1-D float array) and
+    check what they return: a state tuple of :data:`STATE_SLOTS` numbers, ``(a, phi)``,
+    a number ``V``.
+
+    Raises
+    ------
+    PluginError
+        ``controller 'NAME': module.function cannot be compiled by numba: <reason>`` (or
+        returns what the loops cannot use), one line.
+    """
+    import numba
+    import numpy as np
+    from numba.core import types as nt
+
+    from ....errors import PluginError
+
+    f64 = nt.float64
+    xc, meas, target = (nt.UniTuple(f64, STATE_SLOTS), nt.UniTuple(f64, 4),
+                        nt.UniTuple(f64, 3))
+    p = numba.typeof(np.zeros(2))
+    state = (f64, xc, meas, target, p)
+    calls = {"initial_state": ((meas, target, p), STATE_SLOTS),
+             "update": (state, STATE_SLOTS), "derivative": (state, STATE_SLOTS),
+             "output": (state, 2), "lyapunov": ((f64, f64, f64, f64, p), 0)}
+    for _, attr in CONTROLLER_FUNCTIONS:
+        func = getattr(ctype.functions, attr)
+        where = f"controller {ctype.name!r}: {func.__module__}.{attr}"
+        args, n_out = calls[attr]
+        try:
+            dispatcher = compiled(func, inline=False)
+            dispatcher.compile(args)
+            returned = dispatcher.overloads[args].signature.return_type
+        except Exception as exc:
+            raise PluginError(f"{where} cannot be compiled by numba: {_reason(exc)}") from None
+        if n_out == 0:
+            ok = isinstance(returned, (nt.Float, nt.Integer))
+            wanted = "a number"
+        else:
+            ok = (isinstance(returned, nt.BaseTuple) and len(returned) == n_out
+                  and all(isinstance(r, (nt.Float, nt.Integer)) for r in returned))
+            wanted = f"a tuple of {n_out} numbers"
+        if not ok:
+            raise PluginError(f"{where} returns {returned}, not {wanted}")
+
+
+def _reason(exc: Exception) -> str:
+    """The informative line of a numba error (its messages span many lines)."""
+    import re
+
+    text = re.sub(r"\x1b\[[0-9;]*m", "", str(exc))
+    skip = ("Failed in ", "During:", "File ", "Resolution failure", "- Resolution",
+            "Rewrite", "The above", "See ", "This error may")
+    for line in text.splitlines():
+        line = line.strip()
+        if line and not line.startswith(skip) and not line.startswith(("^", "<")):
+            return line[:300]
+    return type(exc).__name__
+
+
+def controller_tag(ctype: ControllerType) -> str:
+    """The name part of the kernels of ``ctype``: its name, and for a type outside
+    bikepark a digest of its module's name, so two plugins of one name keep apart in
+    the compile cache."""
+    module = ctype.functions.__name__
+    if module.startswith("bikepark."):
+        return ctype.name
+    import hashlib
+
+    return f"{ctype.name}_{hashlib.sha256(module.encode()).hexdigest()[:8]}"
+
+
+def cartesian_params(ctype: ControllerType) -> int:
+    """Parameters per case of the Cartesian loops with ``ctype``, at least (a
     controller with per-case data, a plan, makes the rows longer)."""
-    return P_CONTROLLER + len(CONTROLLERS[controller].parameters)
+    return P_CONTROLLER + len(ctype.parameters)
 
 
-def continuous_model(controller: str) -> Model:
-    """The Cartesian loop with the controller type ``controller`` (a key of
-    :data:`bikepark.controllers.CONTROLLERS`) under continuous control."""
-    name = f"continuous_{controller}"
-    if name in _MODELS:
-        return _MODELS[name]
-    bindings = controller_bindings(controller)
+def _functions_key(ctype: ControllerType) -> tuple:
+    """The functions a model of ``ctype`` binds (a reloaded plugin gets new ones)."""
+    return tuple(getattr(ctype.functions, attr) for _, attr in CONTROLLER_FUNCTIONS)
+
+
+def continuous_model(ctype: ControllerType) -> Model:
+    """The Cartesian loop with the controller type ``ctype`` under continuous control."""
+    tag = controller_tag(ctype)
+    key = (f"continuous_{tag}", _functions_key(ctype))
+    if key in _MODELS:
+        return _MODELS[key]
+    bindings = controller_bindings(ctype)
 
     def bound(func, inline=False):
-        return compiled(func, inline=inline, bindings=bindings, tag=controller)
+        return compiled(func, inline=inline, bindings=bindings, tag=tag)
 
     # Only the right-hand side is inlined into the integrator (it runs at every stage);
     # the other hooks run once per sample and are calls, which keeps compile times down.
     inputs = bound(_continuous_inputs)
-    model = Model(name, N_CONTINUOUS, cartesian_params(controller), 12,
+    model = Model(key[0], N_CONTINUOUS, cartesian_params(ctype), 12,
                   start=bound(_continuous_start),
                   rhs=compiled(_continuous_rhs, bindings={"_continuous_inputs": inputs},
-                               tag=controller),
+                               tag=tag),
                   weight=compiled(_unit_weight),
                   record=compiled(_continuous_record, inline=False,
                                   bindings={"_continuous_inputs": inputs,
                                             "_record_common": bound(_record_common)},
-                                  tag=controller),
+                                  tag=tag),
                   diverged=compiled(_diverged))
-    _MODELS[name] = model
+    _MODELS[key] = model
     return model
 
 
-def sampled_bindings(controller: str) -> dict:
-    """The sampled loop's hooks with the controller type ``controller``: the bindings of
+def sampled_bindings(ctype: ControllerType) -> dict:
+    """The sampled loop's hooks with the controller type ``ctype``: the bindings of
     :mod:`.sampled`'s kernel. They are inlined into it (the controller's functions stay
     calls): each call with arrays costs reference counting, which at a few calls per
     sample is a sixth of the kernel's time."""
-    bindings = controller_bindings(controller)
-    record_common = compiled(_record_common, bindings=bindings, tag=controller)
-    return {"_sampled_event": compiled(_sampled_event, bindings=bindings, tag=controller),
+    tag = controller_tag(ctype)
+    bindings = controller_bindings(ctype)
+    record_common = compiled(_record_common, bindings=bindings, tag=tag)
+    return {"_sampled_event": compiled(_sampled_event, bindings=bindings, tag=tag),
             "_sampled_record": compiled(_sampled_record,
                                         bindings={"_record_common": record_common},
-                                        tag=controller)}
+                                        tag=tag)}
 
 
 def queue_slots(delay: float, sample_time: float) -> int:

@@ -43,6 +43,8 @@ from .models import (
     W_STEER_U0,
     _diverged,
     _sampled_start,
+    controller_bindings,
+    controller_tag,
     sampled_bindings,
 )
 
@@ -152,20 +154,23 @@ def _solve_sampled_py(inputs, active, nw, results):
         _run_case(i, inputs, p, w, y, work, results)
 
 
-_KERNELS: dict[str, object] = {}
+_KERNELS: dict[object, object] = {}
 
 
-def sampled_kernel(controller: str):
-    """The compiled kernel of the sampled loop with the controller type ``controller``
-    (signature of :func:`_solve_sampled_py`)."""
-    if controller not in _KERNELS:
-        hooks = sampled_bindings(controller)
+def sampled_kernel(ctype):
+    """The compiled kernel of the sampled loop with the controller type ``ctype`` (a
+    :class:`~bikepark.controllers.ControllerType`; signature of
+    :func:`_solve_sampled_py`)."""
+    tag = controller_tag(ctype)
+    key = (tag, *controller_bindings(ctype).values())
+    if key not in _KERNELS:
+        hooks = sampled_bindings(ctype)
         events = compiled(_events_due, bindings={"_sampled_event": hooks["_sampled_event"]},
-                          tag=controller)
+                          tag=tag)
         # the per-case loop allocates nothing: compiled without reference counting
-        run = compiled(_run_case, inline=False, tag=controller, refcount=False,
+        run = compiled(_run_case, inline=False, tag=tag, refcount=False,
                        bindings={"_events_due": events, "propagate": compiled(propagate),
                                  "_sampled_record": hooks["_sampled_record"]})
-        _KERNELS[controller] = compiled(_solve_sampled_py, inline=False,
-                                        bindings={"_run_case": run}, tag=controller)
-    return _KERNELS[controller]
+        _KERNELS[key] = compiled(_solve_sampled_py, inline=False,
+                                 bindings={"_run_case": run}, tag=tag)
+    return _KERNELS[key]
