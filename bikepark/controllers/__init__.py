@@ -151,26 +151,26 @@ def check_interface(name: str, ctype: ControllerType) -> None:
         Naming the plugin, the function and what is wrong.
     """
     funcs = ctype.functions
-    where = f"controller {name!r} ({getattr(funcs, '__name__', funcs)!s})"
+    where = f"controller {name!r}: {getattr(funcs, '__name__', funcs)!s}"
     n = getattr(funcs, "N_STATES", None)
     if isinstance(n, bool) or not isinstance(n, int) or not 0 <= n <= STATE_SLOTS:
-        raise PluginError(f"{where}: N_STATES must be an integer from 0 to {STATE_SLOTS}, "
+        raise PluginError(f"{where}.N_STATES must be an integer from 0 to {STATE_SLOTS}, "
                           f"not {n!r}")
     names = getattr(funcs, "STATE_NAMES", None)
     if not isinstance(names, tuple) or len(names) != n:
-        raise PluginError(f"{where}: STATE_NAMES must be a tuple of N_STATES ({n}) names, "
+        raise PluginError(f"{where}.STATE_NAMES must be a tuple of N_STATES ({n}) names, "
                           f"not {names!r}")
     for fname, args in SIGNATURES.items():
         func = getattr(funcs, fname, None)
         if not inspect.isfunction(func):
-            raise PluginError(f"{where}.{fname}: missing (a function "
+            raise PluginError(f"{where}.{fname} is missing (a function "
                               f"{fname}({', '.join(args)}) is required)")
         params = list(inspect.signature(func).parameters.values())
         positional = [p for p in params if p.kind in (p.POSITIONAL_ONLY,
                                                       p.POSITIONAL_OR_KEYWORD)]
         if len(positional) != len(args) or len(params) != len(positional):
             got = ", ".join(p.name for p in params)
-            raise PluginError(f"{where}.{fname}: takes ({got}); the interface calls it "
+            raise PluginError(f"{where}.{fname} takes ({got}); the interface calls it "
                               f"with {len(args)} positional arguments ({', '.join(args)})")
 
 

@@ -30,12 +30,13 @@ class SerialExecutor:
             yield fn(task, writer=None)
 
 
-def _die_with_parent(parent: int) -> None:
+def _die_with_parent(parent: int | None) -> None:
     """Make this worker exit when the parent process dies, however it dies.
 
     On Linux the kernel sends SIGKILL when the parent exits (``PR_SET_PDEATHSIG``); the
     check of the parent pid right after closes the race where the parent died before
-    the call. Elsewhere a watchdog thread polls the parent pid.
+    the call. Elsewhere a watchdog thread polls the parent pid. ``parent`` None (a
+    forkserver's worker, whose parent is the server): the signal alone, no check.
     """
     if sys.platform.startswith("linux"):
         try:
@@ -46,8 +47,10 @@ def _die_with_parent(parent: int) -> None:
             libc.prctl(pr_set_pdeathsig, signal.SIGKILL, 0, 0, 0)
         except (OSError, AttributeError):  # pragma: no cover (no libc prctl)
             pass
-        if os.getppid() != parent:
+        if parent is not None and os.getppid() != parent:
             os._exit(1)
+        return
+    if parent is None:  # pragma: no cover (not Linux)
         return
     import threading  # pragma: no cover (not Linux)
     import time
@@ -81,7 +84,7 @@ def start_resource_tracker() -> None:
         signal.signal(signal.SIGHUP, previous)
 
 
-def _worker_init(parent: int, warm_engine: str | None = None) -> None:
+def _worker_init(parent: int | None, warm_engine: str | None = None) -> None:
     _die_with_parent(parent)
     # Ctrl-C goes to the whole foreground process group; only the parent handles it (and
     # a forked worker does not inherit the parent's handlers of SIGTERM and SIGHUP).
@@ -150,9 +153,12 @@ class LocalPoolExecutor:
         if self._pool is None:
             if self.start_method != "fork":
                 start_resource_tracker()
+            # a forkserver's workers are the server's children, not ours: the server
+            # exits when we do, and the kernel's signal then reaches them
+            parent = None if self.start_method == "forkserver" else os.getpid()
             self._pool = ProcessPoolExecutor(self.workers, mp_context=self.context,
                                              initializer=_worker_init,
-                                             initargs=(os.getpid(), self.warm_engine))
+                                             initargs=(parent, self.warm_engine))
             for _ in range(self.workers):
                 self._pool.submit(_noop)
 

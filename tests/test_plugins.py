@@ -1,0 +1,299 @@
+"""Controllers from outside bikepark: the tutorial of docs/plugins.md run as it is written,
+a plugin named "module:attribute" on both engines, an edit recompiling, broken plugins
+refused in one line, the pool's start methods, capabilities in place of names, and the
+example distribution of examples/softsteer installed and run.
+
+The plugins' closed loops compile once per machine and source (numba's cache, keyed on
+their contents): the tutorial's and its edited copy are the two this module compiles.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+from conftest import invoke, one_error_line, read_run
+
+from bikepark.controllers import CONTROLLERS, DEFAULT_CONTROLLER, lookup
+from bikepark.errors import PluginError
+
+ROOT = Path(__file__).resolve().parents[1]
+TUTORIAL = ROOT / "docs" / "plugins.md"
+EXAMPLE = ROOT / "examples" / "softsteer"
+BIN = Path(sys.executable).parent
+
+
+def tutorial() -> tuple[dict[str, str], list[str]]:
+    """The tutorial's files (``<!-- file: NAME -->`` before a code block) and its shell
+    blocks, in order."""
+    text = TUTORIAL.read_text()
+    files = dict(re.findall(r"<!-- file: (\S+) -->\n```\w*\n(.*?)```", text, re.S))
+    shell = re.findall(r"```sh\n(.*?)```", text, re.S)
+    return files, shell
+
+
+def write_tutorial(folder: Path) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    files, _ = tutorial()
+    for name, content in files.items():
+        (folder / name).write_text(content)
+    return folder
+
+
+def env_with(path: Path | None = None) -> dict:
+    """The environment of a child ``bikepark``: this venv first on PATH, ``path`` (a
+    plugin's folder) the PYTHONPATH."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env["PATH"] = f"{BIN}{os.pathsep}{env.get('PATH', '')}"
+    if path is not None:
+        env["PYTHONPATH"] = str(path)
+    return env
+
+
+def bikepark(folder: Path, *args, path: Path | None = None) -> subprocess.CompletedProcess:
+    result = subprocess.run([str(BIN / "bikepark"), *map(str, args)], cwd=folder,
+                            env=env_with(folder if path is None else path),
+                            capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr
+    return result
+
+
+def with_options(folder: Path, source: str, target: str, **options) -> Path:
+    """The spec ``source`` of ``folder`` with ``options`` set, as ``target``."""
+    doc = yaml.safe_load((folder / source).read_text())
+    doc.setdefault("options", {}).update(options)
+    (folder / target).write_text(yaml.safe_dump(doc, sort_keys=False))
+    return folder / target
+
+
+@pytest.fixture(scope="module")
+def tutorial_run(tmp_path_factory):
+    """The tutorial's shell blocks run in a folder holding only its files: the folder."""
+    folder = write_tutorial(tmp_path_factory.mktemp("tutorial"))
+    _, shell = tutorial()
+    script = "set -e\n" + "\n".join(shell)
+    result = subprocess.run(["bash", "-c", script], cwd=folder, env=env_with(),
+                            capture_output=True, text=True, timeout=900)
+    assert result.returncode == 0, result.stderr
+    return folder
+
+
+def test_the_tutorial_goes_from_an_empty_folder_to_a_report(tutorial_run):
+    report = tutorial_run / "report"
+    assert (report / "report.pdf").stat().st_size > 0
+    assert (report / "compare_trajectories.png").exists()  # two controllers: compared
+    cases, _ = read_run(tutorial_run / "runs" / "mine")
+    mine = cases[cases.group == "mine"]
+    assert set(mine.controller) == {"my_law"}
+    # no capability declared: the Cartesian loop, null Theorem 1 columns
+    assert set(mine.loop) == {"cartesian"} and mine.lam.isna().all()
+    # the clip at phi_max = 60 degrees is what the plant was commanded at most
+    assert (mine.peak_abs_steer <= math.radians(60.0) + 1e-12).all()
+    assert np.isclose(mine.peak_abs_steer, math.radians(60.0)).all()
+
+
+def test_a_module_attribute_plugin_agrees_on_numba_and_scipy(tutorial_run):
+    folder = tutorial_run
+    spec = with_options(folder, "spec.yaml", "scipy.yaml", engine="scipy")
+    bikepark(folder, "run", spec, "--out", "runs/scipy", "--workers", 1)
+    a_cases, a = read_run(folder / "runs" / "mine")
+    b_cases, b = read_run(folder / "runs" / "scipy")
+    assert list(a_cases.case_id) == list(b_cases.case_id)
+    assert list(a_cases.outcome) == list(b_cases.outcome)
+    both = a.merge(b, on=["case_id", "t"])
+    assert len(both) == len(a) == len(b)
+    for c in ("x", "y", "theta", "v"):
+        assert np.nanmax(np.abs(both[f"{c}_x"] - both[f"{c}_y"])) < 1e-6, c
+
+
+def test_an_edit_of_the_plugin_changes_the_next_run(tutorial_run, tmp_path):
+    folder = tmp_path / "edit"
+    shutil.copytree(tutorial_run, folder, ignore=shutil.ignore_patterns("runs", "report"))
+    doc = yaml.safe_load((folder / "spec.yaml").read_text())
+    doc["cases"] = {"mine": doc["cases"]["mine"]}
+    (folder / "spec.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
+    bikepark(folder, "run", "spec.yaml", "--out", "before", "--workers", 1)
+    law = folder / "my_law.py"
+    code = law.read_text()
+    assert "return a, clip(phi, p[I_PHI_MAX])" in code
+    law.write_text(code.replace("return a, clip(phi, p[I_PHI_MAX])",
+                                "return a, clip(phi, 0.5 * p[I_PHI_MAX])"))
+    bikepark(folder, "run", "spec.yaml", "--out", "after", "--workers", 1)
+    before, _ = read_run(folder / "before")
+    after, _ = read_run(folder / "after")
+    assert list(before.case_id) == list(after.case_id)  # same spec, same cases
+    assert np.isclose(before.peak_abs_steer, math.radians(60.0)).all()
+    assert np.isclose(after.peak_abs_steer, math.radians(30.0)).all()
+
+
+# ---------------------------------------------------------------------------
+# Broken plugins: one line, exit 2, before any work
+# ---------------------------------------------------------------------------
+
+SPEC = """name: broken
+wheelbase: 2.7
+target: {x: 0.0, y: 0.0, theta: 0.0}
+horizon: 1.0
+dt: 0.1
+cases:
+  g:
+    controller: {type: "TYPE", k1: 0.6, k2: 1.4, k3: 1.0, k4: 2.0}
+    sensing: {sample_time: 0.05}
+    initial: {x: -1.0, y: 1.0, theta: 0.0, v: 0.0}
+"""
+
+
+def broken(folder: Path, module: str, edit) -> str:
+    files, _ = tutorial()
+    code = files["my_law.py"].replace('"my_law"', f'"{module}"')
+    (folder / f"{module}.py").write_text(edit(code))
+    return module
+
+
+@pytest.mark.parametrize("kind", ["missing module", "missing attribute", "syntax error",
+                                  "dict in output"])
+def test_a_broken_plugin_is_one_line_and_exit_2(kind, tmp_path, monkeypatch):
+    monkeypatch.syspath_prepend(str(tmp_path))
+    if kind == "missing module":
+        ref, needles = "no_such_law:CONTROLLER", ["no_such_law", "no module"]
+    elif kind == "missing attribute":
+        broken(tmp_path, "attr_law", lambda c: c)
+        ref, needles = "attr_law:NO_SUCH", ["attr_law", "no attribute 'NO_SUCH'"]
+    elif kind == "syntax error":
+        broken(tmp_path, "syntax_law", lambda c: c.replace("def clip(phi, limit):",
+                                                           "def clip(phi, limit)"))
+        ref, needles = "syntax_law:CONTROLLER", ["syntax_law.py", "syntax error", "line"]
+    else:
+        broken(tmp_path, "dict_law", lambda c: c.replace(
+            "    return a, clip(phi, p[I_PHI_MAX])",
+            "    return {'a': a, 'phi': clip(phi, p[I_PHI_MAX])}"))
+        ref, needles = "dict_law:CONTROLLER", ["dict_law", "dict_law.output", "Dict",
+                                               "not a tuple of 2 numbers"]
+    spec = tmp_path / "spec.yaml"
+    spec.write_text(SPEC.replace("TYPE", ref))
+    for command in (("validate", spec), ("run", spec, "--out", tmp_path / "out")):
+        line = one_error_line(invoke(*command), "cases.g.controller.type", *needles)
+        assert "Traceback" not in line
+    assert not (tmp_path / "out").exists()  # refused before any work
+
+
+def test_a_wrong_signature_and_a_wrong_object_name_the_function(tmp_path, monkeypatch):
+    monkeypatch.syspath_prepend(str(tmp_path))
+    broken(tmp_path, "sig_law", lambda c: c.replace("def output(t, xc, meas, target, p):",
+                                                    "def output(t, xc, meas, p):"))
+    with pytest.raises(PluginError,
+                       match=r"'sig_law:CONTROLLER': sig_law\.output takes \(t, xc, meas, p\)"):
+        lookup("sig_law:CONTROLLER")
+    with pytest.raises(PluginError, match="is a tuple, not a"):
+        lookup("sig_law:PARAMETERS")
+
+
+# ---------------------------------------------------------------------------
+# Workers, names, capabilities
+# ---------------------------------------------------------------------------
+
+#: Four cases of the tutorial's plugin in two chunks, on the scipy engine.
+POOL_SPEC = (SPEC.replace("name: broken", "name: pool\noptions: {engine: scipy, chunk_size: 2}")
+             .replace("initial: {x: -1.0,", "initial: {x: [-1.0, -2.0],")
+             .replace("y: 1.0,", "y: [1.0, -1.0],"))
+
+
+def test_spawn_and_forkserver_reproduce_the_fork_table(tmp_path, monkeypatch):
+    import multiprocessing
+
+    from bikepark.experiment import runner, spec
+    from bikepark.experiment.executors import LocalPoolExecutor
+
+    write_tutorial(tmp_path / "plugin")
+    monkeypatch.syspath_prepend(str(tmp_path / "plugin"))  # passed on to spawned workers
+    s = spec.loads_spec(POOL_SPEC.replace("TYPE", "my_law:CONTROLLER"))
+    assert s.n_cases == 4
+    methods = [m for m in ("fork", "spawn", "forkserver")
+               if m in multiprocessing.get_all_start_methods()]
+    assert methods[0] == "fork"
+    for method in methods:
+        runner.run(s, tmp_path / method, workers=2,
+                   executor=LocalPoolExecutor(2, start_method=method))
+    fork_cases, fork_traj = read_run(tmp_path / "fork")
+    assert set(fork_cases.controller) == {"my_law"} and (fork_cases.status == "ok").all()
+    for method in methods[1:]:
+        cases, traj = read_run(tmp_path / method)
+        pd.testing.assert_frame_equal(fork_cases, cases)
+        pd.testing.assert_frame_equal(fork_traj, traj)
+
+
+def test_case_id_hashes_the_plugin_name_and_parameters(tmp_path, monkeypatch):
+    from bikepark.experiment import spec
+
+    write_tutorial(tmp_path)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    text = SPEC.replace("TYPE", "my_law:CONTROLLER")
+    ids = [c.case_id for c in spec.expand(spec.loads_spec(text))]
+    other = text.replace("k4: 2.0}", "k4: 2.0, phi_max: 0.5}")
+    assert [c.case_id for c in spec.expand(spec.loads_spec(other))] != ids
+    case = spec.loads_spec(text).groups[0].case_at(0)
+    assert case.controller.canonical()["type"] == "my_law"
+    law = spec.loads_spec(text.replace('type: "my_law:CONTROLLER", ', "type: polar_bicycle, "))
+    assert [c.case_id for c in spec.expand(law)] != ids
+
+
+def test_capabilities_not_names_choose_the_loop(tmp_path, monkeypatch):
+    """A variant of the law that declares nothing runs on the Cartesian loop with no rate,
+    where the law itself (declaring both) runs on the normalized loop with Theorem 1's."""
+    from bikepark.sim.case import LOOP_CARTESIAN, LOOP_NORMALIZED, Case
+
+    write_tutorial(tmp_path)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    mine = lookup("my_law:CONTROLLER")
+    law = CONTROLLERS[DEFAULT_CONTROLLER]
+    gains = dict(k1=0.6, k2=1.4, k3=1.0, k4=2.0, wheelbase=2.7)
+    ideal = [Case(-1.0, 1.0, 0.0, 0.0, t.make(**gains)) for t in (law, mine)]
+    assert [c.loop for c in ideal] == [LOOP_NORMALIZED, LOOP_CARTESIAN]
+    assert ideal[0].lam == pytest.approx(min(0.6, 0.6 * 0.4, 1.0, 2.0)) and ideal[1].lam is None
+    assert mine.legend(ideal[1].controller) == "my_law"
+    assert law.legend(ideal[0].controller) == "k = (0.6, 1.4, 1, 2)"
+    assert dict(law.references)["paper_forward"] == dict(k1=0.6, k2=1.4, k3=1.0, k4=2.0)
+    assert law.shorthand == ("k1", "k2", "k3", "k4") and mine.shorthand == ()
+
+
+def test_the_name_of_the_law_is_only_in_its_module_and_the_registration():
+    hits = sorted({p.relative_to(ROOT).as_posix() for p in (ROOT / "bikepark").rglob("*.py")
+                   if '"polar_bicycle"' in p.read_text()})
+    assert hits == ["bikepark/controllers/__init__.py", "bikepark/controllers/polar_bicycle.py"]
+    registration = (ROOT / "pyproject.toml").read_text()
+    for name in CONTROLLERS:
+        assert f'{name} = "bikepark.controllers.{name}:CONTROLLER"' in registration
+
+
+# ---------------------------------------------------------------------------
+# The example distribution
+# ---------------------------------------------------------------------------
+
+
+def test_the_example_distribution_installs_lists_and_runs(tmp_path):
+    target = tmp_path / "site"
+    pip = subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps",
+                          "--target", str(target), str(EXAMPLE)],
+                         capture_output=True, text=True, timeout=600)
+    assert pip.returncode == 0, pip.stderr
+    listed = bikepark(tmp_path, "controllers", path=target).stdout
+    assert re.search(r"^soft_steering: .*\(from bikepark-softsteer 0\.1\.0\)$", listed, re.M)
+    assert re.search(r"^polar_bicycle: .*\(from bikepark \S+\)$", listed, re.M)
+    spec = tmp_path / "soft.yaml"
+    spec.write_text(SPEC.replace('"TYPE"', "soft_steering").replace(
+        "name: broken", "name: soft\noptions: {engine: scipy}").replace(
+        "k4: 2.0}", "k4: 2.0, phi_max: {degrees: 20}}"))
+    bikepark(tmp_path, "run", spec, "--out", "soft", "--workers", 1, path=target)
+    cases, traj = read_run(tmp_path / "soft")
+    assert list(cases.controller) == ["soft_steering"] and cases.lam.isna().all()
+    # phi_max tanh(phi / phi_max): the command stays strictly inside the bound
+    assert 0.0 < np.abs(traj.steer_cmd).max() < math.radians(20.0)
