@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 STAMP_TEST := $(VENV)/.installed-test
 
-.PHONY: paper realism test lint bench grid compare tune docs clean
+.PHONY: paper realism test lint bench grid compare tune docs plugin_variant clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -86,6 +86,18 @@ compare: $(STAMP)
 	$(VENV)/bin/bikepark report runs/compare --out reports/compare
 	$(VENV)/bin/bikepark animate runs/compare --out reports/compare/compare.gif \
 		$(addprefix --case ,$(COMPARE_CLIP)) --size 800x450 --fps 8 --speed 2
+
+# A controller plugin against the paper's law on the nominal car: installs the example
+# distribution examples/softsteer into the venv (its entry point soft_steering), runs
+# experiments/plugin_variant.yaml and writes its report into reports/plugin_variant/.
+# The run's wall times (timings.parquet) stay out of the report, so that its bytes are
+# the same on every machine (the comparison table's compute column shows "–").
+plugin_variant: $(STAMP)
+	$(PY) -m pip install --quiet --no-deps ./examples/softsteer
+	rm -rf runs/plugin_variant reports/plugin_variant
+	$(VENV)/bin/bikepark run experiments/plugin_variant.yaml --out runs/plugin_variant
+	rm runs/plugin_variant/timings.parquet
+	$(VENV)/bin/bikepark report runs/plugin_variant --out reports/plugin_variant
 
 clean:
 	rm -rf $(VENV) runs

@@ -23,7 +23,7 @@ import pytest
 import yaml
 from conftest import invoke, one_error_line, read_run
 
-from bikepark.controllers import CONTROLLERS, DEFAULT_CONTROLLER, lookup
+from bikepark.controllers import CONTROLLERS, DEFAULT_CONTROLLER, distribution, lookup
 from bikepark.errors import PluginError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -270,7 +270,9 @@ def test_the_name_of_the_law_is_only_in_its_module_and_the_registration():
                    if '"polar_bicycle"' in p.read_text()})
     assert hits == ["bikepark/controllers/__init__.py", "bikepark/controllers/polar_bicycle.py"]
     registration = (ROOT / "pyproject.toml").read_text()
-    for name in CONTROLLERS:
+    own = [name for name in CONTROLLERS if distribution(name).split()[0] == "bikepark"]
+    assert len(own) == 4
+    for name in own:
         assert f'{name} = "bikepark.controllers.{name}:CONTROLLER"' in registration
 
 
@@ -297,3 +299,69 @@ def test_the_example_distribution_installs_lists_and_runs(tmp_path):
     assert list(cases.controller) == ["soft_steering"] and cases.lam.isna().all()
     # phi_max tanh(phi / phi_max): the command stays strictly inside the bound
     assert 0.0 < np.abs(traj.steer_cmd).max() < math.radians(20.0)
+
+
+TUNE = """
+name: tune_mine
+wheelbase: 2.7
+target: {x: 0.0, y: 0.0, theta: 0.0}
+horizon: 4.0
+dt: 0.1
+sensing: {sample_time: 0.05}
+options: {engine: scipy}
+tune:
+  controller: "my_law:CONTROLLER"
+  parameters:
+    phi_max: {range: [0.3, 1.2]}
+    k1: 0.6
+    k2: 1.4
+    k3: 1.0
+    k4: 2.0
+  starts: {x: [-2.0], y: [1.0, -1.0], theta: 0.0, v: 0.0}
+  objective: {minimize: peak_abs_steer, statistic: mean}
+  budget: {generations: 2, population: 2}
+  seed: 3
+"""
+
+
+def test_tune_tunes_a_parameter_of_a_plugin(tmp_path, monkeypatch):
+    """phi_max is the plugin's own parameter: the peak steering of every candidate is its
+    phi_max (the clip binds on these starts), so the winner is the lowest one tried."""
+    from bikepark.iotools import rundir
+
+    write_tutorial(tmp_path)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    spec = tmp_path / "tune.yaml"
+    spec.write_text(TUNE)
+    result = invoke("tune", spec, "--out", tmp_path / "tune", "--workers", 1)
+    assert result.exit_code == 0, result.output
+    best = yaml.safe_load((tmp_path / "tune" / "best.yaml").read_text())
+    controllers = {g["controller"]["type"] for g in best["cases"].values()}
+    assert controllers == {"my_law:CONTROLLER"}
+    winner = next(iter(best["cases"].values()))["controller"]["phi_max"]
+    table = pd.read_parquet(tmp_path / "tune" / rundir.TUNING)
+    assert len(table) >= 4 and table["phi_max"].nunique() == len(table)
+    assert winner == pytest.approx(table["phi_max"].min())
+    assert 0.3 <= winner <= 1.2
+
+
+def test_the_compile_stamp_holds_the_plugin_and_what_calls_it(tmp_path, monkeypatch):
+    """Without compiling: a plugin's function, and a loop hook bound to it, carry the
+    plugin's file, and its stamp moves with an edit of that file (and only then)."""
+    from bikepark.sim.engines.numba import cache, models
+    from bikepark.sim.engines.numba.compiler import compiled, sources_of
+
+    write_tutorial(tmp_path)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    mine = lookup("my_law:CONTROLLER")
+    path = str((tmp_path / "my_law.py").resolve())
+    output = compiled(mine.functions.output, inline=False)
+    assert sources_of(output) == {path}
+    assert sources_of(compiled(CONTROLLERS[DEFAULT_CONTROLLER].functions.output)) == set()
+    hook = models.sampled_bindings(mine)["_sampled_event"]
+    assert path in sources_of(hook)
+    stamp = cache.function_stamp(sources_of(hook))
+    assert stamp != cache.source_stamp()
+    law = tmp_path / "my_law.py"
+    law.write_text(law.read_text() + "\n# an edit\n")
+    assert cache.function_stamp(sources_of(hook)) != stamp

@@ -73,7 +73,7 @@ def headline_metrics(run: Run, extrema=None) -> dict:
     for row in (run.cases.itertuples() if listed else ()):
         entry = {"label": case_label(row, escape=False), "group": row.group, "status": row.status}
         for c in ("x0", "y0", "theta0", "v0", "k1", "k2", "k3", "k4", "wheelbase", "dt"):
-            entry[c] = _json_float(getattr(row, c))
+            entry[c] = _json_float(getattr(row, c, None))  # null: not this run's parameter
         for c in HEADLINE_COLUMNS:
             v = getattr(row, c)
             entry[c] = (None if v is None or (isinstance(v, float) and math.isnan(v))

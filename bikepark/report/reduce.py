@@ -151,7 +151,8 @@ def band_sets(cases):
     dict of str to str
         ``case_id -> set label``.
     """
-    keys = cases[["k1", "k2", "k3", "k4"]].drop_duplicates()
+    gains = [c for c in ("k1", "k2", "k3", "k4") if c in cases] or ["controller"]
+    keys = cases[gains].drop_duplicates()
     if len(keys) > BAND_MAX_SETS:
         return dict.fromkeys(cases["case_id"], "all cases")
     return {r.case_id: gains_label(r) for r in cases.itertuples()}

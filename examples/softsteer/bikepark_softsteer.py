@@ -26,7 +26,7 @@ import sys
 from dataclasses import dataclass
 from typing import ClassVar
 
-from bikepark.controllers import ControllerParams, ControllerType, Parameter, indices
+from bikepark.controllers import ControllerType, Parameter, indices
 from bikepark.controllers import polar_bicycle as law
 
 #: The law's parameters (its functions read them by position) and the bound.
@@ -40,17 +40,12 @@ I_PHI_MAX, = indices(PARAMETERS, "phi_max")
 
 
 @dataclass(frozen=True)
-class SoftSteering(ControllerParams):
+class SoftSteering(law.PolarBicycle):
     """Parameters of ``soft_steering``: the law's gains and wheelbase, and ``phi_max``."""
 
     TYPE: ClassVar[str] = "soft_steering"
     PARAMETERS: ClassVar[tuple[Parameter, ...]] = PARAMETERS
 
-    k1: float
-    k2: float
-    k3: float
-    k4: float
-    wheelbase: float
     phi_max: float
 
 

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from ... import controllers
 from ...controllers import DEFAULT_CONTROLLER
 from ...errors import BikeparkError, ParameterError
+from ...iotools.schema import REQUIRED_CASE_COLUMNS
 from ...plant import PLANT_FIELDS, PLANT_PARAMETERS
 from ...sim import engines
 from ...sim.case import (
@@ -248,6 +249,10 @@ def controller_type(ctx: Context, name, path: str, engine: str | None = None):
         ctx.choice(name, path, controllers.installed(), "controller")
     try:
         ctype = controllers.lookup(name)
+        clash = [p.name for p in ctype.parameters if p.name in REQUIRED_CASE_COLUMNS]
+        if clash:
+            raise BikeparkError(f"controller {name!r}: its parameter(s) {', '.join(clash)} "
+                                "would overwrite columns of cases.parquet; rename them")
         ctype.check_available()
         if engine is not None:
             engines.check_controller(engine, ctype)

@@ -149,12 +149,11 @@ def function_stamp(extra) -> str:
 
 class _StampMixin:
     def _extra(self, py_func):
-        self._extra_sources = tuple(sorted(getattr(py_func, EXTRA_SOURCES, ())))
-        self._stamp = None
+        # stamped now, as the function is made from the sources just imported: an edit
+        # while it compiles then leaves a stamp that the next run does not match
+        self._stamp = function_stamp(tuple(sorted(getattr(py_func, EXTRA_SOURCES, ()))))
 
     def get_source_stamp(self):
-        if self._stamp is None:
-            self._stamp = function_stamp(self._extra_sources)
         return self._stamp
 
 
