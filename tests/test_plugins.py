@@ -305,9 +305,10 @@ TUNE = """
 name: tune_mine
 wheelbase: 2.7
 target: {x: 0.0, y: 0.0, theta: 0.0}
-horizon: 4.0
+horizon: 6.0
 dt: 0.1
 sensing: {sample_time: 0.05}
+park_tolerance: {rho: 0.1, theta: {degrees: 2}, v: 0.05}
 options: {engine: scipy}
 tune:
   controller: "my_law:CONTROLLER"
@@ -317,16 +318,17 @@ tune:
     k2: 1.4
     k3: 1.0
     k4: 2.0
-  starts: {x: [-2.0], y: [1.0, -1.0], theta: 0.0, v: 0.0}
-  objective: {minimize: peak_abs_steer, statistic: mean}
+  starts: {x: -2.0, y: [0.5, -0.5], theta: 0.0, v: 0.0}
+  objective: {minimize: t_park, statistic: mean}
   budget: {generations: 2, population: 2}
   seed: 3
 """
 
 
 def test_tune_tunes_a_parameter_of_a_plugin(tmp_path, monkeypatch):
-    """phi_max is the plugin's own parameter: the peak steering of every candidate is its
-    phi_max (the clip binds on these starts), so the winner is the lowest one tried."""
+    """phi_max is the plugin's own parameter: candidates differ in it, the winner is the
+    best candidate, best.yaml runs the plugin, and a type without reference sets is
+    compared with nothing else."""
     from bikepark.iotools import rundir
 
     write_tutorial(tmp_path)
@@ -335,14 +337,16 @@ def test_tune_tunes_a_parameter_of_a_plugin(tmp_path, monkeypatch):
     spec.write_text(TUNE)
     result = invoke("tune", spec, "--out", tmp_path / "tune", "--workers", 1)
     assert result.exit_code == 0, result.output
-    best = yaml.safe_load((tmp_path / "tune" / "best.yaml").read_text())
-    controllers = {g["controller"]["type"] for g in best["cases"].values()}
-    assert controllers == {"my_law:CONTROLLER"}
-    winner = next(iter(best["cases"].values()))["controller"]["phi_max"]
     table = pd.read_parquet(tmp_path / "tune" / rundir.TUNING)
-    assert len(table) >= 4 and table["phi_max"].nunique() == len(table)
-    assert winner == pytest.approx(table["phi_max"].min())
-    assert 0.3 <= winner <= 1.2
+    assert table["phi_max"].nunique() >= 3
+    assert table["phi_max"].between(0.3, 1.2).all()
+    best = yaml.safe_load((tmp_path / "tune" / "best.yaml").read_text())
+    groups = list(best["cases"].values())
+    assert {g["controller"]["type"] for g in groups} == {"my_law:CONTROLLER"}
+    winner = groups[0]["controller"]["phi_max"]
+    assert winner == pytest.approx(table.loc[table["energy"].idxmin(), "phi_max"])
+    comparison = pd.read_parquet(tmp_path / "tune" / rundir.COMPARISON)
+    assert set(comparison["gains"]) == {"winner"}
 
 
 def test_the_compile_stamp_holds_the_plugin_and_what_calls_it(tmp_path, monkeypatch):
@@ -351,10 +355,10 @@ def test_the_compile_stamp_holds_the_plugin_and_what_calls_it(tmp_path, monkeypa
     from bikepark.sim.engines.numba import cache, models
     from bikepark.sim.engines.numba.compiler import compiled, sources_of
 
-    write_tutorial(tmp_path)
     monkeypatch.syspath_prepend(str(tmp_path))
-    mine = lookup("my_law:CONTROLLER")
-    path = str((tmp_path / "my_law.py").resolve())
+    broken(tmp_path, "stamp_law", lambda c: c)  # a module of its own in this process
+    mine = lookup("stamp_law:CONTROLLER")
+    path = str((tmp_path / "stamp_law.py").resolve())
     output = compiled(mine.functions.output, inline=False)
     assert sources_of(output) == {path}
     assert sources_of(compiled(CONTROLLERS[DEFAULT_CONTROLLER].functions.output)) == set()
@@ -362,6 +366,24 @@ def test_the_compile_stamp_holds_the_plugin_and_what_calls_it(tmp_path, monkeypa
     assert path in sources_of(hook)
     stamp = cache.function_stamp(sources_of(hook))
     assert stamp != cache.source_stamp()
-    law = tmp_path / "my_law.py"
+    law = tmp_path / "stamp_law.py"
     law.write_text(law.read_text() + "\n# an edit\n")
     assert cache.function_stamp(sources_of(hook)) != stamp
+
+
+def test_dask_workers_import_the_plugin_by_name(tmp_path, monkeypatch):
+    """bikepark's own LocalCluster: its workers find the module on their PYTHONPATH, as a
+    remote cluster's would where the plugin is installed; the tables equal a serial run."""
+    from bikepark.experiment import runner, spec
+
+    folder = write_tutorial(tmp_path / "plugin")
+    monkeypatch.syspath_prepend(str(folder))
+    monkeypatch.setenv("PYTHONPATH", str(folder))  # the workers' processes
+    text = POOL_SPEC.replace("TYPE", "my_law:CONTROLLER")
+    (tmp_path / "pool.yaml").write_text(text)
+    runner.run(spec.loads_spec(text), tmp_path / "serial", workers=1)
+    r = invoke("run", tmp_path / "pool.yaml", "--out", tmp_path / "dask", "--executor", "dask",
+               "--workers", "2", "-q")
+    assert r.exit_code == 0, r.output
+    for a, b in zip(read_run(tmp_path / "serial"), read_run(tmp_path / "dask"), strict=True):
+        pd.testing.assert_frame_equal(a, b)

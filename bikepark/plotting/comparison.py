@@ -20,17 +20,28 @@ from .data import contenders, plant_setting
 from .style import STYLE, one_axes, panel_grid
 
 
-def controller_color(name: str):
-    """The colour of the controller type ``name`` (its ``color``; None: the style's
-    cycle, also for a type not known to this process)."""
+def controller_colors(names) -> dict:
+    """A colour per controller type of ``names``: the type's ``color``, else the next
+    colour of the style's cycle that no type of ``names`` declares (also for a type not
+    known to this process), in the order of ``names``."""
     from ..controllers import known
 
-    ctype = known(name)
-    return None if ctype is None else ctype.color
+    declared = {}
+    for name in names:
+        ctype = known(name)
+        if ctype is not None and ctype.color is not None:
+            declared[name] = ctype.color
+    with mpl.rc_context(STYLE):
+        cycle = [c["color"] for c in mpl.rcParams["axes.prop_cycle"]]
+    free = iter([c for c in cycle if c not in declared.values()] or cycle)
+    colors = {}
+    for name in dict.fromkeys(names):
+        colors[name] = declared.get(name) or next(free, None)
+    return colors
 
 
-def _style(controller, where):
-    return controller_color(controller), ("-" if where == "ideal" else "--")
+def _style(colors, controller, where):
+    return colors[controller], ("-" if where == "ideal" else "--")
 
 
 def plot_overlaid_trajectories(cases, traj, starts, axes=None):
@@ -51,6 +62,7 @@ def plot_overlaid_trajectories(cases, traj, starts, axes=None):
     Figure
     """
     where = plant_setting(cases)
+    colors = controller_colors(cases["controller"])
     with mpl.rc_context(STYLE):
         fig, axs = panel_grid(axes, len(starts), 2, (5.6, 4.4), (0.0, 0.6))
         axs = list(np.atleast_1d(axs))
@@ -61,7 +73,7 @@ def plot_overlaid_trajectories(cases, traj, starts, axes=None):
                 d = traj.get(row["case_id"])
                 if d is None:
                     continue
-                color, ls = _style(row["controller"], where[idx])
+                color, ls = _style(colors, row["controller"], where[idx])
                 line, = ax.plot(d["x"], d["y"], ls, color=color, lw=1.2,
                                 label=f"{row['controller']} ({where[idx]}): "
                                       f"{row['outcome'] or row['status']}")
@@ -92,11 +104,12 @@ def plot_time_against_steering(cases, ax=None):
     -------
     Figure
     """
+    colors = controller_colors(cases["controller"])
     with mpl.rc_context(STYLE):
         fig, ax = one_axes(ax, (7.5, 5.5))
         for (controller, where), sub in contenders(cases):
             parked = sub[(sub["status"] == "ok") & (sub["outcome"] == "parked")]
-            color, _ = _style(controller, where)
+            color, _ = _style(colors, controller, where)
             marker = "o" if where == "ideal" else "^"
             steer = np.degrees(parked["peak_abs_steer"].to_numpy(dtype=float))
             t_park = parked["t_park"].to_numpy(dtype=float)
@@ -115,4 +128,4 @@ def plot_time_against_steering(cases, ax=None):
     return fig
 
 
-__all__ = ["controller_color", "plot_overlaid_trajectories", "plot_time_against_steering"]
+__all__ = ["controller_colors", "plot_overlaid_trajectories", "plot_time_against_steering"]
