@@ -128,33 +128,46 @@ def source_stamp() -> str:
 EXTRA_SOURCES = "_bikepark_sources"
 
 
-def function_stamp(extra) -> str:
-    """:func:`source_stamp` with the contents of the files ``extra`` (paths outside the
-    core) folded in, not their paths: the same plugin in another folder loads what was
-    compiled. A file that cannot be read counts as its path (its function then
-    recompiles once it can)."""
+def extra_digest(extra) -> str:
+    """SHA-256 of the contents of the files ``extra`` (not their paths: the same plugin
+    in another folder loads what was compiled); "" without files. A file that cannot be
+    read counts as its path (its function then recompiles once it can)."""
     if not extra:
-        return source_stamp()
+        return ""
     digests = []
     for path in extra:
         try:
             digests.append(hashlib.sha256(Path(path).read_bytes()).hexdigest())
         except OSError:
             digests.append(f"unreadable {path}")
-    h = hashlib.sha256(source_stamp().encode())
-    for digest in sorted(digests):
-        h.update(digest.encode())
-    return h.hexdigest()
+    return hashlib.sha256("".join(sorted(digests)).encode()).hexdigest()
+
+
+def function_stamp(extra) -> str:
+    """:func:`source_stamp` with the contents of the files ``extra`` (paths outside the
+    core) folded in (:func:`extra_digest`)."""
+    digest = extra_digest(extra)
+    if not digest:
+        return source_stamp()
+    return hashlib.sha256((source_stamp() + digest).encode()).hexdigest()
 
 
 class _StampMixin:
     def _extra(self, py_func):
         # stamped now, as the function is made from the sources just imported: an edit
         # while it compiles then leaves a stamp that the next run does not match
-        self._stamp = function_stamp(tuple(sorted(getattr(py_func, EXTRA_SOURCES, ()))))
+        extra = tuple(sorted(getattr(py_func, EXTRA_SOURCES, ())))
+        self._stamp = function_stamp(extra)
+        # each version of a plugin in files of its own: numba keeps one stamp per file,
+        # so two versions in one file (a plugin and its edit) would recompile in turn
+        self._variant = extra_digest(extra)[:16]
 
     def get_source_stamp(self):
         return self._stamp
+
+    def get_disambiguator(self):
+        base = super().get_disambiguator()
+        return f"{base}-{self._variant}" if self._variant else base
 
 
 class _UserProvidedLocator(_StampMixin, caching.UserProvidedCacheLocator):
