@@ -49,15 +49,27 @@ def test_compiled_law_runs_the_law_bytecode(name):
     assert compiled(func).py_func.__code__ is func.__code__
 
 
+#: A global the compiler cannot take from one source (a mapping).
+TABLE = {"k1": 0.6}
+
+
 def test_a_global_that_is_not_one_source_is_refused():
     from bikepark.sim.engines.numba import compiler
 
-    def uses_a_module():  # 'law' is a module: its functions would not be compiled
-        return law.N(1.0)
+    def uses_a_mapping():
+        return TABLE["k1"]
 
-    uses_a_module.__module__ = "bikepark.tests"
-    with pytest.raises(RuntimeError, match="cannot be compiled from one source"):
-        compiler.compiled(uses_a_module)
+    with pytest.raises(RuntimeError, match="uses the global 'TABLE' .dict., which cannot "
+                                           "be compiled from one source"):
+        compiler.compiled(uses_a_mapping)
+
+
+def test_a_module_global_is_a_namespace_of_compiled_functions():
+    """``law.N(s)``: the module's function compiled from its own bytecode, equal to it."""
+    def uses_a_module(s):
+        return law.N(s) + law.sinc(s)
+
+    assert compiled(uses_a_module, inline=False)(0.7) == uses_a_module(0.7)
 
 
 _closed_loop = compiled(law.closed_loop_normalized)
