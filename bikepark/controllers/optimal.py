@@ -117,9 +117,6 @@ def case_parameters(params: Optimal, start, target, plant):
     return plan_parameters(params, make_plan(params, start, target, plant))
 
 
-
-
-
 #: The type (registered under the entry point ``optimal``).
 CONTROLLER = ControllerType(
     "optimal", Optimal, sys.modules[__name__],
