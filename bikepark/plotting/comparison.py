@@ -19,13 +19,29 @@ import numpy as np
 from .data import contenders, plant_setting
 from .style import STYLE, one_axes, panel_grid
 
-#: Colours per controller type (others: the style's cycle).
-CONTROLLER_COLORS = {"polar_bicycle": "#1f77b4", "aicardi": "#d62728",
-                     "reeds_shepp": "#2ca02c", "optimal": "#9467bd"}
+
+def controller_colors(names) -> dict:
+    """A colour per controller type of ``names``: the type's ``color``, else the next
+    colour of the style's cycle that no type of ``names`` declares (also for a type not
+    known to this process), in the order of ``names``."""
+    from ..controllers import known
+
+    declared = {}
+    for name in names:
+        ctype = known(name)
+        if ctype is not None and ctype.color is not None:
+            declared[name] = ctype.color
+    with mpl.rc_context(STYLE):
+        cycle = [c["color"] for c in mpl.rcParams["axes.prop_cycle"]]
+    free = iter([c for c in cycle if c not in declared.values()] or cycle)
+    colors = {}
+    for name in dict.fromkeys(names):
+        colors[name] = declared.get(name) or next(free, None)
+    return colors
 
 
-def _style(controller, where):
-    return CONTROLLER_COLORS.get(controller), ("-" if where == "ideal" else "--")
+def _style(colors, controller, where):
+    return colors[controller], ("-" if where == "ideal" else "--")
 
 
 def plot_overlaid_trajectories(cases, traj, starts, axes=None):
@@ -46,6 +62,7 @@ def plot_overlaid_trajectories(cases, traj, starts, axes=None):
     Figure
     """
     where = plant_setting(cases)
+    colors = controller_colors(cases["controller"])
     with mpl.rc_context(STYLE):
         fig, axs = panel_grid(axes, len(starts), 2, (5.6, 4.4), (0.0, 0.6))
         axs = list(np.atleast_1d(axs))
@@ -57,7 +74,7 @@ def plot_overlaid_trajectories(cases, traj, starts, axes=None):
                 d = traj.get(row["case_id"])
                 if d is None:
                     continue
-                color, ls = _style(row["controller"], where[idx])
+                color, ls = _style(colors, row["controller"], where[idx])
                 line, = ax.plot(d["x"], d["y"], ls, color=color, lw=1.2,
                                 label=labels.get(idx, "_nolegend_"))
                 line.set_gid(f"overlay:{row['case_id']}")
@@ -132,11 +149,12 @@ def plot_time_against_steering(cases, ax=None):
     -------
     Figure
     """
+    colors = controller_colors(cases["controller"])
     with mpl.rc_context(STYLE):
         fig, ax = one_axes(ax, (7.5, 5.5))
         for (controller, where), sub in contenders(cases):
             parked = sub[(sub["status"] == "ok") & (sub["outcome"] == "parked")]
-            color, _ = _style(controller, where)
+            color, _ = _style(colors, controller, where)
             marker = "o" if where == "ideal" else "^"
             steer = np.degrees(parked["peak_abs_steer"].to_numpy(dtype=float))
             t_park = parked["t_park"].to_numpy(dtype=float)
@@ -155,4 +173,4 @@ def plot_time_against_steering(cases, ax=None):
     return fig
 
 
-__all__ = ["CONTROLLER_COLORS", "plot_overlaid_trajectories", "plot_time_against_steering"]
+__all__ = ["controller_colors", "plot_overlaid_trajectories", "plot_time_against_steering"]
