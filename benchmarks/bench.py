@@ -231,7 +231,8 @@ PREVIOUS_ENGINE = "279c05b"
 #: The child that times one code base on the realistic workload: ``bikepark`` from its
 #: PYTHONPATH, the cases from the JSON in argv[1], 2 worker processes (fork) over chunks
 #: of 64, summaries only; prints JSON (wall per repeat, summed worker CPU per repeat,
-#: failed cases).
+#: failed cases). Each worker loads its kernels in its initializer, so no timed chunk
+#: pays for loading them (two warm-up tasks alone may both land on one worker).
 _ENGINE_CHILD = textwrap.dedent("""
     import json, multiprocessing, sys, time
     from concurrent.futures import ProcessPoolExecutor
@@ -252,10 +253,14 @@ _ENGINE_CHILD = textwrap.dedent("""
         engines.summarize_chunk(result, chunk, "numba")
         return time.process_time() - c0, result.status.count("failed")
 
+    def warm():  # each worker loads its kernels before any timed chunk
+        run((0, 2))
+
     bounds = [(lo, min(lo + 64, len(CASES))) for lo in range(0, len(CASES), 64)]
     walls, cpus = [], []
-    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("fork")) as pool:
-        list(pool.map(run, [(0, 2), (2, 4)]))  # both workers load their kernels
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("fork"),
+                             initializer=warm) as pool:
+        list(pool.map(run, [(0, 2), (2, 4)]))  # both workers started
         for _ in range(SPEC["repeats"]):
             t0 = time.perf_counter()
             res = list(pool.map(run, bounds))

@@ -203,13 +203,14 @@ def integrate(model: models.Model, y0, P, t, active=None, data=None, method=DEFA
 
 def _blank(out, code, n_done) -> None:
     """NaN past each case's last sample and for cases not simulated to the end or to a
-    divergence bound; a non-finite sample makes a case ``CODE_NONFINITE``."""
-    for i in range(out.shape[1]):
-        if code[i] == CODE_OK or code[i] == CODE_DIVERGED:
-            out[:, i, n_done[i]:] = np.nan
-            if not np.isfinite(out[:4, i, :n_done[i]]).all():
-                code[i] = CODE_NONFINITE
-    out[:, (code != CODE_OK) & (code != CODE_DIVERGED)] = np.nan
+    divergence bound; a non-finite sample makes a case ``CODE_NONFINITE``. (Whole-array
+    masks: a loop over the cases costs a tenth of a sampled case's time.)"""
+    ran = (code == CODE_OK) | (code == CODE_DIVERGED)
+    past = np.arange(out.shape[2]) >= np.where(ran, n_done, 0)[:, None]  # (cases, samples)
+    bad = ran & ~(np.isfinite(out[:4]) | past).all(axis=(0, 2))
+    code[bad] = CODE_NONFINITE
+    past[bad] = True
+    out[:, past] = np.nan
 
 
 def integrate_sampled(controller: str, y0, P, t, active=None, data=None, work: int = 0):

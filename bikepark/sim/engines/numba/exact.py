@@ -201,9 +201,13 @@ def _nodes_at(j, half, v_mid, inv_v, a_base, a_slope, a_gap, a_lag, inv_tan, rho
     if a_gap != 0.0:
         a_bound += abs(a_gap) * math.exp(min((major - half) / a_lag, 700.0))
     v_bound = abs(v_mid) + a_bound * major
-    ln_ratio = (_ln_above(v_bound * inv_v)
-                + max(_ln_above(tan_bound * inv_tan),
-                      minor * v_bound * tan_bound * inv_wheelbase))
+    # the larger of ln(tan bound ratio) and |Im theta|; _ln_above(r) <= r - 1, so the
+    # logarithm is needed only where |Im theta| is below r - 1 (the same value, cheaper)
+    turning = minor * v_bound * tan_bound * inv_wheelbase
+    tan_ratio = tan_bound * inv_tan
+    if turning < tan_ratio - 1.0:
+        turning = max(_ln_above(tan_ratio), turning)
+    ln_ratio = _ln_above(v_bound * inv_v) + turning
     if not ln_ratio < 1e3:
         return math.inf
     return (LN_BOUND + ln_ratio) * INV_2LN_RHO[j]

@@ -24,6 +24,7 @@ import math
 import numpy as np
 
 from ....plant.actuators import hold_piece
+from ...case import DIVERGED_RANGE_FACTOR, DIVERGED_RANGE_OFFSET, DIVERGED_SPEED
 from .codes import CODE_DIVERGED, CODE_NONFINITE, CODE_OK, CODE_SKIP, finish_case
 from .compiler import compiled
 from .exact import MAX_NODES, START_HINT, propagate
@@ -32,8 +33,11 @@ from .models import (
     P_ACCEL_LAG,
     P_ACCEL_RATE,
     P_CONTROLLER,
+    P_RHO0,
     P_STEER_LAG,
     P_STEER_RATE,
+    P_TARGET_X,
+    P_TARGET_Y,
     P_WHEELBASE,
     W_ACCEL_T0,
     W_ACCEL_TARGET,
@@ -57,6 +61,19 @@ def _events_due(i, t, t_event, y, P, data, p, w, cp):
     while code == CODE_OK and t_event <= t + tiny:
         code, t_event = _sampled_event(i, 0, t, y, P, data, p, w, cp)
     return code, t_event
+
+
+def _past_bound(y, p):
+    """:func:`~bikepark.sim.engines.numba.models._diverged` of the state, called only
+    where a test without its ``hypot`` does not rule a bound out already: the speed within
+    its bound and the squared distance within a quarter of the squared range bound (a
+    margin no rounding crosses). It runs at every event and output sample."""
+    dx = y[0, 0] - p[0, P_TARGET_X]
+    dy = y[0, 1] - p[0, P_TARGET_Y]
+    half_range = 0.5 * (DIVERGED_RANGE_FACTOR * p[0, P_RHO0] + DIVERGED_RANGE_OFFSET)
+    if abs(y[0, 3]) <= DIVERGED_SPEED and dx * dx + dy * dy <= half_range * half_range:
+        return False
+    return _diverged(y, 0, p)
 
 
 def _piece_inputs(t, h, p, w):
@@ -92,7 +109,7 @@ def _run_case(i, inputs, p, w, y, work, results):
         finish_case(i, code, t, 0, 0, status, t_reached, pieces, n_done)
         return
     _sampled_record(i, 0, t_samples[0], y, 0, p, w, out, cp)
-    if _diverged(y, 0, p):
+    if _past_bound(y, p):
         finish_case(i, CODE_DIVERGED, t, 0, 1, status, t_reached, pieces, n_done)
         return
     jj = 1
@@ -113,7 +130,7 @@ def _run_case(i, inputs, p, w, y, work, results):
         if not math.isfinite(y[0, 0] + y[0, 1] + y[0, 2] + y[0, 3]):
             code = CODE_NONFINITE
         elif event:  # a piece ending at an output is recorded and checked below
-            past = past or _diverged(y, 0, p)
+            past = past or _past_bound(y, p)
             code, t_event = _events_due(i, t, t_event, y, P, data, p, w, cp)
         if code != CODE_OK:
             if past and code == CODE_NONFINITE:
@@ -123,7 +140,7 @@ def _run_case(i, inputs, p, w, y, work, results):
         if abs(t_out - t) <= tiny:
             _sampled_record(i, jj, t_out, y, 0, p, w, out, cp)
             jj += 1
-            if _diverged(y, 0, p):
+            if _past_bound(y, p):
                 finish_case(i, CODE_DIVERGED, t, count, jj, status, t_reached, pieces,
                             n_done)
                 return
