@@ -203,8 +203,9 @@ def integrate(model: models.Model, y0, P, t, active=None, data=None, method=DEFA
 
 def _blank(out, code, n_done) -> None:
     """NaN past each case's last sample and for cases not simulated to the end or to a
-    divergence bound; a non-finite sample makes a case ``CODE_NONFINITE``. (Whole-array
-    masks: a loop over the cases costs a tenth of a sampled case's time.)"""
+    divergence bound; a non-finite sample makes a case ``CODE_NONFINITE``. Whole-array
+    masks rather than a loop over the cases: the sampled path's cases are short, and a
+    Python loop over them shows in their time (``benchmarks/RESULTS.md``)."""
     ran = (code == CODE_OK) | (code == CODE_DIVERGED)
     past = np.arange(out.shape[2]) >= np.where(ran, n_done, 0)[:, None]  # (cases, samples)
     bad = ran & ~(np.isfinite(out[:4]) | past).all(axis=(0, 2))
