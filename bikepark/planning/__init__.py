@@ -7,7 +7,8 @@ time it took; the ``reeds_shepp`` controller (:mod:`bikepark.controllers.reeds_s
 tracks any such plan. :mod:`.reeds_shepp` plans the shortest Reeds-Shepp path (``rsplan``)
 under a speed profile; :mod:`.optimal` solves a time-optimal problem with CasADi and IPOPT
 (``docs/optimal.md``) under :class:`~.limits.Limits`, from the warm starts of
-:mod:`.warm_start`, in a scene too; :mod:`.parking` has the closed-form one-move minimum
+:mod:`.warm_start`, in a scene too (the transcribed problem :mod:`.transcription`, its
+scene part :mod:`.scene_nlp`); :mod:`.parking` has the closed-form one-move minimum
 slot and the multi-move path into a slot that warm-starts it. Numerical core: imports
 numpy and the plant only (``rsplan`` and ``casadi`` lazily).
 """

@@ -11,7 +11,7 @@ uniform grid over a free final time ``T``, warm-started from a Reeds-Shepp path 
 a straight-line guess at a coarse grid, and refined on a fine grid from the better of the
 two (``docs/optimal.md`` states the problem, the guesses and the refinement). The
 limits are :class:`~.limits.Limits` (re-exported here), the warm starts
-:mod:`.warm_start`.
+:mod:`.warm_start`, the transcribed problem and its solve :mod:`.transcription`.
 
 In a scene (parked cars, obstacles and a curb, :mod:`bikepark.plant.scene`) the body keeps
 a margin from every obstacle at every check point, exactly: a separating line per check
@@ -19,6 +19,7 @@ point and obstacle (eq. ocp_separation), the body's corners on the road side of 
 (eq. ocp_curb), the margin grown by the travel bound of a sub-step (eq. ocp_travel); the
 warm start is a multi-move path into the slot (:mod:`.parking`, eq. park_unpark), and the
 plan may change gear as often as it needs (``docs/optimal.md``, "parking in a scene").
+That part of the problem is :mod:`.scene_nlp`.
 
 IPOPT is a local method: the plan is a locally optimal open-loop reference, not a
 certificate of the global minimum time. A solver failure is the plan's ``status``, never
@@ -28,65 +29,38 @@ without them :func:`plan_optimal` raises :class:`MissingDependencyError` in one 
 
 from __future__ import annotations
 
-import functools
 import math
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
-from .. import interrupts
-from ..errors import BikeparkError, ParameterError, check_finite
+from ..errors import ParameterError, check_finite
 from ..plant.bicycle import bicycle_rates
 from .base import SOLVED
 from .limits import Limits
-from .warm_start import (
-    N_INPUTS,
-    N_STATES,
-    Segment,
-    path_guess,
-    reeds_shepp_guess,
-    resample_solution,
-    straight_guess,
+from .scene_nlp import (
+    FALLBACK_MAX_ITER,
+    GUESS_MARGIN,
+    MARGIN,
+    TRAVEL_FACTOR,
+    TRAVEL_SMOOTHING,
+    check_scene,
+    parking_guess,
+    scene_world,
 )
+from .transcription import (
+    MIN_DURATION,
+    MISSING_CASADI,
+    MISSING_RSPLAN,
+    STATUS,
+    SUCCESS,
+    MissingDependencyError,
+    check_available,
+    solve,
+)
+from .warm_start import N_INPUTS, reeds_shepp_guess, resample_solution, straight_guess
 
-#: The one line a caller sees when CasADi is not installed.
-MISSING_CASADI = "controller type 'optimal' needs CasADi: pip install 'bikepark[optimal]'"
-#: The one line a caller sees when rsplan (the Reeds-Shepp warm start) is not installed.
-MISSING_RSPLAN = "controller type 'optimal' needs rsplan: pip install 'bikepark[optimal]'"
-
-#: IPOPT's return status -> the plan's ``status``. Anything else is lower-cased.
-STATUS = {
-    "Solve_Succeeded": SOLVED,
-    "Solved_To_Acceptable_Level": "acceptable",
-    "Infeasible_Problem_Detected": "infeasible",
-    "Maximum_Iterations_Exceeded": "max_iter",
-    "Maximum_CpuTime_Exceeded": "max_time",
-    "Maximum_WallTime_Exceeded": "max_time",
-    "Restoration_Failed": "restoration_failed",
-    "Search_Direction_Becomes_Too_Small": "step_too_small",
-    "Diverging_Iterates": "diverging",
-    "Error_In_Step_Computation": "step_error",
-    "Invalid_Number_Detected": "invalid_number",
-    "Not_Enough_Degrees_Of_Freedom": "too_few_degrees_of_freedom",
-}
-#: Statuses whose plan reaches the target within IPOPT's tolerances.
-SUCCESS = (SOLVED, "acceptable")
-
-#: Clearance the plan keeps from a scene's obstacles and curb at its check points [m]
-#: (eq. ocp_separation), and the factor on it of the warm start's moves (eq. park_unpark).
-MARGIN = 0.05
-GUESS_MARGIN = 1.0
-#: IPOPT iterations of a scene-blind warm start in a scene (where the multi-move search
-#: finds no way out of the slot): it starts across the obstacles and, in the slots
-#: studied, did not converge in 3000 iterations either.
-FALLBACK_MAX_ITER = 300
-#: The factor c of the travel term of the margin (eq. ocp_travel), and the smoothing
-#: [m/s and -] of |v| and |tan phi| in it.
-TRAVEL_FACTOR = 1.0
-TRAVEL_SMOOTHING = 1e-2
-#: Lower bound of the final time T [s] (T = 0 only for a start already parked).
-MIN_DURATION = 1e-3
 #: Default upper bound of the final time T [s] (``max_duration`` of :func:`plan_optimal`):
 #: it bounds the samples of every plan before one is solved.
 MAX_DURATION = 200.0
@@ -94,31 +68,7 @@ MAX_DURATION = 200.0
 #: already parked: the plan is the single sample of the start.
 PARKED_TOLERANCE = 1e-12
 
-
-class MissingDependencyError(BikeparkError, ImportError):
-    """An optional package of ``bikepark[optimal]`` (CasADi, rsplan) is not installed."""
-
-
-def check_available() -> None:
-    """:class:`MissingDependencyError` (one line) unless CasADi and rsplan import."""
-    _casadi()
-    _rsplan()
-
-
-def _casadi():
-    try:
-        import casadi
-    except ImportError:
-        raise MissingDependencyError(MISSING_CASADI) from None
-    return casadi
-
-
-def _rsplan():
-    try:
-        import rsplan
-    except ImportError:
-        raise MissingDependencyError(MISSING_RSPLAN) from None
-    return rsplan
+_NU = N_INPUTS
 
 
 # ---------------------------------------------------------------------------
@@ -197,237 +147,6 @@ class OptimalPlan:
     def success(self) -> bool:
         """The solver reached the target (status in :data:`SUCCESS`)."""
         return self.status in SUCCESS
-
-
-# ---------------------------------------------------------------------------
-# The NLP (eq. ocp_cost .. ocp_jerk)
-# ---------------------------------------------------------------------------
-
-_NX, _NU = N_STATES, N_INPUTS
-_P_SCENE = 7  # parameters before the obstacles' corners: L, w, jerk, body (3), margin
-
-
-@functools.lru_cache(maxsize=16)
-def _nlp(n: int, substeps: int, jerk: bool, max_iter: int, n_obstacles: int = 0,
-         curb: bool = False):
-    """The IPOPT solver of the transcribed problem on ``n`` intervals, built once per process.
-
-    Decision vector ``w = (T, X[:, 0], ..., X[:, n], U[:, 0], ..., U[:, n-1], S)``, with
-    ``S`` the separating lines (eq. ocp_separation): ``(psi, c)`` per check point and
-    obstacle, check point-major. Parameters ``p = (L [m], energy_weight [s^4/m^2],
-    accel_rate_limit [m/s^3])``, in a scene followed by ``(length, width, rear_overhang,
-    margin [m], the obstacles' corners (8 numbers each) [m], the curb's unit normal and
-    offset (3 numbers) [-, -, m])``.
-    Bounds (limits, start, target) are passed per call, so one solver serves every start,
-    limit and scene with as many obstacles.
-    """
-    ca = _casadi()
-    scene = bool(n_obstacles or curb)
-    n_p = _P_SCENE + 8 * n_obstacles + (3 if curb else 0) if scene else 3
-    z = ca.SX.sym("z", _NX)
-    u = ca.SX.sym("u", _NU)
-    h = ca.SX.sym("h")
-    p = ca.SX.sym("p", n_p)
-    wheelbase, weight, jerk_max = p[0], p[1], p[2]
-    rhs = ca.vertcat(*bicycle_rates(z[2], z[3], u[0], z[4], wheelbase, ca.cos, ca.sin,
-                                    ca.tan), u[1])                      # eq. ocp_dynamics
-    f = ca.Function("f", [z, u, p], [rhs])
-    zk = z
-    hh = h / substeps
-    stages = []
-    for _ in range(substeps):                                           # eq. ocp_rk4
-        k1 = f(zk, u, p)
-        k2 = f(zk + hh / 2 * k1, u, p)
-        k3 = f(zk + hh / 2 * k2, u, p)
-        k4 = f(zk + hh * k3, u, p)
-        zk = zk + hh / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        stages.append(zk)
-    step = ca.Function("F", [z, u, h, p], [zk])
-    inner = ca.Function("Fi", [z, u, h, p], [ca.horzcat(*stages[:-1])]) \
-        if substeps > 1 else None
-
-    T = ca.SX.sym("T")
-    X = ca.SX.sym("X", _NX, n + 1)
-    U = ca.SX.sym("U", _NU, n)
-    dt = T / n
-    defects = [X[:, k + 1] - step(X[:, k], U[:, k], dt, p) for k in range(n)]  # eq. ocp_shooting
-    g = [ca.vertcat(*defects)]
-    n_jerk = 0
-    if jerk:                                                            # eq. ocp_jerk
-        da = U[0, 1:] - U[0, :-1]
-        g += [(da - jerk_max * dt).T, (da + jerk_max * dt).T]
-        n_jerk = n - 1
-    n_points = n * substeps if scene else 0
-    S = ca.SX.sym("S", 2 * n_obstacles * n_points) if n_obstacles else ca.SX(0, 1)
-    if n_points:                                                        # eq. ocp_separation
-        length, width, rear, margin0 = p[3], p[4], p[5], p[6]
-        offsets = [(length - rear, width / 2), (-rear, width / 2), (-rear, -width / 2),
-                   (length - rear, -width / 2)]
-        radius = ca.sqrt(ca.fmax(rear, length - rear) ** 2 + width ** 2 / 4)
-        h_point = dt / substeps
-        eps = TRAVEL_SMOOTHING
-        points = []
-        for k in range(n):
-            if inner is not None:
-                mids = inner(X[:, k], U[:, k], dt, p)
-                points += [mids[:, j] for j in range(substeps - 1)]
-            points.append(X[:, k + 1])
-        rows = []
-        for j, zj in enumerate(points):
-            # eq. ocp_travel: the margin grows by the travel bound of a sub-step
-            speed = ca.sqrt(zj[3] ** 2 + eps ** 2)
-            turn = ca.sqrt(ca.tan(zj[4]) ** 2 + eps ** 2) / wheelbase
-            margin = margin0 + TRAVEL_FACTOR * h_point * speed * (1 + radius * turn)
-            c, s = ca.cos(zj[2]), ca.sin(zj[2])
-            corners = [(zj[0] + c * ox - s * oy, zj[1] + s * ox + c * oy) for ox, oy in offsets]
-            for m in range(n_obstacles):
-                psi = S[2 * (j * n_obstacles + m)]
-                off = S[2 * (j * n_obstacles + m) + 1]
-                nx, ny = ca.cos(psi), ca.sin(psi)
-                rows += [nx * bx + ny * by - off - margin / 2 for bx, by in corners]
-                base = _P_SCENE + 8 * m
-                rows += [off - nx * p[base + 2 * i] - ny * p[base + 2 * i + 1] - margin / 2
-                         for i in range(4)]
-            if curb:                                                    # eq. ocp_curb
-                base = _P_SCENE + 8 * n_obstacles
-                rows += [p[base] * bx + p[base + 1] * by - p[base + 2] - margin
-                         for bx, by in corners]
-        g.append(ca.vertcat(*rows))
-    g = ca.vertcat(*g)
-    cost = T + weight * dt * ca.sumsqr(U[0, :])                         # eq. ocp_cost
-    w = ca.vertcat(T, ca.vec(X), ca.vec(U), S)
-    opts = {"expand": True, "print_time": False, "error_on_fail": False,
-            "ipopt": {"print_level": 0, "sb": "yes", "max_iter": max_iter}}
-    solver = ca.nlpsol("optimal", "ipopt", {"x": w, "f": cost, "g": g, "p": p}, opts)
-    n_defect = _NX * n
-    lbg = np.zeros(g.shape[0])
-    ubg = np.zeros(g.shape[0])
-    if jerk:
-        lbg[n_defect:n_defect + n_jerk] = -np.inf
-        lbg[n_defect + n_jerk:n_defect + 2 * n_jerk] = 0.0
-        ubg[n_defect + n_jerk:n_defect + 2 * n_jerk] = np.inf
-    ubg[n_defect + 2 * n_jerk:] = np.inf  # the separation and curb rows: >= 0
-    return solver, lbg, ubg
-
-
-def _pack(T, X, U, S=()) -> np.ndarray:
-    """``w`` from T [s], X (n+1 x 5), U (n x 2) and the separators S (column-major
-    ``vec`` of CasADi)."""
-    return np.concatenate(([T], np.asarray(X, float).ravel(), np.asarray(U, float).ravel(),
-                           np.asarray(S, float).ravel()))
-
-
-def _unpack(w: np.ndarray, n: int):
-    w = np.asarray(w, float).ravel()
-    X = w[1:1 + _NX * (n + 1)].reshape(n + 1, _NX)
-    U = w[1 + _NX * (n + 1):1 + _NX * (n + 1) + _NU * n].reshape(n, _NU)
-    return float(w[0]), X, U, w[1 + _NX * (n + 1) + _NU * n:]
-
-
-def _bounds(n, z0, theta_end, limits: Limits, phi_end: str, max_duration: float,
-            n_separators: int = 0):
-    """``lbx``, ``ubx`` of ``w``: limits (eq. ocp_limits), start and target (eq.
-    ocp_terminal); the separators are free."""
-    inf = math.inf
-
-    def lim(value):
-        return inf if value is None else value
-
-    lo_x = np.tile([-inf, -inf, -inf, -lim(limits.speed_limit), -limits.steer_limit], (n + 1, 1))
-    lo_x[0] = z0
-    lo_x[n, :4] = (0.0, 0.0, theta_end, 0.0)
-    hi_x = -lo_x
-    hi_x[0] = z0
-    hi_x[n, :4] = (0.0, 0.0, theta_end, 0.0)
-    if phi_end == "zero":
-        lo_x[n, 4] = hi_x[n, 4] = 0.0
-    lo_u = np.tile([-limits.accel_limit, -lim(limits.steer_rate_limit)], (n, 1))
-    free = np.full(n_separators, inf)
-    lbx = _pack(MIN_DURATION, lo_x, lo_u, -free)
-    ubx = _pack(max_duration, hi_x, -lo_u, free)
-    return lbx, ubx
-
-
-def _solve(n, substeps, max_iter, z0, theta_end, limits, phi_end, max_duration,
-           energy_weight, guess, world=None):
-    """One IPOPT solve from ``guess = (T, X, U)``: ``(status, iterations, cost, T, X, U)``.
-
-    ``world`` (a :class:`_World`, the scene in the target frame) adds the separation and
-    curb constraints; the separators start from the guess's separating axes.
-    """
-    jerk = limits.accel_rate_limit is not None
-    n_obstacles = 0 if world is None else len(world.obstacles)
-    curb = world is not None and world.curb is not None
-    solver, lbg, ubg = _nlp(n, substeps, jerk, max_iter, n_obstacles, curb)
-    S0 = () if not n_obstacles else world.separators(guess, substeps)
-    lbx, ubx = _bounds(n, z0, theta_end, limits, phi_end, max_duration, len(S0))
-    w0 = np.clip(_pack(*guess[:3], S0), lbx, ubx)
-    p = [limits.wheelbase, energy_weight,
-         0.0 if limits.accel_rate_limit is None else limits.accel_rate_limit]
-    if world is not None:
-        p += world.parameters()
-    try:
-        # CasADi runs Python's signal handlers inside IPOPT and swallows the
-        # KeyboardInterrupt they raise (the solve just fails): a stop signal that came
-        # meanwhile is raised again here (bikepark.interrupts).
-        with interrupts.native_call():
-            out = solver(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
-        stats = solver.stats()
-        status = STATUS.get(stats["return_status"], str(stats["return_status"]).lower())
-        iterations = int(stats.get("iter_count", 0))
-        w = np.array(out["x"]).ravel()
-        cost = float(out["f"])
-    except RuntimeError as exc:  # an evaluation error inside CasADi: an outcome, not a crash
-        status, iterations, w, cost = f"error: {str(exc).splitlines()[0]}", 0, w0, math.inf
-    if not np.all(np.isfinite(w)):
-        status, w, cost = "invalid_number", w0, math.inf
-    return (status, iterations, cost, *_unpack(w, n)[:3])
-
-
-class _World:
-    """The scene in the target frame for the NLP (eq. ocp_separation, ocp_curb): the
-    body, the margin, the obstacles' corners and the curb's normal and offset."""
-
-    def __init__(self, scene, body, margin: float):
-        from ..plant.geometry import rectangle_corners
-
-        self.body = body
-        self.margin = margin
-        self.scene = scene
-        self.obstacles = scene.obstacles
-        self.curb = scene.curb
-        self.corners = [rectangle_corners(*ob.as_tuple()) for ob in self.obstacles]
-
-    def parameters(self) -> list[float]:
-        b = self.body
-        out = [b.length, b.width, b.rear_overhang, self.margin]
-        for corners in self.corners:
-            out += [float(v) for v in corners.ravel()]
-        if self.curb is not None:
-            nx, ny = -math.sin(self.curb.psi), math.cos(self.curb.psi)
-            out += [nx, ny, nx * self.curb.x + ny * self.curb.y]
-        return out
-
-    def separators(self, guess, substeps: int) -> np.ndarray:
-        """``(psi, c)`` per check point and obstacle: the separating axis of the guess's
-        body and the obstacle (eq. geo_sat), its line midway between their projections."""
-        from ..plant.geometry import separating_axis
-
-        X = guess[1]
-        n = len(X) - 1
-        t_nodes = np.linspace(0.0, 1.0, n + 1)
-        t_points = (np.arange(n * substeps) + 1.0) / (n * substeps)
-        Xp = np.stack([np.interp(t_points, t_nodes, X[:, i]) for i in range(3)], axis=1)
-        out = np.zeros((len(Xp), len(self.obstacles), 2))
-        for j, (x, y, th) in enumerate(Xp):
-            body = self.body.rectangle(x, y, th)
-            mine = self.body.corners(x, y, th)
-            for m, ob in enumerate(self.obstacles):
-                ux, uy, _ = separating_axis(*body, *ob.as_tuple())
-                u = np.array([ux, uy])
-                out[j, m] = (math.atan2(uy, ux),
-                             0.5 * (np.max(self.corners[m] @ u) + np.min(mine @ u)))
-        return out.ravel()
 
 
 # ---------------------------------------------------------------------------
@@ -539,7 +258,7 @@ def plan_optimal(start, target=(0.0, 0.0, 0.0), *, limits: Limits, phi_start: fl
     n_fine = None if n_fine is None else _count("n_fine", n_fine, 2)
     substeps = _count("substeps", substeps, 1)
     max_iter = _count("max_iter", max_iter, 1)
-    world_scene = _check_scene(scene, body, margin)
+    world_scene = check_scene(scene, body, margin)
     check_available()
 
     # the target frame: target at the origin, heading 0 (eq. ocp_terminal)
@@ -567,23 +286,11 @@ def plan_optimal(start, target=(0.0, 0.0, 0.0), *, limits: Limits, phi_start: fl
     if parked:
         return world((0.0, z0[None, :], np.zeros((0, _NU))), SOLVED, 0, "parked", 0)
 
-    solve_in = None if world_scene is None else _scene_world(world_scene, target, body, margin)
+    solve_in = None if world_scene is None else scene_world(world_scene, target, body, margin)
     sol, status, name, n, iterations = _best_solution(
         z0, limits, phi_end, energy_weight, n_coarse, n_fine, substeps, max_iter, max_duration,
         solve_in)
     return world(sol, status, iterations, name, n)
-
-
-def _scene_world(scene, target, body, margin) -> _World:
-    """The scene in the target frame for the NLP; a target whose parked body touches the
-    scene is one :class:`~bikepark.errors.ParameterError`. A target nearer the scene than
-    the margin keeps half its own clearance."""
-    local = scene.in_frame(target)
-    parked_clearance = local.clearance(body, 0.0, 0.0, 0.0)
-    if not parked_clearance > 0:
-        raise ParameterError("scene", f"clearance {parked_clearance:.3g} m at the target",
-                             "the body parked at the target clear of the scene")
-    return _World(local, body, min(float(margin), 0.5 * parked_clearance))
 
 
 def _best_solution(z0, limits, phi_end, energy_weight, n_coarse, n_fine, substeps, max_iter,
@@ -591,14 +298,14 @@ def _best_solution(z0, limits, phi_end, energy_weight, n_coarse, n_fine, substep
     """``(solution, status, guess, intervals, iterations)``: the coarse solves from each
     warm start, the best of them (solved first, then least cost) refined on ``n_fine``
     intervals where it solved (the coarse one kept where the refinement fails). In a scene
-    (``solve_in``, a :class:`_World`) one solve on the fine grid from the multi-move warm
-    start: a coarse grid's sparse check points, with their travel margins, make the slot
-    look too small (eq. ocp_travel)."""
+    (``solve_in``, a :class:`~.scene_nlp.SceneWorld`) one solve on the fine grid from the
+    multi-move warm start: a coarse grid's sparse check points, with their travel margins,
+    make the slot look too small (eq. ocp_travel)."""
     guesses = []
     n_first = n_coarse
     if solve_in is not None:
         n_first = n_coarse if n_fine is None else n_fine
-        parking = _parking_guess(z0, n_first, limits, solve_in)
+        parking = parking_guess(z0, n_first, limits, solve_in)
         if parking is not None:
             guesses.append(("parking", parking))
     if not guesses:
@@ -615,7 +322,7 @@ def _best_solution(z0, limits, phi_end, energy_weight, n_coarse, n_fine, substep
         # in a scene, a scene-blind guess gets few iterations (it crosses the obstacles)
         cap = max_iter if solve_in is None or name == "parking" else min(max_iter,
                                                                          FALLBACK_MAX_ITER)
-        status, its, cost, *sol = _solve(n_first, substeps, cap, z0, theta_end, limits,
+        status, its, cost, *sol = solve(n_first, substeps, cap, z0, theta_end, limits,
                                          phi_end, max_duration, energy_weight, guess,
                                          solve_in)
         iterations += its
@@ -625,44 +332,13 @@ def _best_solution(z0, limits, phi_end, energy_weight, n_coarse, n_fine, substep
     _, _, name, status, theta_end, sol = candidates[0]
     best = (sol, status, name, n_first)
     if status in SUCCESS and n_fine is not None and n_fine != n_first:
-        f_status, its, _, *f_sol = _solve(n_fine, substeps, max_iter, z0, theta_end, limits,
+        f_status, its, _, *f_sol = solve(n_fine, substeps, max_iter, z0, theta_end, limits,
                                           phi_end, max_duration, energy_weight,
                                           resample_solution(sol, n_fine), solve_in)
         iterations += its
         if f_status in SUCCESS:
             best = (f_sol, f_status, name, n_fine)
     return (*best, iterations)
-
-
-def _check_scene(scene, body, margin):
-    """``scene`` (None for an empty one), after checking ``body`` and ``margin``."""
-    from ..plant.body import Body
-    from ..plant.scene import Scene
-
-    if scene is None:
-        return None
-    if not isinstance(scene, Scene):
-        raise ParameterError("scene", scene, "a bikepark.plant.scene.Scene or None")
-    if not isinstance(body, Body):
-        raise ParameterError("body", body, "a bikepark.plant.body.Body (a scene needs one)")
-    margin = check_finite("margin", margin)
-    if not margin >= 0:
-        raise ParameterError("margin", margin, "margin >= 0")
-    return None if scene.empty else scene
-
-
-def _parking_guess(z0, n, limits: Limits, world: _World):
-    """The multi-move warm start into the slot (eq. park_unpark) from where a moving start
-    stops (:func:`~.warm_start.path_guess`); None where no way out of the slot is found. Its moves
-    keep :data:`GUESS_MARGIN` times the plan's margin."""
-    from .parking import parking_path
-
-    def path(stop):
-        segments = parking_path(stop, world.scene, world.body, limits.turning_radius,
-                                GUESS_MARGIN * world.margin)
-        return None if segments is None else [Segment(*seg) for seg in segments]
-
-    return path_guess(z0, n, limits, path)
 
 
 def _vector(name: str, value, size: int) -> np.ndarray:
@@ -790,3 +466,10 @@ def as_plan(plan: OptimalPlan, dt: float):
         a = np.zeros(2)
     return Plan.from_steering(t, x, y, theta, v, phi, a, plan.wheelbase,
                               solve_time=plan.solve_time, status=plan.status)
+
+
+__all__ = ["FALLBACK_MAX_ITER", "GUESS_MARGIN", "MARGIN", "MAX_DURATION", "MIN_DURATION",
+           "MISSING_CASADI", "MISSING_RSPLAN", "PARKED_TOLERANCE", "STATUS", "SUCCESS",
+           "TRAVEL_FACTOR", "TRAVEL_SMOOTHING", "Limits", "MissingDependencyError",
+           "OptimalPlan", "as_plan", "check_available", "count_cusps", "plan_optimal",
+           "resample"]
