@@ -1,7 +1,7 @@
 """Tables, Markdown summary and pole map of ``bikepark analyze``.
 
 :func:`analyze_spec` loads a run spec, analyzes every gain set of every group
-with :func:`bikepark.analysis.linearization.analyze` (only the gains and the wheelbase
+with :func:`bikepark.analysis.analyze` (only the gains and the wheelbase
 of the spec matter) and writes, into the output directory:
 
 ``eigenvalues.csv``
@@ -18,9 +18,12 @@ of the spec matter) and writes, into the output directory:
     ``group, wheelbase, operating_point, x, y, theta, v, accel, steer, rank,
     n_states, controllable, sigma_min``.
 ``crosscheck.csv``
-    ``case, x, y, theta, v, worst, tolerance, ok``: largest state difference
+    ``case, x, y, theta, v, worst, tolerance, resolution, ok``: largest state difference
     between python-control's ``input_output_response`` and
-    :func:`bikepark.sim.reference.simulate` on the paper's four cases.
+    :func:`bikepark.sim.reference.simulate` on the paper's four cases, the tolerance it
+    must stay below, and the resolution below which it is the integrations' own error
+    (:data:`bikepark.analysis.CROSS_CHECK_RESOLUTION`: the summary and the report show
+    such a difference as that bound, :func:`bikepark.analysis.bounded`).
 ``analysis.md``
     A Markdown summary of the above.
 ``pole_map.png``
@@ -37,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .analysis import linearization as analysis
+from . import analysis
 
 EIGENVALUE_COLUMNS = ("group", "k1", "k2", "k3", "k4", "wheelbase", "index", "real", "imag",
                       "wn", "zeta", "source")
@@ -46,7 +49,8 @@ RATE_COLUMNS = ("group", "k1", "k2", "k3", "k4", "wheelbase", "lam", "slowest_ei
                 "below_guarantee", "jacobian_error")
 CONTROLLABILITY_COLUMNS = ("group", "wheelbase", "operating_point", "x", "y", "theta", "v",
                            "accel", "steer", "rank", "n_states", "controllable", "sigma_min")
-CROSSCHECK_COLUMNS = ("case", "x", "y", "theta", "v", "worst", "tolerance", "ok")
+CROSSCHECK_COLUMNS = ("case", "x", "y", "theta", "v", "worst", "tolerance", "resolution",
+                      "ok")
 
 #: State error allowed between the python-control loop and bikepark's simulator.
 CROSS_CHECK_TOLERANCE = 1e-5
@@ -119,7 +123,9 @@ def controllability_rows(result: analysis.Analysis) -> list[dict]:
 def crosscheck_rows(checks: list[analysis.CrossCheck]) -> list[dict]:
     """Rows of ``crosscheck.csv`` (see module docstring)."""
     return [{"case": c.label, **c.max_error, "worst": c.worst,
-             "tolerance": CROSS_CHECK_TOLERANCE, "ok": c.worst < CROSS_CHECK_TOLERANCE}
+             "tolerance": CROSS_CHECK_TOLERANCE,
+             "resolution": analysis.CROSS_CHECK_RESOLUTION,
+             "ok": c.worst < CROSS_CHECK_TOLERANCE}
             for c in checks]
 
 
@@ -213,13 +219,15 @@ def markdown(result: analysis.Analysis, checks: list[analysis.CrossCheck]) -> st
         f"(DOP853, rtol {analysis.CROSS_CHECK_RTOL:g}, atol {analysis.CROSS_CHECK_ATOL:g}), "
         "against `bikepark.sim.reference.simulate` (normalized path) on the paper's four "
         "cases: maximum "
-        f"absolute state difference over the horizon (tolerance {CROSS_CHECK_TOLERANCE:g}).", "",
+        f"absolute state difference over the horizon (tolerance {CROSS_CHECK_TOLERANCE:g}; "
+        f"below {analysis.CROSS_CHECK_RESOLUTION:g} it is the two integrations' own error, "
+        "shown as that bound).", "",
         "| case | x [m] | y [m] | theta [rad] | v [m/s] | ok |", "|---|---|---|---|---|---|",
     ]
     for c in checks:
-        e = c.max_error
-        out.append(f"| {c.label} | {e['x']:.2e} | {e['y']:.2e} | {e['theta']:.2e} | "
-                   f"{e['v']:.2e} | {'yes' if c.worst < CROSS_CHECK_TOLERANCE else 'NO'} |")
+        e = [analysis.bounded(c.max_error[name]) for name in ("x", "y", "theta", "v")]
+        out.append(f"| {c.label} | {' | '.join(e)} | "
+                   f"{'yes' if c.worst < CROSS_CHECK_TOLERANCE else 'NO'} |")
     out += ["", "![pole map](pole_map.png)", ""]
     return "\n".join(out)
 
@@ -247,7 +255,8 @@ class AnalysisOutput:
         flagged = sum(g.rates.below_guarantee for g in self.result.gain_sets)
         worst = max((c.worst for c in self.checks), default=float("nan"))
         return (f"analyzed {n} gain set(s): {flagged} fitted rate(s) below Theorem 1's "
-                f"guarantee; python-control cross-check max state error {worst:.1e}; "
+                f"guarantee; python-control cross-check max state error "
+                f"{analysis.bounded(worst)}; "
                 f"wrote {self.out_dir}")
 
 
@@ -255,7 +264,7 @@ def write_analysis(result: analysis.Analysis, out_dir, checks=None) -> AnalysisO
     """Write the files of :data:`FILES` into ``out_dir`` (created if missing).
 
     ``checks`` defaults to
-    :func:`bikepark.analysis.linearization.cross_check_paper_cases`.
+    :func:`bikepark.analysis.cross_check_paper_cases`.
     """
     import pandas as pd
 

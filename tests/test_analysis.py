@@ -19,8 +19,8 @@ import pytest
 from click.testing import CliRunner
 from conftest import invoke, one_error_line
 
+from bikepark import analysis
 from bikepark import analyze as analysis_io
-from bikepark.analysis import linearization as analysis
 from bikepark.controllers import PolarBicycle
 from bikepark.controllers import polar_bicycle as law
 from bikepark.errors import ParameterError
@@ -310,6 +310,36 @@ def test_input_output_response_agrees_on_the_paper_cases(paper_checks):
         assert c.worst < 1e-5, c
 
 
+ERRORS = ("x", "y", "theta", "v", "worst")
+
+
+def test_crosscheck_page_shows_rounding_level_errors_as_their_bound(paper_checks):
+    """Below the resolution a state difference is the two integrations' own error: the
+    report prints the bound, whatever its digits; a real disagreement prints as itself and,
+    past the tolerance, fails the row."""
+    import pandas as pd
+
+    from bikepark.report.pages import analysis_cells
+
+    def cells(checks):
+        return analysis_cells(pd.DataFrame(analysis_io.crosscheck_rows(checks),
+                                           columns=analysis_io.CROSSCHECK_COLUMNS))
+
+    bound = f"< {analysis.CROSS_CHECK_RESOLUTION:g}"
+    page = cells(paper_checks)
+    assert set(page[list(ERRORS)].to_numpy().ravel()) == {bound}
+    assert list(page["ok"]) == ["True"] * 4
+    # digits that move from machine to machine do not reach the page
+    moved = [analysis.CrossCheck(c.label, {k: v * 1.37 for k, v in c.max_error.items()})
+             for c in paper_checks]
+    assert cells(moved).equals(page)
+    real = analysis.CrossCheck("bad", {"x": 3.21e-6, "y": 0.0, "theta": 2.5e-5, "v": 1e-9})
+    row = cells([real]).iloc[0]
+    assert [row[k] for k in (*ERRORS, "ok")] == ["3.2e-06", bound, "2.5e-05", bound,
+                                                  "2.5e-05", "False"]
+    assert analysis.bounded(float("nan")) == "nan"
+
+
 # ---------------------------------------------------------------------------
 # Output files and the CLI
 # ---------------------------------------------------------------------------
@@ -404,7 +434,7 @@ def test_pole_map_draws_into_given_axes(written):
 
 
 def test_importing_analysis_is_light():
-    code = ("import json, sys; import bikepark.analysis.linearization, bikepark.analyze; "
+    code = ("import json, sys; import bikepark.analysis, bikepark.analyze; "
             "print(json.dumps(sorted({k.split('.')[0] for k in sys.modules})))")
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
                          text=True).stdout

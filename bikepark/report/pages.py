@@ -276,6 +276,25 @@ def summary_figure(run: Run):
     return plot_text_page(f"bikepark run report: {run.name}", blocks)
 
 
+def analysis_cells(table):
+    """The cells of an analysis table as its page prints them: numbers to 5 significant
+    digits, other values cut at 28 characters. In a table with a ``resolution`` column
+    (``crosscheck.csv``) every number of a row is :func:`bikepark.analysis.bounded` by
+    the row's resolution: below it, only the bound is reproducible from machine to
+    machine."""
+    from ..analysis import bounded
+
+    def number(v, resolution):
+        if not isinstance(v, (float, np.floating)):
+            return str(v)[:28]
+        return fmt(v, 5) if resolution is None else bounded(v, resolution)
+
+    resolutions = table["resolution"] if "resolution" in table.columns else [None] * len(table)
+    rows = [[number(v, res) for v in row]
+            for row, res in zip(table.itertuples(index=False), resolutions, strict=True)]
+    return type(table)(rows, columns=table.columns, index=table.index)
+
+
 def analysis_pages(run: Run):
     """``(name, Figure)`` pages for the CSV tables and pole map in ``RUN/analysis``."""
     import matplotlib.image as mpimg
@@ -292,9 +311,7 @@ def analysis_pages(run: Run):
             df = pd.read_csv(csv)
         except Exception as exc:
             raise ReportError(f"analysis table {str(csv)!r} is unreadable: {exc}") from None
-        shown = df.head(40)
-        cells = shown.map(lambda v: fmt(v, 5) if isinstance(v, (float, np.floating)) else
-                          str(v)[:28])
+        cells = analysis_cells(df.head(40))
         more = f" (first 40 of {len(df)} rows)" if len(df) > 40 else ""
         pages.append((f"analysis_{csv.stem}",
                       plot_text_page(f"Analysis: {csv.name}{more}",
