@@ -175,10 +175,8 @@ def plan(start, goal, turning_radius: float, v_max: float, accel: float, dt: flo
 
     Parameters
     ----------
-    start, goal : tuple of float
-        ``(x, y, theta)`` [m, m, rad].
-    turning_radius : float
-        Minimum turning radius R [m] > 0.
+    start, goal, turning_radius
+        The poses ``(x, y, theta)`` [m, m, rad] and R [m] > 0, as :func:`shortest_path`.
     v_max : float
         Cruise speed [m/s] > 0.
     accel : float
