@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 from conftest import invoke, one_error_line
+from helpers import ROOT
 
 from bikepark import analysis
 from bikepark import analyze as analysis_io
@@ -344,20 +345,8 @@ def test_crosscheck_page_shows_rounding_level_errors_as_their_bound(paper_checks
 # Output files and the CLI
 # ---------------------------------------------------------------------------
 
-SPEC = """\
-name: tiny
-wheelbase: 4.5
-target: {x: 0.0, y: 0.0, theta: 0.0}
-horizon: 20.0
-dt: 0.01
-cases:
-  forward:
-    gains: {k1: 0.6, k2: 1.4, k3: 1.0, k4: 2.0}
-    initial: {x: 0.0, y: [1.0, -1.0], theta: 0.0, v: 0.0}
-  reverse:
-    gains: {k1: 1.2, k2: 1.5, k3: 0.4, k4: 0.8}
-    initial: {x: 0.0, y: 1.0, theta: 0.0, v: -1.6}
-"""
+#: The paper's benchmark spec: its two gain sets at L = 4.5 m are all analyze reads.
+SPEC = (ROOT / "experiments" / "paper.yaml").read_text()
 
 
 def _read(path):
@@ -446,11 +435,11 @@ def test_cli_analyze(tmp_path, monkeypatch, paper_checks):
 
     monkeypatch.setattr(analysis, "cross_check_paper_cases", lambda: paper_checks)
     monkeypatch.chdir(tmp_path)
-    (tmp_path / "tiny.yaml").write_text(SPEC)
-    result = CliRunner().invoke(main, ["analyze", "tiny.yaml"])
+    (tmp_path / "paper.yaml").write_text(SPEC)
+    result = CliRunner().invoke(main, ["analyze", "paper.yaml"])
     assert result.exit_code == 0, result.output
     assert "analyzed 2 gain set(s)" in result.output
-    out = tmp_path / "runs" / "tiny" / "analysis"
+    out = tmp_path / "runs" / "paper" / "analysis"
     for name in ("eigenvalues.csv", "rates.csv", "controllability.csv", "analysis.md",
                  "pole_map.png"):
         assert (out / name).is_file(), name
