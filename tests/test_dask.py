@@ -223,14 +223,13 @@ def test_ctrl_c_of_cli_exits_130_quietly_and_resumes(specs, serial_many, cluster
     assert_same_files(serial_many, out)
 
 
-# A tune of k1 over two starts of the paper's loop (scipy engine): 3 generations of 5.
+# A tune of k1 over two starts of the paper's loop (15 candidates, numba engine).
 TUNE = """\
 name: dasktune
 wheelbase: 4.5
 target: {x: 0.0, y: 0.0, theta: 0.0}
 horizon: 10.0
 dt: 0.1
-options: {engine: scipy}
 park_tolerance: {rho: 0.1, theta: {degrees: 2}, v: 0.1}
 tune:
   parameters: {k1: {range: [0.2, 3.0], log: true}, k2: 1.4, k3: 1.0, k4: 2.0}
