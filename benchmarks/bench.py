@@ -555,7 +555,9 @@ def broad_sample_error():
     from bikepark.plant.bicycle import KIND_RUN
 
     # the test suite's own generator, loaded by file path (no sys.path change), so the
-    # bench and the test measure the same 600 cases
+    # bench and the test measure the same 600 cases; conftest.py imports tests/helpers.py
+    # by its module name (pytest puts tests/ on the path): it gets the one loaded above
+    sys.modules.setdefault("helpers", helpers)
     spec = importlib.util.spec_from_file_location("_bikepark_conftest",
                                                   ROOT / "tests" / "conftest.py")
     tests = importlib.util.module_from_spec(spec)
