@@ -14,8 +14,8 @@ import time
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
-from conftest import MANY as SUITE_MANY
 from conftest import (
+    DATA,
     MIXED,
     N_MIXED,
     assert_equal_runs,
@@ -28,6 +28,7 @@ from conftest import (
     start_python,
     wait_for_a_chunk,
 )
+from conftest import MANY as SUITE_MANY
 
 from bikepark.experiment import runner, spec
 from bikepark.experiment.workdir import identity
@@ -224,20 +225,7 @@ def test_ctrl_c_of_cli_exits_130_quietly_and_resumes(specs, serial_many, cluster
 
 
 # A tune of k1 over two starts of the paper's loop (15 candidates, numba engine).
-TUNE = """\
-name: dasktune
-wheelbase: 4.5
-target: {x: 0.0, y: 0.0, theta: 0.0}
-horizon: 10.0
-dt: 0.1
-park_tolerance: {rho: 0.1, theta: {degrees: 2}, v: 0.1}
-tune:
-  parameters: {k1: {range: [0.2, 3.0], log: true}, k2: 1.4, k3: 1.0, k4: 2.0}
-  starts: {x: 0.0, y: [1.0, -1.0], theta: 0.0, v: 0.0}
-  objective: {minimize: t_park, statistic: mean}
-  budget: {generations: 2, population: 3}
-  seed: 5
-"""
+TUNE = (DATA / "dask_tune.yaml").read_text()
 
 
 def test_cli_tune_on_the_cluster_equals_one_worker(cluster, tmp_path):
