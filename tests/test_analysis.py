@@ -18,9 +18,10 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 from conftest import invoke, one_error_line
+from helpers import ROOT
 
+from bikepark import analysis
 from bikepark import analyze as analysis_io
-from bikepark.analysis import linearization as analysis
 from bikepark.controllers import PolarBicycle
 from bikepark.controllers import polar_bicycle as law
 from bikepark.errors import ParameterError
@@ -310,24 +311,42 @@ def test_input_output_response_agrees_on_the_paper_cases(paper_checks):
         assert c.worst < 1e-5, c
 
 
+ERRORS = ("x", "y", "theta", "v", "worst")
+
+
+def test_crosscheck_page_shows_rounding_level_errors_as_their_bound(paper_checks):
+    """Below the resolution a state difference is the two integrations' own error: the
+    report prints the bound, whatever its digits; a real disagreement prints as itself and,
+    past the tolerance, fails the row."""
+    import pandas as pd
+
+    from bikepark.report.pages import analysis_cells
+
+    def cells(checks):
+        return analysis_cells(pd.DataFrame(analysis_io.crosscheck_rows(checks),
+                                           columns=analysis_io.CROSSCHECK_COLUMNS))
+
+    bound = f"< {analysis.CROSS_CHECK_RESOLUTION:g}"
+    page = cells(paper_checks)
+    assert set(page[list(ERRORS)].to_numpy().ravel()) == {bound}
+    assert list(page["ok"]) == ["True"] * 4
+    # digits that move from machine to machine do not reach the page
+    moved = [analysis.CrossCheck(c.label, {k: v * 1.37 for k, v in c.max_error.items()})
+             for c in paper_checks]
+    assert cells(moved).equals(page)
+    real = analysis.CrossCheck("bad", {"x": 3.21e-6, "y": 0.0, "theta": 2.5e-5, "v": 1e-9})
+    row = cells([real]).iloc[0]
+    assert [row[k] for k in (*ERRORS, "ok")] == ["3.2e-06", bound, "2.5e-05", bound,
+                                                  "2.5e-05", "False"]
+    assert analysis.bounded(float("nan")) == "nan"
+
+
 # ---------------------------------------------------------------------------
 # Output files and the CLI
 # ---------------------------------------------------------------------------
 
-SPEC = """\
-name: tiny
-wheelbase: 4.5
-target: {x: 0.0, y: 0.0, theta: 0.0}
-horizon: 20.0
-dt: 0.01
-cases:
-  forward:
-    gains: {k1: 0.6, k2: 1.4, k3: 1.0, k4: 2.0}
-    initial: {x: 0.0, y: [1.0, -1.0], theta: 0.0, v: 0.0}
-  reverse:
-    gains: {k1: 1.2, k2: 1.5, k3: 0.4, k4: 0.8}
-    initial: {x: 0.0, y: 1.0, theta: 0.0, v: -1.6}
-"""
+#: The paper's benchmark spec: its two gain sets at L = 4.5 m are all analyze reads.
+SPEC = (ROOT / "experiments" / "paper.yaml").read_text()
 
 
 def _read(path):
@@ -404,7 +423,7 @@ def test_pole_map_draws_into_given_axes(written):
 
 
 def test_importing_analysis_is_light():
-    code = ("import json, sys; import bikepark.analysis.linearization, bikepark.analyze; "
+    code = ("import json, sys; import bikepark.analysis, bikepark.analyze; "
             "print(json.dumps(sorted({k.split('.')[0] for k in sys.modules})))")
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
                          text=True).stdout
@@ -416,11 +435,11 @@ def test_cli_analyze(tmp_path, monkeypatch, paper_checks):
 
     monkeypatch.setattr(analysis, "cross_check_paper_cases", lambda: paper_checks)
     monkeypatch.chdir(tmp_path)
-    (tmp_path / "tiny.yaml").write_text(SPEC)
-    result = CliRunner().invoke(main, ["analyze", "tiny.yaml"])
+    (tmp_path / "paper.yaml").write_text(SPEC)
+    result = CliRunner().invoke(main, ["analyze", "paper.yaml"])
     assert result.exit_code == 0, result.output
     assert "analyzed 2 gain set(s)" in result.output
-    out = tmp_path / "runs" / "tiny" / "analysis"
+    out = tmp_path / "runs" / "paper" / "analysis"
     for name in ("eigenvalues.csv", "rates.csv", "controllability.csv", "analysis.md",
                  "pole_map.png"):
         assert (out / name).is_file(), name
