@@ -345,7 +345,8 @@ def animate_run(run_dir, out, case_ids=(), group: str | None = None,
     chosen = select_cases(run, case_ids, group)
     traj = _read(run, chosen)
 
-    from .plotting.animation import animate_cases, frame_count
+    from .plotting.animation import animate_cases
+    from .plotting.frames import frame_count
     from .plotting.style import STYLE
 
     t_max = float(traj.groupby("case_id")["t"].max().max())

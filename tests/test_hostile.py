@@ -31,6 +31,7 @@ from click.testing import CliRunner
 from PIL import Image
 
 import bikepark.plotting.animation as animation
+import bikepark.plotting.frames as frames
 from bikepark.cli import main
 from bikepark.cli.progress import RunProgress
 from bikepark.controllers import CONTROLLERS
@@ -356,10 +357,10 @@ def test_the_last_frame_is_the_end_of_the_run(run_dir):
 
 
 def test_frame_times_end_on_the_run_and_count_without_allocating():
-    assert list(animation.frame_times(2.0, 5.0, 4.0)) == pytest.approx([0, 0.8, 1.6, 2.0])
-    assert list(animation.frame_times(2.0, 10.0, 1.0)) == pytest.approx(np.arange(21) / 10)
-    assert animation.frame_count(15.0, 12.0, 1e-9) == math.ceil(15 * 12 / 1e-9) + 1
-    assert animation.frame_count(1e300, 1e300, 1e-300) == 2**62
+    assert list(frames.frame_times(2.0, 5.0, 4.0)) == pytest.approx([0, 0.8, 1.6, 2.0])
+    assert list(frames.frame_times(2.0, 10.0, 1.0)) == pytest.approx(np.arange(21) / 10)
+    assert frames.frame_count(15.0, 12.0, 1e-9) == math.ceil(15 * 12 / 1e-9) + 1
+    assert frames.frame_count(1e300, 1e300, 1e-300) == 2**62
 
 
 def test_ambiguous_and_unknown_case_prefixes_are_told_apart(run_dir, tmp_path):

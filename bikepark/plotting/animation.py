@@ -42,6 +42,7 @@ from matplotlib.patches import Polygon, Rectangle
 
 from .car import body_corners, car_outline
 from .data import case_scene, contact_point
+from .frames import frame_times, nice_above, nice_below
 from .labels import case_label
 from .scene import CONTACT_COLOR, draw_scene, scene_extent
 from .style import CASE_COLORS, STYLE
@@ -71,39 +72,6 @@ GAUGES = (
 )
 
 
-def frame_count(t_max: float, fps: float, speed: float) -> int:
-    """Frames of a clip of ``t_max`` [s] (:func:`frame_times`): ``ceil(t_max fps /
-    speed) + 1``, counted without allocating (an absurd count is returned as
-    ``2**62``, for the caller to refuse)."""
-    n = t_max * fps / speed
-    if not n < 2.0 ** 62:
-        return 2 ** 62
-    return math.ceil(n - 1e-9) + 1
-
-
-def frame_times(t_max: float, fps: float, speed: float) -> np.ndarray:
-    """Simulated times of the frames, ``t_k = k speed / fps`` [s], and a last frame at
-    ``t_max`` exactly, so the clip always ends on the end of the run.
-
-    Parameters
-    ----------
-    t_max : float
-        Longest trajectory drawn [s].
-    fps : float
-        Frames per second of the clip [1/s].
-    speed : float
-        Simulated seconds per second of clip [-].
-
-    Returns
-    -------
-    ndarray, shape (ceil(t_max fps / speed) + 1,)
-        Increasing; the last is ``t_max``.
-    """
-    times = np.arange(frame_count(t_max, fps, speed)) * speed / fps
-    times[-1] = t_max
-    return times
-
-
 def _mix(color, fraction: float, base="white") -> tuple[float, float, float]:
     """``fraction`` of ``color`` and the rest of ``base``, as an opaque RGB triple."""
     c = np.array(mpl.colors.to_rgb(color))
@@ -126,26 +94,6 @@ def palette(n_cases: int) -> list[tuple[int, int, int]]:
             colors += [_mix(b, 0.5, _mix(b, FILL_FRACTION))]
     out = list(dict.fromkeys(tuple(round(255 * v) for v in c) for c in colors))
     return out[:255]
-
-
-def _nice(value: float) -> float:
-    """The smallest of 1, 2, 2.5, 5 times a power of ten that is >= ``value`` (> 0)."""
-    if not value > 0 or not math.isfinite(value):
-        return 1.0
-    p = 10.0 ** math.floor(math.log10(value))
-    for m in (1.0, 2.0, 2.5, 5.0, 10.0):
-        if m * p >= value * (1 - 1e-12):
-            return m * p
-    return 10.0 * p
-
-
-def _nice_below(value: float) -> float:
-    """The largest of 1, 2, 5 times a power of ten that is <= ``value`` (> 0)."""
-    p = 10.0 ** math.floor(math.log10(value))
-    for m in (5.0, 2.0, 1.0):
-        if m * p <= value * (1 + 1e-12):
-            return m * p
-    return p
 
 
 def _limit(row, column) -> float | None:
@@ -544,7 +492,7 @@ def animate_cases(cases, traj, fps: float = 12.0, speed: float = 1.0, trail: boo
             layout.append((x0, top - head_h - pad - map_h, map_w, map_h, head_fs))
         lo, hi = _scene_extent(tracks) or _body_extent(tracks)
         xlim, ylim = _limits(lo, hi, layout[0][2], layout[0][3])
-        bar_len = _nice_below((xlim[1] - xlim[0]) / 5)
+        bar_len = nice_below((xlim[1] - xlim[0]) / 5)
         panels = []
         for i, (tr, (x0, y0, map_w, map_h, _)) in enumerate(zip(tracks, layout, strict=True)):
             color = CASE_COLORS[i % len(CASE_COLORS)]
@@ -573,7 +521,7 @@ def _gauge_ranges(tracks) -> dict[str, float]:
             lim = _limit(tr.row, limit_col)
             if lim is not None:
                 peak = max(peak, lim * scale)
-        out[col] = _nice(max(peak, 0.1))
+        out[col] = nice_above(max(peak, 0.1))
     return out
 
 
