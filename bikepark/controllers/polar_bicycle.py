@@ -297,17 +297,13 @@ def feedback_polar(rho, delta, gamma, v, k1, k2, k3, k4, wheelbase):
         Line-of-sight angle [rad].
     v : float or ndarray
         Velocity [m/s].
-    k1, k2, k3, k4 : float or ndarray
-        Gains [1/s], [-], [1/s], [1/s].
-    wheelbase : float or ndarray
-        Wheelbase L [m].
+    k1, k2, k3, k4, wheelbase : float or ndarray
+        As :func:`feedback_from_normalized`.
 
     Returns
     -------
-    a : float or ndarray
-        Longitudinal acceleration (eq. acceleration_first) [m/s^2].
-    varphi : float or ndarray
-        Auxiliary steering input ``tan(phi)`` (eq. steering_1) [-].
+    a, varphi : float or ndarray
+        As :func:`feedback_from_normalized` (eq. acceleration_first, eq. steering_1).
     """
     z = gamma + np.arctan(k2 * delta)
     hat_v = v - k1 * N(k2 * delta) * rho
