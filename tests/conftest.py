@@ -4,6 +4,8 @@ tests/data/; what benchmarks/bench.py shares with the suite, in tests/helpers.py
 from __future__ import annotations
 
 import math
+import os
+import re
 import signal
 import subprocess
 import sys
@@ -13,7 +15,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from helpers import ROOT, checkout_env, paper_law_spec, run_python
+import yaml
+from helpers import ROOT, checkout_env, paper_law_spec, run_python  # noqa: F401 (ROOT: for the tests)
 
 from bikepark.controllers import PolarBicycle
 from bikepark.sim.case import Case
@@ -297,3 +300,77 @@ def assert_paper_pages_draw_the_run(run_dir) -> list[str]:
     assert sorted(float(ln.get_ydata()[0]) for ln in lines) == sorted(
         set(cases["park_tolerance_rho"]))
     return [name for name, _ in pages]
+
+
+# ---------------------------------------------------------------------------
+# Plugins: the tutorial of docs/plugins.md and a child bikepark on a plugin's path
+# ---------------------------------------------------------------------------
+
+#: The plugin tutorial, whose code blocks the plugin tests run.
+TUTORIAL = ROOT / "docs" / "plugins.md"
+#: This venv's scripts (a child ``bikepark``).
+BIN = Path(sys.executable).parent
+
+
+def plugin_tutorial() -> tuple[dict[str, str], list[str]]:
+    """The tutorial's files (``<!-- file: NAME -->`` before a code block) and its shell
+    blocks, in order."""
+    text = TUTORIAL.read_text()
+    files = dict(re.findall(r"<!-- file: (\S+) -->\n```\w*\n(.*?)```", text, re.S))
+    shell = re.findall(r"```sh\n(.*?)```", text, re.S)
+    return files, shell
+
+
+def write_tutorial(folder: Path) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    files, _ = plugin_tutorial()
+    for name, content in files.items():
+        (folder / name).write_text(content)
+    return folder
+
+
+def plugin_env(path: Path | None = None) -> dict:
+    """The environment of a child ``bikepark``: this venv first on PATH, ``path`` (a
+    plugin's folder) the PYTHONPATH."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env["PATH"] = f"{BIN}{os.pathsep}{env.get('PATH', '')}"
+    if path is not None:
+        env["PYTHONPATH"] = str(path)
+    return env
+
+
+def run_cli(folder: Path, *args, path: Path | None = None) -> subprocess.CompletedProcess:
+    result = subprocess.run([str(BIN / "bikepark"), *map(str, args)], cwd=folder,
+                            env=plugin_env(folder if path is None else path),
+                            capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr
+    return result
+
+
+def with_options(folder: Path, source: str, target: str, **options) -> Path:
+    """The spec ``source`` of ``folder`` with ``options`` set, as ``target``."""
+    doc = yaml.safe_load((folder / source).read_text())
+    doc.setdefault("options", {}).update(options)
+    (folder / target).write_text(yaml.safe_dump(doc, sort_keys=False))
+    return folder / target
+
+
+PLUGIN_SPEC = """name: broken
+wheelbase: 2.7
+target: {x: 0.0, y: 0.0, theta: 0.0}
+horizon: 1.0
+dt: 0.1
+cases:
+  g:
+    controller: {type: "TYPE", k1: 0.6, k2: 1.4, k3: 1.0, k4: 2.0}
+    sensing: {sample_time: 0.05}
+    initial: {x: -1.0, y: 1.0, theta: 0.0, v: 0.0}
+"""
+
+
+def broken_plugin(folder: Path, module: str, edit) -> str:
+    """The tutorial's plugin as ``module.py`` in ``folder``, its code passed through ``edit``."""
+    files, _ = plugin_tutorial()
+    code = files["my_law.py"].replace('"my_law"', f'"{module}"')
+    (folder / f"{module}.py").write_text(edit(code))
+    return module

@@ -4,84 +4,46 @@ refused in one line, the pool's start methods, capabilities in place of names, a
 example distribution of examples/softsteer installed and run.
 
 The plugins' closed loops compile once per machine and source (numba's cache, keyed on
-their contents): the tutorial's and its edited copy are the two this module compiles.
+their contents): the tutorial's is the one this module compiles (its edit, in
+tests/test_plugin_edits.py, the other).
 """
 
 from __future__ import annotations
 
 import math
-import os
 import re
-import shutil
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 import yaml
-from conftest import invoke, one_error_line, read_run
+from conftest import (
+    PLUGIN_SPEC,
+    ROOT,
+    broken_plugin,
+    invoke,
+    plugin_env,
+    plugin_tutorial,
+    read_run,
+    run_cli,
+    with_options,
+    write_tutorial,
+)
 
 from bikepark.controllers import CONTROLLERS, DEFAULT_CONTROLLER, distribution, lookup
-from bikepark.errors import PluginError
 
-ROOT = Path(__file__).resolve().parents[1]
-TUTORIAL = ROOT / "docs" / "plugins.md"
 EXAMPLE = ROOT / "examples" / "softsteer"
-BIN = Path(sys.executable).parent
-
-
-def tutorial() -> tuple[dict[str, str], list[str]]:
-    """The tutorial's files (``<!-- file: NAME -->`` before a code block) and its shell
-    blocks, in order."""
-    text = TUTORIAL.read_text()
-    files = dict(re.findall(r"<!-- file: (\S+) -->\n```\w*\n(.*?)```", text, re.S))
-    shell = re.findall(r"```sh\n(.*?)```", text, re.S)
-    return files, shell
-
-
-def write_tutorial(folder: Path) -> Path:
-    folder.mkdir(parents=True, exist_ok=True)
-    files, _ = tutorial()
-    for name, content in files.items():
-        (folder / name).write_text(content)
-    return folder
-
-
-def env_with(path: Path | None = None) -> dict:
-    """The environment of a child ``bikepark``: this venv first on PATH, ``path`` (a
-    plugin's folder) the PYTHONPATH."""
-    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    env["PATH"] = f"{BIN}{os.pathsep}{env.get('PATH', '')}"
-    if path is not None:
-        env["PYTHONPATH"] = str(path)
-    return env
-
-
-def bikepark(folder: Path, *args, path: Path | None = None) -> subprocess.CompletedProcess:
-    result = subprocess.run([str(BIN / "bikepark"), *map(str, args)], cwd=folder,
-                            env=env_with(folder if path is None else path),
-                            capture_output=True, text=True, timeout=600)
-    assert result.returncode == 0, result.stderr
-    return result
-
-
-def with_options(folder: Path, source: str, target: str, **options) -> Path:
-    """The spec ``source`` of ``folder`` with ``options`` set, as ``target``."""
-    doc = yaml.safe_load((folder / source).read_text())
-    doc.setdefault("options", {}).update(options)
-    (folder / target).write_text(yaml.safe_dump(doc, sort_keys=False))
-    return folder / target
 
 
 @pytest.fixture(scope="module")
 def tutorial_run(tmp_path_factory):
     """The tutorial's shell blocks run in a folder holding only its files: the folder."""
     folder = write_tutorial(tmp_path_factory.mktemp("tutorial"))
-    _, shell = tutorial()
+    _, shell = plugin_tutorial()
     script = "set -e\n" + "\n".join(shell)
-    result = subprocess.run(["bash", "-c", script], cwd=folder, env=env_with(),
+    result = subprocess.run(["bash", "-c", script], cwd=folder, env=plugin_env(),
                             capture_output=True, text=True, timeout=900)
     assert result.returncode == 0, result.stderr
     return folder
@@ -104,7 +66,7 @@ def test_the_tutorial_goes_from_an_empty_folder_to_a_report(tutorial_run):
 def test_a_module_attribute_plugin_agrees_on_numba_and_scipy(tutorial_run):
     folder = tutorial_run
     spec = with_options(folder, "spec.yaml", "scipy.yaml", engine="scipy")
-    bikepark(folder, "run", spec, "--out", "runs/scipy", "--workers", 1)
+    run_cli(folder, "run", spec, "--out", "runs/scipy", "--workers", 1)
     a_cases, a = read_run(folder / "runs" / "mine")
     b_cases, b = read_run(folder / "runs" / "scipy")
     assert list(a_cases.case_id) == list(b_cases.case_id)
@@ -115,94 +77,13 @@ def test_a_module_attribute_plugin_agrees_on_numba_and_scipy(tutorial_run):
         assert np.nanmax(np.abs(both[f"{c}_x"] - both[f"{c}_y"])) < 1e-6, c
 
 
-def test_an_edit_of_the_plugin_changes_the_next_run(tutorial_run, tmp_path):
-    folder = tmp_path / "edit"
-    shutil.copytree(tutorial_run, folder, ignore=shutil.ignore_patterns("runs", "report"))
-    doc = yaml.safe_load((folder / "spec.yaml").read_text())
-    doc["cases"] = {"mine": doc["cases"]["mine"]}
-    (folder / "spec.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
-    bikepark(folder, "run", "spec.yaml", "--out", "before", "--workers", 1)
-    law = folder / "my_law.py"
-    code = law.read_text()
-    assert "return a, clip(phi, p[I_PHI_MAX])" in code
-    law.write_text(code.replace("return a, clip(phi, p[I_PHI_MAX])",
-                                "return a, clip(phi, 0.5 * p[I_PHI_MAX])"))
-    bikepark(folder, "run", "spec.yaml", "--out", "after", "--workers", 1)
-    before, _ = read_run(folder / "before")
-    after, _ = read_run(folder / "after")
-    assert list(before.case_id) == list(after.case_id)  # same spec, same cases
-    assert np.isclose(before.peak_abs_steer, math.radians(60.0)).all()
-    assert np.isclose(after.peak_abs_steer, math.radians(30.0)).all()
-
-
-# ---------------------------------------------------------------------------
-# Broken plugins: one line, exit 2, before any work
-# ---------------------------------------------------------------------------
-
-SPEC = """name: broken
-wheelbase: 2.7
-target: {x: 0.0, y: 0.0, theta: 0.0}
-horizon: 1.0
-dt: 0.1
-cases:
-  g:
-    controller: {type: "TYPE", k1: 0.6, k2: 1.4, k3: 1.0, k4: 2.0}
-    sensing: {sample_time: 0.05}
-    initial: {x: -1.0, y: 1.0, theta: 0.0, v: 0.0}
-"""
-
-
-def broken(folder: Path, module: str, edit) -> str:
-    files, _ = tutorial()
-    code = files["my_law.py"].replace('"my_law"', f'"{module}"')
-    (folder / f"{module}.py").write_text(edit(code))
-    return module
-
-
-@pytest.mark.parametrize("kind", ["missing module", "missing attribute", "syntax error",
-                                  "dict in output"])
-def test_a_broken_plugin_is_one_line_and_exit_2(kind, tmp_path, monkeypatch):
-    monkeypatch.syspath_prepend(str(tmp_path))
-    if kind == "missing module":
-        ref, needles = "no_such_law:CONTROLLER", ["no_such_law", "no module"]
-    elif kind == "missing attribute":
-        broken(tmp_path, "attr_law", lambda c: c)
-        ref, needles = "attr_law:NO_SUCH", ["attr_law", "no attribute 'NO_SUCH'"]
-    elif kind == "syntax error":
-        broken(tmp_path, "syntax_law", lambda c: c.replace("def clip(phi, limit):",
-                                                           "def clip(phi, limit)"))
-        ref, needles = "syntax_law:CONTROLLER", ["syntax_law.py", "syntax error", "line"]
-    else:
-        broken(tmp_path, "dict_law", lambda c: c.replace(
-            "    return a, clip(phi, p[I_PHI_MAX])",
-            "    return {'a': a, 'phi': clip(phi, p[I_PHI_MAX])}"))
-        ref, needles = "dict_law:CONTROLLER", ["dict_law", "dict_law.output", "Dict",
-                                               "not a tuple of 2 numbers"]
-    spec = tmp_path / "spec.yaml"
-    spec.write_text(SPEC.replace("TYPE", ref))
-    for command in (("validate", spec), ("run", spec, "--out", tmp_path / "out")):
-        line = one_error_line(invoke(*command), "cases.g.controller.type", *needles)
-        assert "Traceback" not in line
-    assert not (tmp_path / "out").exists()  # refused before any work
-
-
-def test_a_wrong_signature_and_a_wrong_object_name_the_function(tmp_path, monkeypatch):
-    monkeypatch.syspath_prepend(str(tmp_path))
-    broken(tmp_path, "sig_law", lambda c: c.replace("def output(t, xc, meas, target, p):",
-                                                    "def output(t, xc, meas, p):"))
-    with pytest.raises(PluginError,
-                       match=r"'sig_law:CONTROLLER': sig_law\.output takes \(t, xc, meas, p\)"):
-        lookup("sig_law:CONTROLLER")
-    with pytest.raises(PluginError, match="is a tuple, not a"):
-        lookup("sig_law:PARAMETERS")
-
-
 # ---------------------------------------------------------------------------
 # Workers, names, capabilities
 # ---------------------------------------------------------------------------
 
 #: Four cases of the tutorial's plugin in two chunks, on the scipy engine.
-POOL_SPEC = (SPEC.replace("name: broken", "name: pool\noptions: {engine: scipy, chunk_size: 2}")
+POOL_SPEC = (PLUGIN_SPEC.replace("name: broken",
+                                 "name: pool\noptions: {engine: scipy, chunk_size: 2}")
              .replace("initial: {x: -1.0,", "initial: {x: [-1.0, -2.0],")
              .replace("y: 1.0,", "y: [1.0, -1.0],"))
 
@@ -236,7 +117,7 @@ def test_case_id_hashes_the_plugin_name_and_parameters(tmp_path, monkeypatch):
 
     write_tutorial(tmp_path)
     monkeypatch.syspath_prepend(str(tmp_path))
-    text = SPEC.replace("TYPE", "my_law:CONTROLLER")
+    text = PLUGIN_SPEC.replace("TYPE", "my_law:CONTROLLER")
     ids = [c.case_id for c in spec.expand(spec.loads_spec(text))]
     other = text.replace("k4: 2.0}", "k4: 2.0, phi_max: 0.5}")
     assert [c.case_id for c in spec.expand(spec.loads_spec(other))] != ids
@@ -287,14 +168,14 @@ def test_the_example_distribution_installs_lists_and_runs(tmp_path):
                           "--target", str(target), str(EXAMPLE)],
                          capture_output=True, text=True, timeout=600)
     assert pip.returncode == 0, pip.stderr
-    listed = bikepark(tmp_path, "controllers", path=target).stdout
+    listed = run_cli(tmp_path, "controllers", path=target).stdout
     assert re.search(r"^soft_steering: .*\(from bikepark-softsteer 0\.1\.0\)$", listed, re.M)
     assert re.search(r"^polar_bicycle: .*\(from bikepark \S+\)$", listed, re.M)
     spec = tmp_path / "soft.yaml"
-    spec.write_text(SPEC.replace('"TYPE"', "soft_steering").replace(
+    spec.write_text(PLUGIN_SPEC.replace('"TYPE"', "soft_steering").replace(
         "name: broken", "name: soft\noptions: {engine: scipy}").replace(
         "k4: 2.0}", "k4: 2.0, phi_max: {degrees: 20}}"))
-    bikepark(tmp_path, "run", spec, "--out", "soft", "--workers", 1, path=target)
+    run_cli(tmp_path, "run", spec, "--out", "soft", "--workers", 1, path=target)
     cases, traj = read_run(tmp_path / "soft")
     assert list(cases.controller) == ["soft_steering"] and cases.lam.isna().all()
     # phi_max tanh(phi / phi_max): the command stays strictly inside the bound
@@ -356,7 +237,7 @@ def test_the_compile_stamp_holds_the_plugin_and_what_calls_it(tmp_path, monkeypa
     from bikepark.sim.engines.numba.compiler import compiled, sources_of
 
     monkeypatch.syspath_prepend(str(tmp_path))
-    broken(tmp_path, "stamp_law", lambda c: c)  # a module of its own in this process
+    broken_plugin(tmp_path, "stamp_law", lambda c: c)  # a module of its own in this process
     mine = lookup("stamp_law:CONTROLLER")
     path = str((tmp_path / "stamp_law.py").resolve())
     output = compiled(mine.functions.output, inline=False)
