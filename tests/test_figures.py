@@ -233,3 +233,33 @@ def test_data_and_reductions_load_no_matplotlib():
                        "bikepark.plotting.car", "bikepark.report.reduce",
                        "bikepark.report.metrics", "bikepark.report.tables"])
     assert loaded(["bikepark.plotting.figures"])
+
+
+def test_an_overlay_without_a_scene_crops_to_what_does_not_diverge():
+    """A diverging path's circles (tens of metres away) must not set the panel's limits:
+    the panel holds the start, the target and the paths that park or stop, 1 m around,
+    and the diverging path is still drawn (it runs off the panel)."""
+    import matplotlib.pyplot as plt
+
+    from bikepark.plotting.comparison import CROP_MARGIN, plot_overlaid_trajectories
+
+    start = (-3.0, 1.0, 0.0, 0.0)
+    cases = pd.DataFrame({
+        "case_id": ["p", "d"], "controller": ["optimal", "polar_bicycle"],
+        "x0": [-3.0, -3.0], "y0": [1.0, 1.0], "theta0": [0.0, 0.0], "v0": [0.0, 0.0],
+        "target_x": [0.0, 0.0], "target_y": [0.0, 0.0],
+        "outcome": ["parked", "diverged"], "status": ["ok", "ok"]})
+    s = np.linspace(0.0, 1.0, 50)
+    traj = {"p": pd.DataFrame({"t": s, "x": -3.0 + 3.0 * s,
+                               "y": 1.0 - s - 0.5 * np.sin(np.pi * s)}),
+            "d": pd.DataFrame({"t": s, "x": -3.0 - 40.0 * s, "y": 1.0 + 30.0 * s})}
+    fig = plot_overlaid_trajectories(cases, traj, [start])
+    ax = fig.axes[0]
+    (x_lo, x_hi), (y_lo, y_hi) = ax.get_xlim(), ax.get_ylim()
+    assert x_lo <= -3.0 - CROP_MARGIN + 1e-9 and x_hi >= CROP_MARGIN - 1e-9
+    lowest = float(traj["p"]["y"].min())
+    assert y_lo <= lowest - CROP_MARGIN + 1e-9 and y_hi >= 1.0 + CROP_MARGIN - 1e-9
+    assert x_lo > -20.0 and y_hi < 15.0  # the diverging path (to x = -43, y = 31) is not
+    gids = {ln.get_gid() for ln in ax.get_lines()}
+    assert {"overlay:p", "overlay:d"} <= gids
+    plt.close(fig)

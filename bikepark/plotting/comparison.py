@@ -81,7 +81,7 @@ def plot_overlaid_trajectories(cases, traj, starts, axes=None):
             ax.plot([start[0]], [start[1]], "o", color="black", ms=4)
             ax.plot([sel.iloc[0]["target_x"]], [sel.iloc[0]["target_y"]], "*", color="black",
                     ms=9)
-            _scenes_and_crop(ax, sel, start)
+            _scenes_and_crop(ax, sel, start, traj)
             ax.set_title(f"start x0 = {start[0]:g} m, y0 = {start[1]:g} m, "
                          f"θ0 = {math.degrees(start[2]):g}°, v0 = {start[3]:g} m/s",
                          fontsize=8)
@@ -91,8 +91,9 @@ def plot_overlaid_trajectories(cases, traj, starts, axes=None):
                 ax.legend(fontsize=6.5, loc="best")
         for ax in axs[len(starts):]:
             ax.set_visible(False)
-        fig.suptitle("Overlaid trajectories (solid: ideal plant, dashed: realistic)",
-                     fontsize=10.5)
+        fig.suptitle("Overlaid trajectories (solid: ideal plant, dashed: realistic; each "
+                     "panel cropped around its start and target: a diverging path runs "
+                     "off it)", fontsize=10.5)
     return fig
 
 
@@ -115,14 +116,32 @@ def _overlay_labels(sel, where) -> dict:
     return labels
 
 
-def _scenes_and_crop(ax, sel, start) -> None:
+#: Margin around the start, the target and the paths that do not diverge, of an overlay
+#: panel without a scene [m].
+CROP_MARGIN = 1.0
+
+
+def _scenes_and_crop(ax, sel, start, traj) -> None:
     """With a scene: draw the distinct scenes of the panel's cases (faintly where there
     are several, e.g. a swept slot) and crop to them and the start, 2 m around (a path
-    that leaves them runs off the panel); else equal aspect on the data."""
+    that leaves them runs off the panel). Without one: crop to the start, the target and
+    the paths of the cases that do not diverge, :data:`CROP_MARGIN` around, so that the
+    circles of a diverging path, which would fill the panel, do not hide every path that
+    parks (a diverging path runs off the panel; its legend entry says ``diverged``)."""
     from .data import case_scene, has_scene
     from .scene import draw_scene, scene_extent
 
     if not has_scene(sel):
+        points = [(start[0], start[1]), (sel.iloc[0]["target_x"], sel.iloc[0]["target_y"])]
+        for _, row in sel.iterrows():
+            d = traj.get(row["case_id"])
+            if d is not None and row["outcome"] != "diverged":
+                points += list(zip(d["x"], d["y"], strict=True))
+        xy = np.asarray(points, dtype=float)
+        xy = xy[np.isfinite(xy).all(axis=1)]
+        lo, hi = xy.min(axis=0) - CROP_MARGIN, xy.max(axis=0) + CROP_MARGIN
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
         ax.set_aspect("equal", adjustable="datalim")
         return
     scenes = []
