@@ -142,7 +142,7 @@ def _scenes_and_crop(ax, sel, start, traj) -> None:
         lo, hi = xy.min(axis=0) - CROP_MARGIN, xy.max(axis=0) + CROP_MARGIN
         ax.set_xlim(lo[0], hi[0])
         ax.set_ylim(lo[1], hi[1])
-        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_aspect("equal", adjustable="box")
         return
     scenes = []
     for _, row in sel.iterrows():
