@@ -145,7 +145,7 @@ def test_compiled_prepare_equals_initial_state():
 
 
 def test_cache_stamp_covers_the_numerical_core(tmp_path, monkeypatch):
-    kernel = en._kernel(models.normalized_model(), "Tsit5", False)
+    kernel = en.kernel_for(models.normalized_model(), "Tsit5", False)
     stamp = cache.source_stamp()
     assert kernel._cache._impl.locator.get_source_stamp() == stamp
     assert compiled(law.psi)._cache._impl.locator.get_source_stamp() == stamp

@@ -100,7 +100,10 @@ _KERNELS: dict[tuple[str, str, bool], object] = {}
 _KERNEL_MODELS: dict[tuple[str, str, bool], models.Model] = {}
 
 
-def _kernel(model: models.Model, method: str, parallel: bool):
+def kernel_for(model: models.Model, method: str, parallel: bool):
+    """The compiled integrator kernel of ``model`` with ``method`` (serial, or over
+    prange threads where ``parallel``), built once per process (and again for a
+    reloaded plugin's model)."""
     key = (model.name, method, parallel)
     if key not in _KERNELS or _KERNEL_MODELS[key] is not model:  # (a reloaded plugin)
         kernels = build_kernels(model, method, parallel)
@@ -195,7 +198,7 @@ def integrate(model: models.Model, y0, P, t, active=None, data=None, method=DEFA
     t_reached = np.zeros(n)
     nfev = np.zeros(n, dtype=np.int64)
     n_done = np.zeros(n, dtype=np.int64)
-    kernel = _kernel(model, method, parallel)
+    kernel = kernel_for(model, method, parallel)
     first = 0.0 if first_step is None else float(first_step)
     compile_once(kernel, f"{model.name}_{method}{'_parallel' if parallel else ''}",
                  (y0, P, data, active, t), (float(rtol), float(atol), int(max_steps), first,
