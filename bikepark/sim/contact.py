@@ -165,7 +165,8 @@ def simulate_with_contact(run: Callable, cases: Sequence[Case], keys: Sequence[i
     n = len(cases)
     with_scene = [i for i, c in enumerate(cases) if c.scene is not None]
     if len(with_scene) < n:
-        plain = [i for i in range(n) if i not in set(with_scene)]
+        scened = set(with_scene)
+        plain = [i for i in range(n) if i not in scened]
         sub = run([cases[i] for i in plain], None if keys is None else [keys[i] for i in plain])
         if not with_scene:
             result = sub
