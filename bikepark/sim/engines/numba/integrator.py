@@ -163,13 +163,19 @@ def _stages_py(s, lane, t, h, y, y_new, ytmp, K, p, w):
             for q in range(s):
                 acc += A[s, q] * K[lane, q, k]
             ytmp[lane, k] = y[lane, k] + h * acc
-        return MODEL_RHS(t + C[s] * h, ytmp, lane, p, w, K, s)
-    for k in range(n):
-        acc = 0.0
-        for q in range(N_STAGES):
-            acc += B[q] * K[lane, q, k]
-        y_new[lane, k] = y[lane, k] + h * acc
-    return MODEL_RHS(t + h, y_new, lane, p, w, K, N_STAGES)
+        t_stage = t + C[s] * h
+        y_stage = ytmp
+    else:
+        for k in range(n):
+            acc = 0.0
+            for q in range(N_STAGES):
+                acc += B[q] * K[lane, q, k]
+            y_new[lane, k] = y[lane, k] + h * acc
+        t_stage = t + h
+        y_stage = y_new
+    # one call site: the right-hand side is inlined once (numba types an inlined body
+    # anew at each site)
+    return MODEL_RHS(t_stage, y_stage, lane, p, w, K, s)
 
 
 def _rhs_cold_py(t, y, lane, p, w, K, row):
@@ -354,7 +360,7 @@ def _start_lanes_py(nxt, hi, inputs, settings, bufs, lanes, results):
                 continue
             for k in range(n):
                 ys[lane, k] = y[lane, k]
-            MODEL_RECORD(i, 0, t_samples[0], ys, lane, p, w, out)
+            MODEL_RECORD(i, np.int64(0), t_samples[0], ys, lane, p, w, out)
             code, h_first, ev = _initial_step(lane, rtol, atol, 0.0, t_bound, first_step,
                                               y, f, ytmp, K, scale, err, err3, p, w)
             if code != CODE_OK:
@@ -501,7 +507,7 @@ def _solve_range_py(lo, hi, inputs, settings, results):
     go, rejected, t, h, h_abs, evals, nonfinite = (lanes[3], lanes[4], lanes[5], lanes[7],
                                                    lanes[8], lanes[12], lanes[13])
     t_bound = t_samples[t_samples.shape[0] - 1]
-    nxt = lo
+    nxt = np.int64(lo)  # not a literal: one compiled copy of the callees (see sampled.py)
     while True:
         nxt, n_busy = _start_lanes(nxt, hi, inputs, settings, bufs, lanes, results)
         if n_busy == 0:

@@ -36,7 +36,7 @@ from ....plant.bicycle import bicycle_rates, wrap_angle
 from ...case import DIVERGED_RANGE_FACTOR, DIVERGED_RANGE_OFFSET, DIVERGED_SPEED
 from ...metrics import CERTIFIED_STATE_RATIO
 from .codes import CODE_NONFINITE, CODE_OK
-from .compiler import compiled
+from .compiler import called, compiled
 
 
 @dataclass(frozen=True)
@@ -306,6 +306,7 @@ def _next_event(lane, p, w):
     return min(t_sample, t_arrival, w[lane, W_STEER_CORNER], w[lane, W_ACCEL_CORNER])
 
 
+@called
 def _arrive(t, tiny, lane, p, w):
     """The next command in flight takes effect at ``t`` if it is due: a new hold segment
     per input."""
@@ -539,8 +540,9 @@ def sampled_bindings(ctype: ControllerType) -> dict:
     tag = controller_tag(ctype)
     bindings = controller_bindings(ctype)
     record_common = compiled(_record_common, bindings=bindings, tag=tag)
-    return {"_sampled_event": compiled(_sampled_event, bindings=bindings, tag=tag),
-            "_sampled_record": compiled(_sampled_record,
+    return {"_sampled_event": compiled(_sampled_event, inline=False, refcount=False,
+                                       bindings=bindings, tag=tag),
+            "_sampled_record": compiled(_sampled_record, inline=False, refcount=False,
                                         bindings={"_record_common": record_common},
                                         tag=tag)}
 

@@ -110,13 +110,16 @@ def _run_case(i, inputs, p, w, y, work, results):
     if code != CODE_OK:
         finish_case(i, code, t, 0, 0, status, t_reached, pieces, n_done)
         return
-    _sampled_record(i, 0, t_samples[0], y, 0, p, w, out, cp)
+    # np.int64: a plain integer from the start, so the calls below are compiled for
+    # int64 alone (a literal first would compile a second copy of each callee)
+    jj = np.int64(0)
+    _sampled_record(i, jj, t_samples[0], y, 0, p, w, out, cp)
+    jj += 1
     if _past_bound(y, p):
-        finish_case(i, CODE_DIVERGED, t, 0, 1, status, t_reached, pieces, n_done)
+        finish_case(i, CODE_DIVERGED, t, 0, jj, status, t_reached, pieces, n_done)
         return
-    jj = 1
-    count = 0
-    hint = START_HINT
+    count = np.int64(0)
+    hint = np.int64(START_HINT)
     past = False  # the state passed a bound at an event
     while jj < m:
         t_out = t_samples[jj]
@@ -182,11 +185,13 @@ def sampled_kernel(ctype):
     key = (tag, *controller_bindings(ctype).values())
     if key not in _KERNELS:
         hooks = sampled_bindings(ctype)
-        events = compiled(_events_due, bindings={"_sampled_event": hooks["_sampled_event"]},
-                          tag=tag)
+        events = compiled(_events_due, inline=False, refcount=False,
+                          bindings={"_sampled_event": hooks["_sampled_event"]}, tag=tag)
         # the per-case loop allocates nothing: compiled without reference counting
         run = compiled(_run_case, inline=False, tag=tag, refcount=False,
-                       bindings={"_events_due": events, "propagate": compiled(propagate),
+                       bindings={"_events_due": events,
+                                 "propagate": compiled(propagate, inline=False,
+                                                       refcount=False),
                                  "_sampled_record": hooks["_sampled_record"]})
         _KERNELS[key] = compiled(_solve_sampled_py, inline=False,
                                  bindings={"_run_case": run}, tag=tag)
