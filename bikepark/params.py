@@ -8,6 +8,8 @@ frozen dataclass (its ``PARAMETERS``) follow:
   :class:`~bikepark.errors.ParameterError` naming the field, the value and the rule;
 - the spec's keys of its section and their checks (:mod:`bikepark.experiment.spec`:
   which keys exist, which may be given in degrees or as ``null``, the rule reported);
+- its fields, written from the records where the class body declares none
+  (:class:`ParameterSet`): the records are the one list of the fields;
 - its numpydoc "Parameters" section, written from the records when the class docstring
   has none (:func:`numpydoc_parameters`).
 
@@ -200,6 +202,25 @@ def with_parameters_section(doc: str, records) -> str:
     return f"{head}\n\n{section}" + (f"\n{tail}\n    " if tail else "    ")
 
 
+def declare_fields(cls: type) -> None:
+    """Write the fields of ``cls`` from its ``PARAMETERS`` into its class body, for
+    ``@dataclass`` to read: for each record that neither the body nor a dataclass base
+    declares, an annotation (:meth:`Parameter.type_text`) and, where
+    ``cls.FIELD_DEFAULTS``, the record's default as the field's (none for a required
+    record). :class:`ParameterSet` calls it for each subclass, before the decorator
+    runs."""
+    own = cls.__dict__.get("__annotations__", {})
+    inherited = getattr(cls, "__dataclass_fields__", {})
+    annotations = dict(own)
+    for p in cls.PARAMETERS:
+        if p.name in own or p.name in inherited:
+            continue
+        annotations[p.name] = p.type_text().replace(" or None", " | None")
+        if cls.FIELD_DEFAULTS and not p.required:
+            setattr(cls, p.name, p.default)
+    cls.__annotations__ = annotations
+
+
 #: The ParameterSet classes whose fields were found equal to their records.
 _MATCHED: set[type] = set()
 
@@ -208,6 +229,12 @@ class ParameterSet:
     """Base of the frozen dataclasses declared by records: one field per entry of
     ``PARAMETERS`` (same names, same order), each checked at construction.
 
+    A subclass states its records and is decorated ``@dataclass(frozen=True)``; its
+    fields are written from the records (:func:`declare_fields`) for every record that
+    neither the class body nor a dataclass base declares, so a class that declares none
+    has them all, in the records' order, typed by :meth:`Parameter.type_text`. A class
+    may still declare its fields itself (a plugin written against the documented
+    interface); they are then checked against the records at the first construction.
     A subclass whose docstring has no "Parameters" section gets one written from its
     records (:func:`numpydoc_parameters`).
     """
@@ -216,9 +243,13 @@ class ParameterSet:
     #: Prefix of the names in errors (``"park_tolerance."`` names
     #: ``"park_tolerance.rho"``).
     ERROR_PREFIX: ClassVar[str] = ""
+    #: The written fields take their records' defaults (None for an absent limit), so the
+    #: dataclass can be made with the required values alone.
+    FIELD_DEFAULTS: ClassVar[bool] = True
 
     def __init_subclass__(cls, **kwargs) -> None:
         super().__init_subclass__(**kwargs)
+        declare_fields(cls)
         doc = cls.__dict__.get("__doc__")
         if doc and cls.PARAMETERS and "Parameters\n" not in doc:
             cls.__doc__ = with_parameters_section(doc, cls.PARAMETERS)
@@ -240,5 +271,5 @@ class ParameterSet:
         return {p.name: getattr(self, p.name) for p in self.PARAMETERS}
 
 
-__all__ = ["KINDS", "Parameter", "ParameterSet", "by_name", "numpydoc_parameters",
-           "with_parameters_section"]
+__all__ = ["KINDS", "Parameter", "ParameterSet", "by_name", "declare_fields",
+           "numpydoc_parameters", "with_parameters_section"]

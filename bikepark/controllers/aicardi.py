@@ -75,13 +75,6 @@ class Aicardi(ControllerParams):
     TYPE: ClassVar[str] = "aicardi"
     PARAMETERS: ClassVar[tuple[Parameter, ...]] = PARAMETERS
 
-    gamma_a: float
-    k: float
-    h: float
-    k_v: float
-    v_min: float
-    wheelbase: float
-
 
 #: The controller's state: the gear ``s`` chosen at the start (``+1`` forward, ``-1``
 #: backward, eq. aicardi_gear).

@@ -80,13 +80,18 @@ class ControllerParams(ParameterSet):
     Subclasses are ``@dataclass(frozen=True)`` with one float field per entry of
     ``PARAMETERS`` (:class:`~bikepark.params.Parameter` records; same names, same order;
     one of them is ``wheelbase``, the controller's model of the car's L [m]) and set
-    ``TYPE`` (the spec's ``controller.type``). Each field is checked against its record
-    at construction (:class:`~bikepark.params.ParameterSet`); a subclass whose docstring
-    has no "Parameters" section gets one written from the records.
+    ``TYPE`` (the spec's ``controller.type``). The fields are written from the records
+    where the class declares none (:func:`~bikepark.params.declare_fields`), without
+    defaults: a record with a default may come before a required one (``wheelbase``
+    last), and the spec and :meth:`ControllerType.make` fill the defaults in. Each field
+    is checked against its record at construction
+    (:class:`~bikepark.params.ParameterSet`); a subclass whose docstring has no
+    "Parameters" section gets one written from the records.
     """
 
     TYPE: ClassVar[str] = ""
     PARAMETERS: ClassVar[tuple[Parameter, ...]] = ()
+    FIELD_DEFAULTS: ClassVar[bool] = False
 
     def canonical(self) -> dict:
         """``{"type": TYPE, parameter: value, ...}``: hashed into ``case_id``."""

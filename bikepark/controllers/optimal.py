@@ -59,11 +59,6 @@ class Optimal(PlannerParams):
     TYPE: ClassVar[str] = "optimal"
     PARAMETERS: ClassVar[tuple[Parameter, ...]] = PARAMETERS
 
-    limit_factor: float
-    energy_weight: float
-    n_intervals: float
-    plan_dt: float
-
     def limits(self, plant):
         """The planner's :class:`~bikepark.planning.optimal.Limits` for ``plant``
         (eq. opt_limits): ``f`` = ``limit_factor`` times the plant's steering, steering

@@ -83,12 +83,6 @@ class PolarBicycle(ControllerParams):
     TYPE: ClassVar[str] = "polar_bicycle"
     PARAMETERS: ClassVar[tuple[Parameter, ...]] = PARAMETERS
 
-    k1: float
-    k2: float
-    k3: float
-    k4: float
-    wheelbase: float
-
     @property
     def lam(self) -> float:
         """Theorem 1's guaranteed rate (:func:`guaranteed_rate`) [1/s]."""
@@ -323,16 +317,8 @@ def feedback_from_normalized(rho, bar_delta, bar_z, bar_v, k1, k2, k3, k4, wheel
 
     Parameters
     ----------
-    rho : float or ndarray
-        Distance to the target [m], > 0.
-    bar_delta, bar_z : float or ndarray
-        Range-normalized angles [1/m].
-    bar_v : float or ndarray
-        Range-normalized velocity [1/s].
-    k1, k2, k3, k4 : float or ndarray
-        Gains [1/s], [-], [1/s], [1/s].
-    wheelbase : float or ndarray
-        Wheelbase L [m].
+    rho, bar_delta, bar_z, bar_v, k1, k2, k3, k4, wheelbase : float or ndarray
+        As :func:`feedback_normalized`.
 
     Returns
     -------

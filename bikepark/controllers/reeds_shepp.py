@@ -49,9 +49,6 @@ class ReedsShepp(PlannerParams):
     TYPE: ClassVar[str] = "reeds_shepp"
     PARAMETERS: ClassVar[tuple[Parameter, ...]] = PARAMETERS
 
-    radius_factor: float
-    plan_dt: float
-
     def turning_radius(self, plant) -> float:
         """``R = radius_factor L / tan(steer_limit or default_steer)`` (eq. rs_radius) [m]."""
         limit = plant.steer_limit if plant.steer_limit is not None else self.default_steer

@@ -87,19 +87,10 @@ PLAN_DT = Parameter("plan_dt", "s", "sample step of the plan handed to the track
 @dataclass(frozen=True)
 class PlannerParams(ControllerParams):
     """The fields every planning controller's parameters start with: the tracker's
-    gains, the wheelbase and the planning envelope (a subclass adds its own fields and
-    states all its records in ``PARAMETERS``, these first)."""
+    gains, the wheelbase and the planning envelope (a subclass states all its records in
+    ``PARAMETERS``, these first; its own fields are written from the others)."""
 
     PARAMETERS = (*TRACKER_PARAMETERS, WHEELBASE, V_MAX, ACCEL, DEFAULT_STEER)
-
-    k_e: float
-    k_theta: float
-    k_v: float
-    k_s: float
-    wheelbase: float
-    v_max: float
-    accel: float
-    default_steer: float
 
 
 def plan_samples(duration: float, plan_dt: float) -> float:

@@ -38,13 +38,6 @@ class Limits(ParameterSet):
 
     PARAMETERS = LIMITS_PARAMETERS
 
-    wheelbase: float
-    steer_limit: float
-    accel_limit: float
-    steer_rate_limit: float | None = None
-    accel_rate_limit: float | None = None
-    speed_limit: float | None = None
-
     @classmethod
     def from_plant(cls, plant, *, factor: float = 1.0, wheelbase: float | None = None,
                    default_steer: float | None = None, accel: float | None = None,

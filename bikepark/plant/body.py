@@ -91,8 +91,6 @@ BODY_PARAMETERS = (
     Parameter("rear_overhang", "m", "from the rear axle centre back to the rear bumper, "
               "less than length (eq. body_rectangle)", at_least=0.0),
 )
-#: Field names of :class:`Body`, in order (the spec's ``plant.body`` keys).
-BODY_FIELDS = tuple(p.name for p in BODY_PARAMETERS)
 
 
 @dataclass(frozen=True)
@@ -101,10 +99,6 @@ class Body(ParameterSet):
 
     PARAMETERS = BODY_PARAMETERS
     ERROR_PREFIX = "body."
-
-    length: float
-    width: float
-    rear_overhang: float
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -47,15 +47,6 @@ class Plant(ParameterSet):
 
     PARAMETERS = PLANT_PARAMETERS
 
-    wheelbase: float
-    steer_limit: float | None = None
-    steer_rate_limit: float | None = None
-    steer_lag: float = 0.0
-    accel_limit: float | None = None
-    accel_rate_limit: float | None = None
-    accel_lag: float = 0.0
-    delay: float = 0.0
-
     @property
     def ideal(self) -> bool:
         """No saturation, rate limit, lag or dead time: the paper's plant."""

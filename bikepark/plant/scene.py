@@ -65,12 +65,6 @@ class Rectangle(ParameterSet):
     PARAMETERS = RECTANGLE_PARAMETERS
     ERROR_PREFIX = "obstacle."
 
-    x: float
-    y: float
-    theta: float
-    length: float
-    width: float
-
     def as_tuple(self) -> tuple[float, float, float, float, float]:
         """``(x, y, theta, length, width)``."""
         return (self.x, self.y, self.theta, self.length, self.width)
@@ -98,8 +92,6 @@ SLOT_PARAMETERS = (
     Parameter("curb_gap", "m", "from the right side of the body parked at the target to "
               "the curb (eq. scene_slot)", at_least=0.0),
 )
-#: Field names of :class:`Slot`, in order (the spec's ``scene.slot`` keys).
-SLOT_FIELDS = tuple(p.name for p in SLOT_PARAMETERS)
 
 
 @dataclass(frozen=True)
@@ -108,9 +100,6 @@ class Slot(ParameterSet):
 
     PARAMETERS = SLOT_PARAMETERS
     ERROR_PREFIX = "slot."
-
-    length: float
-    curb_gap: float
 
 
 @dataclass(frozen=True)

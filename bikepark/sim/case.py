@@ -135,10 +135,6 @@ class ParkTolerance(ParameterSet):
     PARAMETERS = PARK_TOLERANCE_PARAMETERS
     ERROR_PREFIX = "park_tolerance."
 
-    rho: float = 0.01
-    theta: float = math.radians(1.0)
-    v: float = 0.01
-
 
 #: The default :class:`ParkTolerance`: 1 cm, 1 degree, 1 cm/s.
 DEFAULT_PARK_TOLERANCE = ParkTolerance()
@@ -383,8 +379,6 @@ def initial_state(case: Case) -> InitialState:
         bd = bz = bv = float("nan")
     return InitialState(rho, delta, gamma, case.v0, float(bd), float(bz), float(bv), False,
                         theta_shift)
-
-
 
 
 def paper_cases(horizon: float = 20.0, dt: float = 0.01) -> dict[str, Case]:
