@@ -41,6 +41,17 @@ class Metric:
     measured: bool = False
 
 
+def _peaks(u, unit, meaning, rate, rate_unit):
+    """The peak metrics of the input ``u`` [unit], applied and commanded (``u_cmd``): of
+    its value (``peak_abs_u``, ``peak_abs_u_cmd``) and of its rate of change
+    (``peak_abs_<rate>``, ``peak_abs_<rate>_cmd`` [rate_unit])."""
+    grid = "finite differences on the output grid"
+    return (Metric(f"peak_abs_{u}", unit, f"max `abs({u})` (applied {meaning})"),
+            Metric(f"peak_abs_{u}_cmd", unit, f"max `abs({u}_cmd)` (commanded {meaning})"),
+            Metric(f"peak_abs_{rate}", rate_unit, f"max `abs(d {u} / dt)`, {grid}"),
+            Metric(f"peak_abs_{rate}_cmd", rate_unit, f"max `abs(d {u}_cmd / dt)`, {grid}"))
+
+
 #: Outcome codes of :func:`summarize_case` and their names in ``cases.parquet``
 #: (``collided``: set from the engines' contact checks, :func:`apply_contact`).
 OUTCOME_PARKED, OUTCOME_NOT_PARKED, OUTCOME_DIVERGED, OUTCOME_COLLIDED = 0, 1, 2, 3
@@ -64,22 +75,10 @@ METRICS = (
            "`abs(v)` stay within `park_tolerance` to the end; null if not parked"),
     Metric("t_rho", "s", "first sample time after which `rho < park_tolerance.rho` holds to "
            "the end; null if never"),
-    Metric("peak_abs_steer", "rad", "max `abs(steer)` (applied steering angle)"),
-    Metric("peak_abs_steer_cmd", "rad", "max `abs(steer_cmd)` (commanded steering angle)"),
-    Metric("peak_abs_steer_rate", "rad/s", "max `abs(d steer / dt)`, finite differences on "
-           "the output grid"),
-    Metric("peak_abs_steer_rate_cmd", "rad/s", "max `abs(d steer_cmd / dt)`, finite "
-           "differences on the output grid"),
-    Metric("peak_abs_accel", "m/s^2", "max `abs(accel)` (applied acceleration)"),
-    Metric("peak_abs_accel_cmd", "m/s^2", "max `abs(accel_cmd)` (commanded acceleration)"),
-    Metric("peak_abs_jerk", "m/s^3", "max `abs(d accel / dt)`, finite differences on the "
-           "output grid"),
-    Metric("peak_abs_jerk_cmd", "m/s^3", "max `abs(d accel_cmd / dt)`, finite differences "
-           "on the output grid"),
-    Metric("steer_saturated", "-", "fraction of samples with `abs(steer_cmd)` above "
-           "`steer_limit` (0 without a limit)"),
-    Metric("accel_saturated", "-", "fraction of samples with `abs(accel_cmd)` above "
-           "`accel_limit` (0 without a limit)"),
+    *_peaks("steer", "rad", "steering angle", "steer_rate", "rad/s"),
+    *_peaks("accel", "m/s^2", "acceleration", "jerk", "m/s^3"),
+    *(Metric(f"{u}_saturated", "-", f"fraction of samples with `abs({u}_cmd)` above "
+             f"`{u}_limit` (0 without a limit)") for u in ("steer", "accel")),
     Metric("path_length", "m", "trapezoidal integral of `abs(v)` up to `t_end`"),
     Metric("cusps", "-", "direction reversals: sign changes of v with hysteresis "
            "`GEAR_HYSTERESIS` (from above +1 mm/s to below -1 mm/s or back)", kind="int"),
