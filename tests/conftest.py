@@ -28,13 +28,16 @@ FORWARD = (0.6, 1.4, 1.0, 2.0)
 REVERSE = (1.2, 1.5, 0.4, 0.8)
 STATE = ("x", "y", "theta", "v")
 
-#: A small spec of the paper's law (two groups, four cases).
-SMALL_SPEC = """\
-name: t
-wheelbase: 4.5
-target: {x: 0.0, y: 0.0, theta: 0.0}
-horizon: 2.0
-dt: 0.1
+
+def spec_head(name: str, wheelbase: float, horizon: float, dt: float) -> str:
+    """The top of a test spec's YAML: its ``name``, the wheelbase L [m], the target at the
+    origin, the horizon T [s] and the output step dt [s]."""
+    return (f"name: {name}\nwheelbase: {wheelbase}\ntarget: {{x: 0.0, y: 0.0, theta: 0.0}}\n"
+            f"horizon: {horizon}\ndt: {dt}\n")
+
+
+#: A small spec of the paper's law (one group, two cases).
+SMALL_SPEC = spec_head("t", 4.5, 2.0, 0.1) + """\
 cases:
   forward:
     gains: {k1: 0.6, k2: 1.4, k3: 1.0, k4: 2.0}

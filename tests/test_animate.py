@@ -12,7 +12,7 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
-from conftest import invoke, one_error_line
+from conftest import SMALL_SPEC, invoke, one_error_line
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from PIL import Image, ImageSequence
 
@@ -22,18 +22,10 @@ from bikepark.iotools import rundir
 from bikepark.plotting.animation import REQUIRED_COLUMNS, animate_cases
 from bikepark.plotting.style import STYLE
 
-#: Two ideal cases and one whose steering is clipped at 35 degrees and acceleration at
-#: 2 m/s^2 (a realistic plant: the commanded inputs are stored), 2 s at 0.1 s.
-TINY = """\
-name: tiny
-wheelbase: 4.5
-target: {x: 0.0, y: 0.0, theta: 0.0}
-horizon: 2.0
-dt: 0.1
-cases:
-  ideal:
-    gains: {k1: 0.6, k2: 1.4, k3: 1.0, k4: 2.0}
-    initial: {x: 0.0, y: [1.0, -1.0], theta: 0.0, v: 0.0}
+#: The two ideal cases of the small spec (group ``forward``) and one whose steering is
+#: clipped at 35 degrees and acceleration at 2 m/s^2 (a realistic plant: the commanded
+#: inputs are stored), 2 s at 0.1 s.
+TINY = SMALL_SPEC + """\
   clipped:
     plant: {steer_limit: {degrees: 35}, accel_limit: 2.0}
     gains: {k1: 0.6, k2: 1.4, k3: 1.0, k4: 2.0}
@@ -184,8 +176,8 @@ def test_the_drawn_car_between_samples_is_interpolated(tiny_run):
 
 def test_commanded_wheels_are_ghosted_where_they_differ_and_limits_shown(tiny_run):
     """The clipped case: its commanded steering exceeds 35 degrees at the start, so the
-    ghost wheels show at theta + steer_cmd; the ideal cases show none; the gauges of a
-    and phi of the clipped case carry its limits."""
+    ghost wheels show at theta + steer_cmd; the ideal (forward) cases show none; the
+    gauges of a and phi of the clipped case carry its limits."""
     cases, traj = _cases_and_traj(tiny_run)
     clipped = cases[cases.group == "clipped"].iloc[0]
     d = traj[traj.case_id == clipped.case_id].sort_values("t").reset_index(drop=True)
@@ -200,7 +192,7 @@ def test_commanded_wheels_are_ghosted_where_they_differ_and_limits_shown(tiny_ru
     for seg in ghost.get_segments():
         dd = seg[1] - seg[0]
         assert _same_angle(math.atan2(dd[1], dd[0]), d.theta[k] + d.steer_cmd[k])
-    for row in cases[cases.group == "ideal"].itertuples():
+    for row in cases[cases.group == "forward"].itertuples():
         assert not _artist(fig, f"wheels_cmd:{row.case_id}").get_visible()
         assert not fig.findobj(lambda a, r=row: a.get_gid() == f"limit:steer:{r.case_id}")
     marks = _artist(fig, f"limit:steer:{clipped.case_id}").get_xdata()
@@ -255,8 +247,8 @@ def test_case_selection_by_id_prefix_and_group(tiny_run, tmp_path):
     res = animate.animate_run(tiny_run, tmp_path / "s.gif", case_ids=[clipped[:8]],
                               size=(240, 160))
     assert res.case_ids == [clipped]
-    res = animate.animate_run(tiny_run, tmp_path / "g.gif", group="ideal", size=(240, 160))
-    assert res.case_ids == list(cases[cases.group == "ideal"].case_id)
+    res = animate.animate_run(tiny_run, tmp_path / "g.gif", group="forward", size=(240, 160))
+    assert res.case_ids == list(cases[cases.group == "forward"].case_id)
 
 
 # ---------------------------------------------------------------------------
@@ -295,7 +287,7 @@ def test_mp4_with_ffmpeg(tiny_run, tmp_path):
     (["--speed", "0"], ["--speed", "speed > 0"]),
     (["--fps", "60"], ["--fps", "fps <= 50"]),
     (["--size", "big"], ["--size", "WxH"]),
-    (["--group", "nope"], ["--group", "one of the groups", "ideal, clipped"]),
+    (["--group", "nope"], ["--group", "one of the groups", "forward, clipped"]),
 ])
 def test_bad_options_are_one_line_errors(tiny_run, tmp_path, args, needles):
     out = tmp_path / "c.gif"

@@ -28,6 +28,7 @@ from conftest import (
     plugin_tutorial,
     read_run,
     run_cli,
+    spec_head,
     with_options,
     write_tutorial,
 )
@@ -182,12 +183,7 @@ def test_the_example_distribution_installs_lists_and_runs(tmp_path):
     assert 0.0 < np.abs(traj.steer_cmd).max() < math.radians(20.0)
 
 
-TUNE = """
-name: tune_mine
-wheelbase: 2.7
-target: {x: 0.0, y: 0.0, theta: 0.0}
-horizon: 6.0
-dt: 0.1
+TUNE = spec_head("tune_mine", 2.7, 6.0, 0.1) + """\
 sensing: {sample_time: 0.05}
 park_tolerance: {rho: 0.1, theta: {degrees: 2}, v: 0.05}
 options: {engine: scipy}

@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 import yaml
 from click.testing import CliRunner
-from conftest import DATA, artist, invoke, one_error_line
+from conftest import DATA, artist, invoke, one_error_line, spec_head
 
 from bikepark.cli import main
 from bikepark.experiment import runner, tuning
@@ -19,12 +19,7 @@ from bikepark.iotools import rundir, tunedir
 from bikepark.plotting.tune import pareto_front
 
 #: A small study on the realistic plant (Cartesian loop, sampled control).
-REAL = """
-name: tiny
-wheelbase: 2.7
-target: {x: 0.0, y: 0.0, theta: 0.0}
-horizon: 20.0
-dt: 0.1
+REAL = spec_head("tiny", 2.7, 20.0, 0.1) + """\
 plant: {steer_limit: {degrees: 35}, steer_rate_limit: {degrees: 25}, accel_limit: 2.0}
 sensing: {sample_time: 0.02}
 park_tolerance: {rho: 0.1, theta: {degrees: 2}, v: 0.05}
@@ -43,12 +38,7 @@ tune:
 """
 
 #: The paper's loop (ideal plant, continuous control): k1 tuned, the rest fixed.
-IDEAL = """
-name: ideal
-wheelbase: 4.5
-target: {x: 0.0, y: 0.0, theta: 0.0}
-horizon: 20.0
-dt: 0.05
+IDEAL = spec_head("ideal", 4.5, 20.0, 0.05) + """\
 park_tolerance: {rho: 0.05, theta: {degrees: 2}, v: 0.05}
 tune:
   parameters:
