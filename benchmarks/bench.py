@@ -232,7 +232,10 @@ PREVIOUS_ENGINE = "279c05b"
 #: PYTHONPATH, the cases from the JSON in argv[1], 2 worker processes (fork) over chunks
 #: of 64, summaries only; prints JSON (wall per repeat, summed worker CPU per repeat,
 #: failed cases). Each worker loads its kernels in its initializer, so no timed chunk
-#: pays for loading them (two warm-up tasks alone may both land on one worker).
+#: pays for loading them (two warm-up tasks alone may both land on one worker), and one
+#: untimed pass over the workload comes first: the first pass after the workers start
+#: runs 0.1-0.3 s longer in wall time (not in CPU time) with either engine, and with 2
+#: timings a round that start-up would be half the samples.
 _ENGINE_CHILD = textwrap.dedent("""
     import json, multiprocessing, sys, time
     from concurrent.futures import ProcessPoolExecutor
@@ -261,6 +264,7 @@ _ENGINE_CHILD = textwrap.dedent("""
     with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("fork"),
                              initializer=warm) as pool:
         list(pool.map(run, [(0, 2), (2, 4)]))  # both workers started
+        list(pool.map(run, bounds))  # the untimed pass
         for _ in range(SPEC["repeats"]):
             t0 = time.perf_counter()
             res = list(pool.map(run, bounds))
