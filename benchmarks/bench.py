@@ -582,6 +582,62 @@ def broad_sample_error():
     return len(cases), max_error(got, ref), float(nfev[active].mean())
 
 
+#: The code base before the kernels' hooks became calls compiled once (the baseline of
+#: :func:`bench_kernel_compile`).
+PREVIOUS_COMPILE = "1863ef4"
+
+#: The child that compiles one loop's kernel (argv[1]: normalized, continuous or sampled)
+#: from an empty cache directory and prints the seconds of the first call.
+_COMPILE_CHILD = textwrap.dedent("""
+    import sys, time
+    from bikepark.controllers import PolarBicycle
+    from bikepark.plant import Plant
+    from bikepark.sim import engines
+    from bikepark.sim.case import Case, Sensing
+    law = PolarBicycle(0.6, 1.4, 1.0, 2.0, 2.7)
+    real = Plant(wheelbase=2.7, steer_limit=0.61, steer_rate_limit=0.44, accel_limit=2.0)
+    case = {"normalized": Case(-6.0, 1.5, 0.0, 0.0, law, horizon=5.0),
+            "continuous": Case(-6.0, 1.5, 0.0, 0.0, law, plant=real, horizon=5.0),
+            "sampled": Case(-6.0, 1.5, 0.0, 0.0, law, plant=real, horizon=5.0,
+                            sensing=Sensing(0.02))}[sys.argv[1]]
+    t0 = time.perf_counter()
+    engines.simulate_chunk([case], "numba")
+    print(time.perf_counter() - t0)
+""")
+
+
+def bench_kernel_compile(rounds: int):
+    """Cold compile (fresh ``NUMBA_CACHE_DIR``, first call of one case) of each loop's
+    kernel with this code and with :data:`PREVIOUS_COMPILE` (extracted by ``git
+    archive``), alternating ``rounds`` times. Returns ``{loop: (previous, current)}``,
+    median seconds."""
+    loops = ("normalized", "continuous", "sampled")
+    times = {loop: ([], []) for loop in loops}
+    with tempfile.TemporaryDirectory(prefix="bikepark-compile-") as d:
+        archive = subprocess.run(["git", "archive", PREVIOUS_COMPILE, "bikepark"], cwd=ROOT,
+                                 capture_output=True, check=True).stdout
+        subprocess.run(["tar", "-x", "-C", d], input=archive, check=True)
+        for _ in range(rounds):
+            for loop in loops:
+                for which, tree in enumerate((Path(d), ROOT)):
+                    with tempfile.TemporaryDirectory() as cache:
+                        env = dict(os.environ, PYTHONPATH=str(tree), NUMBA_CACHE_DIR=cache)
+                        res = subprocess.run([sys.executable, "-c", _COMPILE_CHILD, loop],
+                                             env=env, capture_output=True, text=True,
+                                             cwd=tree, check=True)
+                    times[loop][which].append(float(res.stdout.split()[-1]))
+    return {loop: (statistics.median(a), statistics.median(b))
+            for loop, (a, b) in times.items()}
+
+
+def print_kernel_compile(rounds: int):
+    print(f"\ncold compile of each loop's kernel (fresh cache, one case, first call), this "
+          f"code against git {PREVIOUS_COMPILE}, median of {rounds} alternating rounds:")
+    for loop, (before, after) in bench_kernel_compile(rounds).items():
+        line(f"{loop} loop (the paper's law)",
+             f"{before:6.1f} s -> {after:5.1f} s  x{before / after:.2f}")
+
+
 def compile_times():
     """Import + first call of the engine in fresh processes with an empty cache dir."""
     code = textwrap.dedent("""
@@ -1231,7 +1287,13 @@ def main(argv=None) -> int:
                     help="only the compute time per case of each controller type")
     ap.add_argument("--resume-only", action="store_true",
                     help="only the interrupt and resume times of a 2,000,000-case spec")
+    ap.add_argument("--compile-only", action="store_true",
+                    help="only the cold compile time of each loop's kernel against the "
+                         "code before")
     args = ap.parse_args(argv)
+    if args.compile_only:
+        print_kernel_compile(1 if args.quick else 3)
+        return 0
     if args.resume_only:
         print_resume()
         return 0

@@ -38,7 +38,7 @@ from ....controllers.polar_bicycle import (
 )
 from ....errors import ParameterError
 from ....plant import bicycle
-from ....plant.bicycle import KIND_EXCLUDED, KIND_RUN
+from ....plant.bicycle import KIND_EXCLUDED, KIND_RUN, initial_polar
 from ... import metrics
 from ...case import (
     LOOP_NORMALIZED,
@@ -389,26 +389,63 @@ def integrate_stiff(y0, params, t, max_steps: int = DEFAULT_MAX_STEPS):
     return states, CODE_OK, float(t[-1]), count[0]
 
 
-def _cartesian_params(case: Case, shift: float) -> tuple[np.ndarray, float]:
-    """One row of the Cartesian loops' parameters, in the layout of ``models.P_*``, and
-    the controller's planning time [s] (:meth:`ControllerType.case_parameters`)."""
-    sensing, plant = case.sensing, case.plant
-    ts = sensing.sample_time or 0.0
-    row = np.zeros(models.P_CONTROLLER)
-    (row[models.P_STEER_LIMIT], row[models.P_STEER_RATE], row[models.P_STEER_LAG],
-     row[models.P_ACCEL_LIMIT], row[models.P_ACCEL_RATE],
-     row[models.P_ACCEL_LAG]) = plant.actuator_array()
-    row[models.P_WHEELBASE] = plant.wheelbase
-    row[models.P_DELAY] = plant.delay
-    row[models.P_SAMPLE_TIME] = ts
-    row[models.P_TARGET_X], row[models.P_TARGET_Y], row[models.P_TARGET_THETA] = case.target
-    row[models.P_THETA_SHIFT] = shift
-    row[models.P_RHO0] = math.hypot(case.x0 - case.target[0], case.y0 - case.target[1])
-    row[models.P_QUEUE] = models.queue_slots(plant.delay, ts) if ts else 0
-    row[models.P_N_SAMPLES] = control_samples(case)
-    row[models.P_NOISY] = 1.0 if sensing.noisy else 0.0
-    p, seconds = controller_parameters(case)
-    return np.concatenate([row, p]), seconds
+def _start_kinds_py(start, target, kind, shift):
+    """:func:`bikepark.plant.bicycle.initial_polar` of each start: its kind and
+    ``theta_shift``."""
+    for i in range(start.shape[0]):
+        k, _, _, _, s = initial_polar(start[i, 0], start[i, 1], start[i, 2], start[i, 3],
+                                      (target[i, 0], target[i, 1], target[i, 2]))
+        kind[i] = k
+        shift[i] = s
+
+
+_kinds_kernel = None
+
+
+def _start_kinds(start, target):
+    """``kind, theta_shift`` of the starts ``(n, 4)`` for the targets ``(n, 3)``
+    (:func:`_start_kinds_py`, compiled: per case in Python its numpy scalar calls showed
+    in the time of the sampled path's short cases)."""
+    global _kinds_kernel
+    if _kinds_kernel is None:
+        _kinds_kernel = compiled(_start_kinds_py, inline=False)
+    n = start.shape[0]
+    kind = np.zeros(n, dtype=np.int64)
+    shift = np.zeros(n)
+    if n:
+        compile_once(_kinds_kernel, "start_kinds", start, target, kind, shift)
+    return kind, shift
+
+
+def _cartesian_rows(cases, run, shift) -> tuple[np.ndarray, list, np.ndarray]:
+    """The Cartesian loops' parameters of the cases ``cases[run]``, in the layout of
+    ``models.P_*`` (one row each, column by column), their controllers' ``p``
+    (:meth:`ControllerType.case_parameters`, run after run) and planning times [s]."""
+    sub = [cases[i] for i in run]
+    head = np.zeros((len(sub), models.P_CONTROLLER))
+    if not sub:
+        return head, [], np.zeros(0)
+    ts = [c.sensing.sample_time or 0.0 for c in sub]
+    head[:, [models.P_STEER_LIMIT, models.P_STEER_RATE, models.P_STEER_LAG,
+             models.P_ACCEL_LIMIT, models.P_ACCEL_RATE, models.P_ACCEL_LAG]] = [
+        c.plant.actuator_array() for c in sub]
+    head[:, models.P_WHEELBASE] = [c.plant.wheelbase for c in sub]
+    head[:, models.P_DELAY] = [c.plant.delay for c in sub]
+    head[:, models.P_SAMPLE_TIME] = ts
+    head[:, [models.P_TARGET_X, models.P_TARGET_Y, models.P_TARGET_THETA]] = [
+        c.target for c in sub]
+    head[:, models.P_THETA_SHIFT] = shift[run]
+    head[:, models.P_RHO0] = [math.hypot(c.x0 - c.target[0], c.y0 - c.target[1])
+                              for c in sub]
+    head[:, models.P_QUEUE] = [models.queue_slots(c.plant.delay, t) if t else 0
+                               for c, t in zip(sub, ts, strict=True)]
+    head[:, models.P_N_SAMPLES] = [control_samples(c) for c in sub]
+    head[:, models.P_NOISY] = [1.0 if c.sensing.noisy else 0.0 for c in sub]
+    tails, seconds = [], np.zeros(len(sub))
+    for j, c in enumerate(sub):
+        p, seconds[j] = controller_parameters(c)
+        tails.append(p)
+    return head, tails, seconds
 
 
 def _run_cartesian(cases, keys, t, method, rtol, atol, max_steps, first_step):
@@ -417,23 +454,21 @@ def _run_cartesian(cases, keys, t, method, rtol, atol, max_steps, first_step):
     ctype = controller_type(cases[0].controller)
     n_params = models.cartesian_params(ctype)
     n = len(cases)
+    start = np.array([(c.x0, c.y0, c.theta0, c.v0) for c in cases], dtype=float).reshape(n, 4)
+    target = np.array([c.target for c in cases], dtype=float).reshape(n, 3)
+    kind, shift = _start_kinds(start, target)
     y0 = np.zeros((n, 4 if sampled else models.N_CONTINUOUS))
-    kind = np.zeros(n, dtype=np.int64)
-    rows = []
+    y0[:, :4] = start
+    # parked or excluded starts are not simulated: nothing to plan, a row of zeros
+    run = np.flatnonzero(kind == bicycle.KIND_RUN)
+    head, tails, seconds = _cartesian_rows(cases, run, shift)
     plan_time = np.zeros(n)
-    for i, c in enumerate(cases):
-        k, _, _, _, shift = bicycle.initial_polar(c.x0, c.y0, c.theta0, c.v0, c.target)
-        kind[i] = k
-        y0[i, :4] = (c.x0, c.y0, c.theta0, c.v0)
-        if k == bicycle.KIND_RUN:
-            row, plan_time[i] = _cartesian_params(c, float(shift))
-        else:  # parked or excluded: not simulated, nothing to plan
-            row = np.zeros(n_params)
-        rows.append(row)
+    plan_time[run] = seconds
     # rows as wide as the widest (per-case data: a plan), padded with zeros
-    P = np.zeros((n, max(n_params, *(len(r) for r in rows))))
-    for i, row in enumerate(rows):
-        P[i, :len(row)] = row
+    P = np.zeros((n, max([n_params, *(models.P_CONTROLLER + len(p) for p in tails)])))
+    P[run, :models.P_CONTROLLER] = head
+    for i, p in zip(run, tails, strict=True):
+        P[i, models.P_CONTROLLER:models.P_CONTROLLER + len(p)] = p
     data = None
     work = models.N_WORK_FIXED  # the output's delta unwrapping uses a work slot
     if sampled:

@@ -36,7 +36,7 @@ from ....plant.bicycle import bicycle_rates, wrap_angle
 from ...case import DIVERGED_RANGE_FACTOR, DIVERGED_RANGE_OFFSET, DIVERGED_SPEED
 from ...metrics import CERTIFIED_STATE_RATIO
 from .codes import CODE_NONFINITE, CODE_OK
-from .compiler import called, compiled
+from .compiler import compiled
 
 
 @dataclass(frozen=True)
@@ -306,7 +306,6 @@ def _next_event(lane, p, w):
     return min(t_sample, t_arrival, w[lane, W_STEER_CORNER], w[lane, W_ACCEL_CORNER])
 
 
-@called
 def _arrive(t, tiny, lane, p, w):
     """The next command in flight takes effect at ``t`` if it is due: a new hold segment
     per input."""
@@ -534,9 +533,10 @@ def continuous_model(ctype: ControllerType) -> Model:
 
 def sampled_bindings(ctype: ControllerType) -> dict:
     """The sampled loop's hooks with the controller type ``ctype``: the bindings of
-    :mod:`.sampled`'s kernel. They are inlined into it (the controller's functions stay
-    calls): each call with arrays costs reference counting, which at a few calls per
-    sample is a sixth of the kernel's time."""
+    :mod:`.sampled`'s kernel. Each is compiled once as a function of its own and called
+    (inlined at every site, they made the kernel slow to compile), without reference
+    counting: a call with arrays otherwise costs an atomic increment and decrement per
+    array, which at a few calls per sample is a sixth of the kernel's time."""
     tag = controller_tag(ctype)
     bindings = controller_bindings(ctype)
     record_common = compiled(_record_common, bindings=bindings, tag=tag)

@@ -185,7 +185,7 @@ def sampled_kernel(ctype):
     key = (tag, *controller_bindings(ctype).values())
     if key not in _KERNELS:
         hooks = sampled_bindings(ctype)
-        events = compiled(_events_due, inline=False, refcount=False,
+        events = compiled(_events_due,
                           bindings={"_sampled_event": hooks["_sampled_event"]}, tag=tag)
         # the per-case loop allocates nothing: compiled without reference counting
         run = compiled(_run_case, inline=False, tag=tag, refcount=False,
