@@ -45,10 +45,11 @@ realism: $(STAMP)
 	$(VENV)/bin/bikepark animate runs/realism --out reports/realism/realism.gif \
 		$(addprefix --case ,$(REALISM_CLIP)) --size 800x450 --fps 8 --speed 2
 
-# The suite on both cores (pytest-xdist; a module and its fixtures stay on one worker).
+# The suite on both cores (pytest-xdist; a module and its fixtures stay on one worker),
+# with its slowest tests listed (a new slow test gets cheaper, not skipped).
 # One module alone: $(PY) -m pytest tests/test_x.py (one process).
 test: $(STAMP_TEST)
-	$(PY) -m pytest -n 2 --dist loadfile
+	$(PY) -m pytest -n 2 --dist loadfile --durations=15
 
 lint: $(STAMP_TEST)
 	$(PY) -m ruff check bikepark tests benchmarks tools
