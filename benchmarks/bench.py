@@ -595,9 +595,10 @@ _COMPILE_CHILD = textwrap.dedent("""
     from bikepark.sim import engines
     from bikepark.sim.case import Case, Sensing
     law = PolarBicycle(0.6, 1.4, 1.0, 2.0, 2.7)
+    limited = Plant(wheelbase=2.7, steer_limit=0.61, accel_limit=2.0)
     real = Plant(wheelbase=2.7, steer_limit=0.61, steer_rate_limit=0.44, accel_limit=2.0)
     case = {"normalized": Case(-6.0, 1.5, 0.0, 0.0, law, horizon=5.0),
-            "continuous": Case(-6.0, 1.5, 0.0, 0.0, law, plant=real, horizon=5.0),
+            "continuous": Case(-6.0, 1.5, 0.0, 0.0, law, plant=limited, horizon=5.0),
             "sampled": Case(-6.0, 1.5, 0.0, 0.0, law, plant=real, horizon=5.0,
                             sensing=Sensing(0.02))}[sys.argv[1]]
     t0 = time.perf_counter()

@@ -163,19 +163,13 @@ def _stages_py(s, lane, t, h, y, y_new, ytmp, K, p, w):
             for q in range(s):
                 acc += A[s, q] * K[lane, q, k]
             ytmp[lane, k] = y[lane, k] + h * acc
-        t_stage = t + C[s] * h
-        y_stage = ytmp
-    else:
-        for k in range(n):
-            acc = 0.0
-            for q in range(N_STAGES):
-                acc += B[q] * K[lane, q, k]
-            y_new[lane, k] = y[lane, k] + h * acc
-        t_stage = t + h
-        y_stage = y_new
-    # one call site: the right-hand side is inlined once (numba types an inlined body
-    # anew at each site)
-    return MODEL_RHS(t_stage, y_stage, lane, p, w, K, s)
+        return MODEL_RHS(t + C[s] * h, ytmp, lane, p, w, K, s)
+    for k in range(n):
+        acc = 0.0
+        for q in range(N_STAGES):
+            acc += B[q] * K[lane, q, k]
+        y_new[lane, k] = y[lane, k] + h * acc
+    return MODEL_RHS(t + h, y_new, lane, p, w, K, N_STAGES)
 
 
 def _rhs_cold_py(t, y, lane, p, w, K, row):
