@@ -587,9 +587,11 @@ def broad_sample_error():
 PREVIOUS_COMPILE = "1863ef4"
 
 #: The child that compiles one loop's kernel (argv[1]: normalized, continuous or sampled)
-#: from an empty cache directory and prints the seconds of the first call.
+#: from an empty cache directory and prints the seconds of the first call, then the
+#: least CPU time per case [s] of three passes over 240 seeded starts (chunks of 60).
 _COMPILE_CHILD = textwrap.dedent("""
     import sys, time
+    import numpy as np
     from bikepark.controllers import PolarBicycle
     from bikepark.plant import Plant
     from bikepark.sim import engines
@@ -603,17 +605,29 @@ _COMPILE_CHILD = textwrap.dedent("""
                             sensing=Sensing(0.02))}[sys.argv[1]]
     t0 = time.perf_counter()
     engines.simulate_chunk([case], "numba")
-    print(time.perf_counter() - t0)
+    compile_s = time.perf_counter() - t0
+    starts = np.random.default_rng(7).uniform(-5.0, 5.0, size=(240, 3))
+    cases = [Case(x, y, th, 0.0, law, plant=case.plant, horizon=20.0, dt=0.05,
+                  sensing=case.sensing) for x, y, th in starts]
+    passes = []
+    for _ in range(3):
+        c0 = time.process_time()
+        for lo in range(0, len(cases), 60):
+            engines.simulate_chunk(cases[lo:lo + 60], "numba")
+        passes.append((time.process_time() - c0) / len(cases))
+    print(compile_s, min(passes))
 """)
 
 
 def bench_kernel_compile(rounds: int):
     """Cold compile (fresh ``NUMBA_CACHE_DIR``, first call of one case) of each loop's
     kernel with this code and with :data:`PREVIOUS_COMPILE` (extracted by ``git
-    archive``), alternating ``rounds`` times. Returns ``{loop: (previous, current)}``,
-    median seconds."""
+    archive``), alternating ``rounds`` times, and the warm CPU time per case of each
+    loop after it. Returns ``{loop: ((previous, current) compile, (previous, current)
+    per case)}``, medians [s]."""
     loops = ("normalized", "continuous", "sampled")
     times = {loop: ([], []) for loop in loops}
+    speed = {loop: ([], []) for loop in loops}
     with tempfile.TemporaryDirectory(prefix="bikepark-compile-") as d:
         archive = subprocess.run(["git", "archive", PREVIOUS_COMPILE, "bikepark"], cwd=ROOT,
                                  capture_output=True, check=True).stdout
@@ -626,17 +640,24 @@ def bench_kernel_compile(rounds: int):
                         res = subprocess.run([sys.executable, "-c", _COMPILE_CHILD, loop],
                                              env=env, capture_output=True, text=True,
                                              cwd=tree, check=True)
-                    times[loop][which].append(float(res.stdout.split()[-1]))
-    return {loop: (statistics.median(a), statistics.median(b))
-            for loop, (a, b) in times.items()}
+                    compile_s, per_case = (float(v) for v in res.stdout.split()[-2:])
+                    times[loop][which].append(compile_s)
+                    speed[loop][which].append(per_case)
+    return {loop: ((statistics.median(times[loop][0]), statistics.median(times[loop][1])),
+                   (statistics.median(speed[loop][0]), statistics.median(speed[loop][1])))
+            for loop in loops}
 
 
 def print_kernel_compile(rounds: int):
-    print(f"\ncold compile of each loop's kernel (fresh cache, one case, first call), this "
-          f"code against git {PREVIOUS_COMPILE}, median of {rounds} alternating rounds:")
-    for loop, (before, after) in bench_kernel_compile(rounds).items():
-        line(f"{loop} loop (the paper's law)",
-             f"{before:6.1f} s -> {after:5.1f} s  x{before / after:.2f}")
+    print(f"\neach loop's kernel with the paper's law, this code against git "
+          f"{PREVIOUS_COMPILE}, median of {rounds} alternating rounds: cold compile (fresh "
+          "cache, first call of one case), then warm CPU time per case (240 starts, "
+          "T = 20 s; least of 3 passes):")
+    for loop, ((before, after), (slow, fast)) in bench_kernel_compile(rounds).items():
+        line(f"{loop} loop: compile", f"{before:6.1f} s -> {after:5.1f} s  "
+             f"x{before / after:.2f} faster")
+        line(f"{loop} loop: per case", f"{slow * 1e3:6.3f} ms -> {fast * 1e3:.3f} ms  "
+             f"x{slow / fast:.2f} faster")
 
 
 def compile_times():
@@ -1289,11 +1310,11 @@ def main(argv=None) -> int:
     ap.add_argument("--resume-only", action="store_true",
                     help="only the interrupt and resume times of a 2,000,000-case spec")
     ap.add_argument("--compile-only", action="store_true",
-                    help="only the cold compile time of each loop's kernel against the "
-                         "code before")
+                    help="only each loop's cold compile time and warm time per case "
+                         "against the code before")
     args = ap.parse_args(argv)
     if args.compile_only:
-        print_kernel_compile(1 if args.quick else 3)
+        print_kernel_compile(2 if args.quick else 3)
         return 0
     if args.resume_only:
         print_resume()
@@ -1504,6 +1525,7 @@ def main(argv=None) -> int:
     print_tune(repeats)
     print_controllers(3 if args.quick else 5)
     print_resume()
+    print_kernel_compile(2 if args.quick else 3)
     print(f"\nload average at end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     return 0
 
