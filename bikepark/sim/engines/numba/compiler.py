@@ -32,19 +32,6 @@ import numpy as np
 from .cache import EXTRA_SOURCES, core_sources, jit
 
 _COMPILED: dict[object, object] = {}
-#: The attribute :func:`called` sets.
-CALLED = "__bikepark_called__"
-
-
-def called(func):
-    """Mark ``func`` to be compiled as a function of its own wherever another compiled
-    function calls it: a call (which LLVM may still inline), not numba's inlining at IR
-    level, and without reference counting (``func`` must allocate nothing and keep no
-    array beyond its call). numba types an IR-inlined body anew at every call site, so
-    a large function inlined at several sites, or inlined into functions that are
-    themselves inlined, multiplies the compile time."""
-    setattr(func, CALLED, True)
-    return func
 
 #: The builtins numba compiles itself.
 BUILTINS = ("range", "abs", "min", "max", "len", "float", "int", "bool")
@@ -189,8 +176,7 @@ def _convert(func, name: str, value, code):
     if hasattr(value, "py_func") and hasattr(value, "compile"):  # a numba dispatcher
         return value
     if isinstance(value, types.FunctionType):
-        own = getattr(value, CALLED, False)
-        return compiled(value, inline=not own, refcount=not own)
+        return compiled(value, inline=True)
     if type(value) in (int, float, bool) or value is None:
         return value
     if isinstance(value, np.ndarray):  # a table: a compile-time constant

@@ -44,7 +44,6 @@ from numpy.polynomial import legendre
 
 from ....plant.actuators import hold_integral, hold_integrals, hold_value
 from ....plant.bicycle import bicycle_rates
-from .compiler import called
 
 #: Most Gauss-Legendre nodes on one piece; a piece whose bound needs more is halved.
 MAX_NODES = 20
@@ -218,7 +217,6 @@ def _nodes_at(j, half, v_mid, inv_v, a_base, a_slope, a_gap, a_lag, inv_tan, rho
 START_HINT = 11
 
 
-@called
 def nodes_needed(h, v0, a_base, a_slope, a_gap, a_lag, p_base, p_slope, p_gap, p_lag,
                  wheelbase, tan_start, hint):
     """Gauss-Legendre nodes that integrate the piece ``[0, h]`` to :data:`QUADRATURE_EPS`

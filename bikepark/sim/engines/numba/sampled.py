@@ -190,8 +190,7 @@ def sampled_kernel(ctype):
         # the per-case loop allocates nothing: compiled without reference counting
         run = compiled(_run_case, inline=False, tag=tag, refcount=False,
                        bindings={"_events_due": events,
-                                 "propagate": compiled(propagate, inline=False,
-                                                       refcount=False),
+                                 "propagate": compiled(propagate),
                                  "_sampled_record": hooks["_sampled_record"]})
         _KERNELS[key] = compiled(_solve_sampled_py, inline=False,
                                  bindings={"_run_case": run}, tag=tag)
