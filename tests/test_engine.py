@@ -174,14 +174,34 @@ def test_sample_has_winding_cases(numba_result):
     assert np.any(np.nanmax(np.abs(delta), axis=1) > math.pi)
 
 
+def _tight_reference(cases, checked):
+    """x, y, theta, v of ``cases`` (rows: ``STATE``) by the engine's DOP853 at rtol 1e-12,
+    atol 1e-14, itself checked against scipy's solve_ivp at the same tolerances on the
+    cases ``checked`` (a second integration path; a few, as scipy's cost is per case in
+    Python)."""
+    y0, params, target, shift, kind = en.prepare(cases)
+    active = kind == KIND_RUN
+    states, code, _, _ = en.integrate_normalized(y0, params, cases[0].times, active,
+                                                 "DOP853", 1e-12, 1e-14)
+    assert np.all(code[active] == integrator.CODE_OK)
+    out = en.outputs(states, params, target, shift, code == integrator.CODE_OK)
+    ref = out[[en.NORMALIZED_OUTPUTS.index(name) for name in STATE]]
+    for i in checked:
+        traj = reference.simulate(cases[i], rtol=1e-12, atol=1e-14)
+        for k, name in enumerate(STATE):
+            assert np.max(np.abs(ref[k, i] - traj[name])) < 1e-8, (i, name)
+    return ref
+
+
 def test_default_tolerances_meet_the_bar_against_tight_reference(numba_result, sample):
+    """All 16 cases against the tight reference; scipy's own tight solution checks it on
+    a forward winding start and a reverse one, both to moved targets, and a reverse start
+    at a random heading (the engines at default tolerances agree case by case:
+    test_numba_and_scipy_engines_agree)."""
     assert numba_result.status == ["ok"] * len(sample)
-    worst = 0.0
-    for i, c in enumerate(sample):
-        ref = reference.simulate(c, rtol=1e-12, atol=1e-14)
-        for name in STATE:
-            worst = max(worst, float(np.max(np.abs(numba_result.columns[name][i] - ref[name]))))
-    assert worst <= BAR
+    ref = _tight_reference(sample, checked=(0, 5, 7))
+    got = np.stack([numba_result.columns[name] for name in STATE])
+    assert np.max(np.abs(got - ref)) <= BAR
 
 
 def test_numba_and_scipy_engines_agree(numba_result, sample):
@@ -211,22 +231,14 @@ def test_default_tolerances_meet_the_bar_on_a_broad_sample():
     """600 seeded cases (winding starts, reverse gains, v0 != 0, moved targets) against
     the engine's DOP853 at rtol 1e-12, atol 1e-14, itself checked against scipy on a few."""
     cases = engine_sample(n=300, seed=12) + engine_sample(n=300, seed=13)
+    ref = _tight_reference(cases, checked=(0, 55, 271, 313))
     y0, params, target, shift, kind = en.prepare(cases)
     active = kind == KIND_RUN
-    t = cases[0].times
-    ref_states, ref_code, _, _ = en.integrate_normalized(y0, params, t, active, "DOP853",
-                                                         1e-12, 1e-14)
-    assert np.all(ref_code[active] == integrator.CODE_OK)
-    ref = en.outputs(ref_states, params, target, shift, ref_code == integrator.CODE_OK)
-    for i in (0, 55, 271, 313):  # the reference itself, against scipy's solve_ivp
-        traj = reference.simulate(cases[i], rtol=1e-12, atol=1e-14)
-        for name in STATE:
-            assert np.max(np.abs(ref[en.NORMALIZED_OUTPUTS.index(name), i] - traj[name])) < 1e-8
-    states, code, _, _ = en.integrate_normalized(y0, params, t, active)
+    states, code, _, _ = en.integrate_normalized(y0, params, cases[0].times, active)
     assert np.all(code[active] == integrator.CODE_OK)
     got = en.outputs(states, params, target, shift, code == integrator.CODE_OK)
     rows = [en.NORMALIZED_OUTPUTS.index(name) for name in STATE]
-    assert np.nanmax(np.abs(got[rows] - ref[rows])) <= BAR
+    assert np.nanmax(np.abs(got[rows] - ref)) <= BAR
 
 
 def _order_conditions(A, b, c, order):
