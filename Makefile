@@ -46,13 +46,10 @@ realism: $(STAMP)
 		$(addprefix --case ,$(REALISM_CLIP)) --size 800x450 --fps 8 --speed 2
 
 # The suite on both cores (pytest-xdist; a module and its fixtures stay on one worker),
-# with its slowest tests listed (a new slow test gets cheaper, not skipped). Bytecode
-# caches are written even where the environment turns them off (PYTHONDONTWRITEBYTECODE):
-# the suite starts a few hundred Python processes, and without them each compiles
-# bikepark's modules again and pytest rewrites every test module on each worker.
+# with its slowest tests listed (a new slow test gets cheaper, not skipped).
 # One module alone: $(PY) -m pytest tests/test_x.py (one process).
 test: $(STAMP_TEST)
-	env -u PYTHONDONTWRITEBYTECODE $(PY) -m pytest -n 2 --dist loadfile --durations=15
+	$(PY) -m pytest -n 2 --dist loadfile --durations=15
 
 lint: $(STAMP_TEST)
 	$(PY) -m ruff check bikepark tests benchmarks tools
