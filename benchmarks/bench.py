@@ -234,8 +234,9 @@ PREVIOUS_ENGINE = "279c05b"
 #: failed cases). Each worker loads its kernels in its initializer, so no timed chunk
 #: pays for loading them (two warm-up tasks alone may both land on one worker), and one
 #: untimed pass over the workload comes first: the first pass after the workers start
-#: runs 0.1-0.3 s longer in wall time (not in CPU time) with either engine, and with 2
-#: timings a round that start-up would be half the samples.
+#: runs longer in wall time (not in CPU time) with either engine
+#: (``benchmarks/RESULTS.md``), and with 2 timings a round that start-up would be half
+#: the samples.
 _ENGINE_CHILD = textwrap.dedent("""
     import json, multiprocessing, sys, time
     from concurrent.futures import ProcessPoolExecutor
