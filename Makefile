@@ -4,20 +4,32 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 STAMP_TEST := $(VENV)/.installed-test
+# The pinned versions every install takes (constraints.txt: why, and how to refresh them).
+CONSTRAINTS := constraints.txt
 
-.PHONY: paper realism test lint bench grid compare slot tune docs plugin_variant clean
+.PHONY: paper realism test lint bench grid compare slot tune docs plugin_variant clean lock
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --upgrade pip
 
-$(STAMP): pyproject.toml | $(PY)
-	$(PY) -m pip install -e .
+$(STAMP): pyproject.toml $(CONSTRAINTS) | $(PY)
+	$(PY) -m pip install -c $(CONSTRAINTS) -e .
 	touch $@
 
-$(STAMP_TEST): pyproject.toml | $(PY)
-	$(PY) -m pip install -e '.[test]'
+$(STAMP_TEST): pyproject.toml $(CONSTRAINTS) | $(PY)
+	$(PY) -m pip install -c $(CONSTRAINTS) -e '.[test]'
 	touch $@ $(STAMP)
+
+# constraints.txt anew: the newest versions pyproject.toml admits, resolved in a scratch
+# environment (its header kept).
+lock:
+	rm -rf .venv-lock
+	$(PYTHON) -m venv .venv-lock
+	.venv-lock/bin/python -m pip install -q -e '.[test]'
+	{ grep '^#' $(CONSTRAINTS); .venv-lock/bin/python -m pip freeze --exclude-editable; } > $(CONSTRAINTS).new
+	mv $(CONSTRAINTS).new $(CONSTRAINTS)
+	rm -rf .venv-lock
 
 # The paper's benchmark from scratch: run, python-control analysis, report (PDF, PNGs,
 # metrics.json) into reports/paper/, a table of the four cases on stdout, and the clip of
