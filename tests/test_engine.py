@@ -144,7 +144,7 @@ def test_compiled_prepare_equals_initial_state():
     assert list(kind).count(KIND_PARKED) == 2 and list(kind).count(KIND_EXCLUDED) == 2
 
 
-def test_cache_stamp_covers_the_numerical_core(tmp_path, monkeypatch):
+def test_cache_stamp_covers_the_numerical_core(tmp_path):
     kernel = en.kernel_for(models.normalized_model(), "Tsit5", False)
     stamp = cache.source_stamp()
     assert kernel._cache._impl.locator.get_source_stamp() == stamp
@@ -152,16 +152,14 @@ def test_cache_stamp_covers_the_numerical_core(tmp_path, monkeypatch):
     copy = tmp_path / "bikepark"
     for d in cache.CORE_DIRS:
         shutil.copytree(cache.PACKAGE / d, copy / d)
-    monkeypatch.setattr(cache, "PACKAGE", copy)
-    monkeypatch.setattr(cache, "_STAMP", None)
-    assert cache.source_stamp() == stamp  # same files, same stamp
+    assert cache.source_stamp(copy) == stamp  # same files, same stamp
     for rel in ("controllers/polar_bicycle.py", "plant/actuators.py", "sim/metrics.py"):
-        monkeypatch.setattr(cache, "_STAMP", None)
         target = copy / rel
         original = target.read_bytes()
         target.write_bytes(original + b"\n# an edit\n")
-        assert cache.source_stamp() != stamp, rel
+        assert cache.source_stamp(copy) != stamp, rel
         target.write_bytes(original)
+        assert cache.source_stamp(copy) == stamp, rel
 
 
 # ---------------------------------------------------------------------------

@@ -87,11 +87,12 @@ def compile_once(dispatcher, name: str, *args):
     return dispatcher(*args)
 
 
-def core_sources() -> list[Path]:
-    """Every Python file of the numerical core, in a fixed order."""
+def core_sources(package: Path = PACKAGE) -> list[Path]:
+    """Every Python file of the numerical core under ``package`` (bikepark's own by
+    default), in a fixed order."""
     files = []
     for d in CORE_DIRS:
-        files.extend(sorted((PACKAGE / d).rglob("*.py")))
+        files.extend(sorted((package / d).rglob("*.py")))
     return files
 
 
@@ -109,18 +110,26 @@ def add_to_stamp(data: bytes) -> None:
 _STAMP: str | None = None
 
 
-def source_stamp() -> str:
-    """SHA-256 of :func:`core_sources` and of what :func:`add_to_stamp` added."""
+def source_stamp(package: Path | None = None) -> str:
+    """SHA-256 of :func:`core_sources` and of what :func:`add_to_stamp` added: of the
+    installed package (computed once a process), or of the tree ``package`` (a copy of
+    bikepark's numerical core, computed anew)."""
     global _STAMP
+    if package is not None:
+        return _stamp_of(package)
     if _STAMP is None:
-        h = hashlib.sha256()
-        for path in core_sources():
-            h.update(path.relative_to(PACKAGE).as_posix().encode())
-            h.update(path.read_bytes())
-        for data in _EXTRA:
-            h.update(data)
-        _STAMP = h.hexdigest()
+        _STAMP = _stamp_of(PACKAGE)
     return _STAMP
+
+
+def _stamp_of(package: Path) -> str:
+    h = hashlib.sha256()
+    for path in core_sources(package):
+        h.update(path.relative_to(package).as_posix().encode())
+        h.update(path.read_bytes())
+    for data in _EXTRA:
+        h.update(data)
+    return h.hexdigest()
 
 
 #: Attribute of a function compiled with :func:`jit`: its source files outside the
