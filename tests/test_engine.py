@@ -424,8 +424,8 @@ def _summarize(t, cols, lam=np.nan, tol=(0.01, ONE_DEGREE, 0.01), limits=(np.inf
     stacked = [cols[c][None, :] for c in OUTPUT_COLUMNS]
     out = np.empty((metrics.N_METRICS, 1))
     finite = np.zeros(1, dtype=np.bool_)
-    kernel = compiled(metrics.summarize_chunk, inline=False) if compiled_kernel \
-        else metrics.summarize_chunk
+    kernel = compiled(metrics.summarize_rows, inline=False) if compiled_kernel \
+        else metrics.summarize_rows
     kernel(t, np.array([m if n_valid is None else n_valid]), *stacked, np.array([lam]),
            np.zeros(1), np.array([tol], dtype=float), np.array([limits], dtype=float),
            np.array([diverged]), np.ones(1, dtype=np.bool_), out, finite)
@@ -517,7 +517,7 @@ def test_compiled_summaries_equal_the_interpreted_source(numba_result, sample):
     assert res.status[-3:] == ["ok", "excluded", "failed"]
     for result, cases in ((numba_result, sample), (res, mixed)):
         got, fin_got = en.summarize(result, cases)
-        want, fin_want = engines.base.summarize_with(metrics.summarize_chunk, result, cases)
+        want, fin_want = engines.base.summarize_with(metrics.summarize_rows, result, cases)
         np.testing.assert_array_equal(fin_got, fin_want)
         for c in metrics.SUMMARY_COLUMNS:
             np.testing.assert_allclose(got[c], want[c], rtol=1e-12, atol=0, err_msg=c)

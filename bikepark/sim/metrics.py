@@ -274,9 +274,9 @@ def summarize_case(t, n, x, y, theta, v, accel, steer, accel_cmd, steer_cmd, rho
     return True
 
 
-def summarize_chunk(t, n_valid, x, y, theta, v, accel, steer, accel_cmd, steer_cmd, rho, delta,
-                    gamma, V, lam, target_theta, tolerance, limits, diverged, rows, out,
-                    finite):
+def summarize_rows(t, n_valid, x, y, theta, v, accel, steer, accel_cmd, steer_cmd, rho, delta,
+                   gamma, V, lam, target_theta, tolerance, limits, diverged, rows, out,
+                   finite):
     """:func:`summarize_case` over the rows of a chunk.
 
     Parameters

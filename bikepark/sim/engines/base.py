@@ -102,7 +102,7 @@ def check_chunk(cases: Sequence[Case]) -> np.ndarray:
 
 
 def summarize_with(kernel, result: ChunkResult, cases: Sequence[Case]):
-    """``kernel`` (:func:`bikepark.sim.metrics.summarize_chunk`, compiled or not) on a
+    """``kernel`` (:func:`bikepark.sim.metrics.summarize_rows`, compiled or not) on a
     chunk: the arrays it takes, built from the cases."""
     n = len(cases)
     cols = [np.ascontiguousarray(result.columns[name]) for name in OUTPUT_COLUMNS]

@@ -1,6 +1,6 @@
 """The ``scipy`` engine, the reference: :func:`bikepark.sim.reference.simulate` (scipy's
 DOP853) case by case, and the summaries in plain Python (the same
-:func:`bikepark.sim.metrics.summarize_chunk` the numba engine compiles)."""
+:func:`bikepark.sim.metrics.summarize_rows` the numba engine compiles)."""
 
 from __future__ import annotations
 
@@ -71,5 +71,5 @@ scan_contact = clearance_samples
 
 
 def summarize(result: ChunkResult, cases: Sequence[Case]):
-    """:func:`bikepark.sim.metrics.summarize_chunk`, run by the Python interpreter."""
-    return summarize_with(metrics.summarize_chunk, result, cases)
+    """:func:`bikepark.sim.metrics.summarize_rows`, run by the Python interpreter."""
+    return summarize_with(metrics.summarize_rows, result, cases)

@@ -626,7 +626,7 @@ def scan_contact(*args):
 
 
 def summarize(result: ChunkResult, cases: Sequence[Case]):
-    """:func:`bikepark.sim.metrics.summarize_chunk` compiled, over a chunk's ok rows.
+    """:func:`bikepark.sim.metrics.summarize_rows` compiled, over a chunk's ok rows.
 
     Returns
     -------
@@ -637,6 +637,6 @@ def summarize(result: ChunkResult, cases: Sequence[Case]):
     """
     global _summary_kernel
     if _summary_kernel is None:
-        _summary_kernel = compiled(metrics.summarize_chunk, inline=False)
+        _summary_kernel = compiled(metrics.summarize_rows, inline=False)
     return summarize_with(lambda *args: compile_once(_summary_kernel, "summarize", *args),
                           result, cases)
