@@ -114,7 +114,8 @@ def _initial_step_py(lane, rtol, atol, t, t_bound, first_step, y, f, ytmp, K, sc
     ``first_step`` (if > 0). Returns ``(code, first step [s], evaluations)``."""
     n = N
     evals = 1
-    if not _rhs_cold(t, y, lane, p, w, K, 0):
+    # np.int64 stage indices: one compiled copy of _rhs_cold, not one per literal
+    if not _rhs_cold(t, y, lane, p, w, K, np.int64(0)):
         return CODE_NONFINITE, 0.0, evals
     for k in range(n):
         f[lane, k] = K[lane, 0, k]
@@ -134,7 +135,7 @@ def _initial_step_py(lane, rtol, atol, t, t_bound, first_step, y, f, ytmp, K, sc
         for k in range(n):
             ytmp[lane, k] = y[lane, k] + h0 * f[lane, k]
         evals += 1
-        if _rhs_cold(t + h0, ytmp, lane, p, w, K, 1):
+        if _rhs_cold(t + h0, ytmp, lane, p, w, K, np.int64(1)):
             ok = True
             break
         h0 *= 0.01
@@ -525,7 +526,9 @@ def _solve_range_py(lo, hi, inputs, settings, results):
 
 
 def _solve_chunk_py(inputs, settings, results):
-    _solve_range(0, inputs[0].shape[0], inputs, settings, results)
+    # np.int64: the same compiled _solve_range as the parallel kernel's (a literal 0
+    # would compile a second copy)
+    _solve_range(np.int64(0), inputs[0].shape[0], inputs, settings, results)
 
 
 def _solve_chunk_parallel_py(inputs, settings, results):
