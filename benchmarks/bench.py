@@ -224,6 +224,29 @@ def bench_realistic(repeats: int, n_scipy: int):
                 failed=result.status.count("failed"))
 
 
+def realistic_spec(repeats: int = 1) -> dict:
+    """:func:`realistic_workload` as JSON-able data, for a child process that may import
+    another checkout's bikepark (:data:`CASES_FROM_SPEC`)."""
+    cases = realistic_workload()
+    c = cases[0]
+    plant = c.plant
+    return {"starts": [[k.x0, k.y0, k.theta0, k.v0] for k in cases],
+            "gains": [*c.controller.gains(), c.controller.wheelbase],
+            "plant": {"wheelbase": plant.wheelbase, "steer_limit": plant.steer_limit,
+                      "steer_rate_limit": plant.steer_rate_limit,
+                      "accel_limit": plant.accel_limit},
+            "horizon": c.horizon, "dt": c.dt, "ts": c.sensing.sample_time,
+            "repeats": repeats}
+
+
+def extract_package(rev: str, directory: Path) -> Path:
+    """``bikepark/`` as of git ``rev``, extracted into ``directory`` (``git archive``)."""
+    archive = subprocess.run(["git", "archive", rev, "bikepark"], cwd=ROOT,
+                             capture_output=True, check=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(directory)], input=archive, check=True)
+    return directory
+
+
 #: The last commit whose engine integrated sampled control with the adaptive Runge-Kutta
 #: pairs (Tsit5 per hold segment, a step cap): the baseline of the exact propagation.
 PREVIOUS_ENGINE = "279c05b"
@@ -237,9 +260,10 @@ PREVIOUS_ENGINE = "279c05b"
 #: runs longer in wall time (not in CPU time) with either engine
 #: (``benchmarks/RESULTS.md``), and with 2 timings a round that start-up would be half
 #: the samples.
-_ENGINE_CHILD = textwrap.dedent("""
-    import json, multiprocessing, sys, time
-    from concurrent.futures import ProcessPoolExecutor
+#: The start of a child that rebuilds the realistic workload from :func:`realistic_spec`
+#: (JSON in argv[1]) with the API both engines share: ``SPEC`` and ``CASES``.
+CASES_FROM_SPEC = textwrap.dedent("""
+    import json, sys
     from bikepark.controllers import PolarBicycle
     from bikepark.plant import Plant
     from bikepark.sim import engines
@@ -249,6 +273,11 @@ _ENGINE_CHILD = textwrap.dedent("""
     CASES = [Case(*start, PolarBicycle(*SPEC["gains"]), Plant(**SPEC["plant"]),
                   horizon=SPEC["horizon"], dt=SPEC["dt"], sensing=Sensing(SPEC["ts"]))
              for start in SPEC["starts"]]
+""")
+
+_ENGINE_CHILD = CASES_FROM_SPEC + textwrap.dedent("""
+    import multiprocessing, time
+    from concurrent.futures import ProcessPoolExecutor
 
     def run(bounds):
         c0 = time.process_time()
@@ -297,21 +326,12 @@ def bench_previous_engine(rounds: int, repeats: int = 2):
     Returns ``{"previous": ..., "current": ...}``, each with the median wall [s] of the
     whole workload, the median engine (worker CPU) time per case [s] and the failed cases.
     """
-    cases = realistic_workload()
-    c = cases[0]
-    plant = c.plant
-    spec = {"starts": [[k.x0, k.y0, k.theta0, k.v0] for k in cases],
-            "gains": [*c.controller.gains(), c.controller.wheelbase],
-            "plant": {"wheelbase": plant.wheelbase, "steer_limit": plant.steer_limit,
-                      "steer_rate_limit": plant.steer_rate_limit,
-                      "accel_limit": plant.accel_limit},
-            "horizon": c.horizon, "dt": c.dt, "ts": c.sensing.sample_time, "repeats": repeats}
+    spec = realistic_spec(repeats)
+    n = len(spec["starts"])
     cache = Path(os.path.expanduser("~")) / ".cache" / "bikepark" / "bench-previous"
     runs = {"previous": [], "current": []}
     with tempfile.TemporaryDirectory(prefix="bikepark-previous-") as d:
-        archive = subprocess.run(["git", "archive", PREVIOUS_ENGINE, "bikepark"], cwd=ROOT,
-                                 capture_output=True, check=True).stdout
-        subprocess.run(["tar", "-x", "-C", d], input=archive, check=True)
+        extract_package(PREVIOUS_ENGINE, Path(d))
         for _ in range(rounds):
             runs["previous"].append(_time_engine(Path(d), spec,
                                                  {"NUMBA_CACHE_DIR": str(cache)}))
@@ -321,8 +341,8 @@ def bench_previous_engine(rounds: int, repeats: int = 2):
         walls = [w for r in rs for w in r["walls"]]
         cpus = [x for r in rs for x in r["cpus"]]
         out[key] = {"wall": statistics.median(walls), "low": min(walls),
-                    "cpu_per_case": statistics.median(cpus) / len(cases),
-                    "failed": rs[-1]["failed"], "n": len(cases)}
+                    "cpu_per_case": statistics.median(cpus) / n,
+                    "failed": rs[-1]["failed"], "n": n}
     return out
 
 
@@ -630,9 +650,7 @@ def bench_kernel_compile(rounds: int):
     times = {loop: ([], []) for loop in loops}
     speed = {loop: ([], []) for loop in loops}
     with tempfile.TemporaryDirectory(prefix="bikepark-compile-") as d:
-        archive = subprocess.run(["git", "archive", PREVIOUS_COMPILE, "bikepark"], cwd=ROOT,
-                                 capture_output=True, check=True).stdout
-        subprocess.run(["tar", "-x", "-C", d], input=archive, check=True)
+        extract_package(PREVIOUS_COMPILE, Path(d))
         for _ in range(rounds):
             for loop in loops:
                 for which, tree in enumerate((Path(d), ROOT)):
@@ -1210,9 +1228,7 @@ def bench_resume(workdir: Path, old: str = "37a3809", cap: float = 60.0):
     old_tree = workdir / "old"
     try:
         old_tree.mkdir()
-        archive = subprocess.run(["git", "-C", str(ROOT), "archive", old, "bikepark"],
-                                 check=True, capture_output=True).stdout
-        subprocess.run(["tar", "-x", "-C", str(old_tree)], input=archive, check=True)
+        extract_package(old, old_tree)
         trees.append((f"commit {old}", old_tree))
     except (OSError, subprocess.CalledProcessError) as exc:
         print(f"  (commit {old} not available: {exc})")

@@ -27,34 +27,23 @@ import sys
 import tempfile
 from pathlib import Path
 
+import bench  # this script's folder: python benchmarks/profile_sampled.py
+
 ROOT = Path(__file__).resolve().parent.parent
 
-#: The child: the realistic workload (bench.realistic_workload, written with the API both
-#: engines share), one untimed pass, ``passes`` timed ones, then the perf map.
+#: The child (after bench.CASES_FROM_SPEC): one untimed pass over the cases, ``passes``
+#: timed ones (argv[2]), then the perf map.
 CHILD = """
-import gc, json, math, os, sys, time
-import numpy as np
-from bikepark.controllers import PolarBicycle
-from bikepark.plant import Plant
-from bikepark.sim import engines
-from bikepark.sim.case import Case, Sensing
+import gc, os, time
 from numba.core.registry import CPUDispatcher
 
-deg = math.pi / 180
-plant = Plant(2.7, steer_limit=35 * deg, steer_rate_limit=25 * deg, accel_limit=2.0)
-law = PolarBicycle(0.6, 1.4, 1.0, 2.0, 2.7)
-cases = [Case(float(x), float(y), th, 0.0, law, plant, horizon=30.0, dt=0.05,
-              sensing=Sensing(0.02))
-         for x in np.linspace(-5, 5, 25) for y in np.linspace(-5, 5, 10)
-         for th in (-math.pi, -math.pi / 2, 0.0, math.pi / 2)]
-
 def one_pass():
-    for lo in range(0, len(cases), 64):
-        chunk = cases[lo:lo + 64]
+    for lo in range(0, len(CASES), 64):
+        chunk = CASES[lo:lo + 64]
         engines.summarize_chunk(engines.simulate_chunk(chunk, "numba"), chunk, "numba")
 
 one_pass()
-passes = int(sys.argv[1])
+passes = int(sys.argv[2])
 start, c0 = time.clock_gettime(time.CLOCK_MONOTONIC), time.process_time()
 for _ in range(passes):
     one_pass()
@@ -74,7 +63,7 @@ with open(f"/tmp/perf-{os.getpid()}.map", "w") as out:
     for k, (address, name) in enumerate(entries):
         size = entries[k + 1][0] - address if k + 1 < len(entries) else 1 << 16
         out.write(f"{address:x} {min(size, 1 << 20):x} {name}\\n")
-print(json.dumps({"start": start, "end": end, "ms_per_case": 1e3 * cpu / passes / len(cases)}))
+print(json.dumps({"start": start, "end": end, "ms_per_case": 1e3 * cpu / passes / len(CASES)}))
 """
 
 
@@ -99,8 +88,10 @@ def profile(tree: Path, passes: int) -> tuple[dict, list[tuple[float, str]]]:
     with tempfile.TemporaryDirectory(prefix="bikepark-profile-") as d:
         data = Path(d) / "perf.data"
         env = dict(os.environ, PYTHONPATH=str(tree), NUMBA_CACHE_DIR=str(Path(d) / "cache"))
+        child = bench.CASES_FROM_SPEC + CHILD
         run = subprocess.run(["perf", "record", "-q", "-k", "CLOCK_MONOTONIC", "-F", "4000",
-                              "-o", str(data), sys.executable, "-c", CHILD, str(passes)],
+                              "-o", str(data), sys.executable, "-c", child,
+                              json.dumps(bench.realistic_spec()), str(passes)],
                              env=env, cwd=tree, capture_output=True, text=True, check=True)
         timing = json.loads(run.stdout.strip().splitlines()[-1])
         window = f"{timing['start']:.6f},{timing['end']:.6f}"
@@ -125,18 +116,10 @@ def main(argv=None) -> int:
         print("profile_sampled: perf not found (Debian: apt install linux-perf)",
               file=sys.stderr)
         return 2
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    from bench import PREVIOUS_ENGINE
-
     with tempfile.TemporaryDirectory(prefix="bikepark-previous-") as d:
-        tree = ROOT
-        if args.previous:
-            archive = subprocess.run(["git", "archive", PREVIOUS_ENGINE, "bikepark"],
-                                     cwd=ROOT, capture_output=True, check=True).stdout
-            subprocess.run(["tar", "-x", "-C", d], input=archive, check=True)
-            tree = Path(d)
+        tree = bench.extract_package(bench.PREVIOUS_ENGINE, Path(d)) if args.previous else ROOT
         timing, shares = profile(tree, args.passes)
-    label = f"git {PREVIOUS_ENGINE}" if args.previous else "this tree"
+    label = f"git {bench.PREVIOUS_ENGINE}" if args.previous else "this tree"
     print(f"{label}: {timing['ms_per_case']:.3f} ms CPU a case (the timed passes); "
           "share of their samples:")
     for share, name in sorted(shares, reverse=True):
